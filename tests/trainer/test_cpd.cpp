@@ -46,7 +46,138 @@ std::vector<Step7> piecewise(const std::vector<Step7>& dirs, const std::vector<i
   return s;
 }
 
+// Like gap-bench cpd's trajectory: a random direction every 20-80 steps, with noise.
+std::vector<Step7> bench_like(std::mt19937& rng, int n, double noise) {
+  std::normal_distribution<double> g(0.0, 1.0);
+  std::uniform_int_distribution<int> seglen(20, 80);
+  std::vector<Step7> s;
+  while (static_cast<int>(s.size()) < n) {
+    Step7 dir;
+    for (auto& v : dir) v = 0.01 * g(rng);
+    const int len = seglen(rng);
+    for (int i = 0; i < len && static_cast<int>(s.size()) < n; ++i) {
+      Step7 v = dir;
+      for (auto& c : v) c += noise * g(rng);
+      s.push_back(v);
+    }
+  }
+  return s;
+}
+
+// Long x steps alternating with short y steps: the pruning bound stays loose (see gap-bench cpd).
+std::vector<Step7> zigzag(std::mt19937& rng, int n) {
+  std::normal_distribution<double> g(0.0, 0.0005);
+  std::vector<Step7> s(static_cast<size_t>(n));
+  for (size_t i = 0; i < s.size(); ++i) {
+    Step7 v = i % 2 == 0 ? Step7{0.02, 0, 0, 0.02, 0, 0, 0.01} : Step7{0, 0.004, 0, 0, 0.004, 0, 0.01};
+    for (auto& c : v) c += g(rng);
+    s[i] = v;
+  }
+  return s;
+}
+
+CpdParams random_params(std::mt19937& rng, int trial) {
+  std::uniform_int_distribution<int> mseg(1, 10);
+  std::uniform_real_distribution<double> pen(0.0, 4.0), ab(-0.5, 2.0), be(-0.5, 0.5);
+  CpdParams p;
+  p.min_segment = mseg(rng);
+  p.penalty = pen(rng);
+  p.alpha = ab(rng);  // negative weights too: the bound uses |alpha| and min over signs
+  p.beta = trial % 4 == 0 ? be(rng) : 2e-3;
+  p.cost = trial % 5 == 4 ? CpdCost::kCosine : CpdCost::kGap;
+  return p;
+}
+
 }  // namespace
+
+TEST_CASE("the pruning bound: LB <= c and LB is superadditive") {
+  std::mt19937 rng(4242);
+  for (int trial = 0; trial < 200; ++trial) {
+    const CpdParams p = random_params(rng, trial);
+    const auto steps = trial % 2 == 0 ? random_steps(rng, 60) : bench_like(rng, 60, 0.004);
+    std::uniform_int_distribution<int> pos(0, 60);
+    for (int k = 0; k < 20; ++k) {
+      int a = pos(rng), t = pos(rng), b = pos(rng);
+      if (a > t) std::swap(a, t);
+      if (t > b) std::swap(t, b);
+      if (a > t) std::swap(a, t);
+      INFO("trial " << trial << " a " << a << " t " << t << " b " << b);
+      const double lab = gap::trainer::segment_lower_bound(steps, a, b, p);
+      if (b > a) REQUIRE(lab <= gap::trainer::segment_cost_direct(steps, a, b, p) + 1e-12);
+      REQUIRE(lab >= gap::trainer::segment_lower_bound(steps, a, t, p) +
+                         gap::trainer::segment_lower_bound(steps, t, b, p) - 1e-12);
+    }
+  }
+}
+
+TEST_CASE("pruning changes nothing: same change points and cost to the bit, also vs brute force") {
+  std::mt19937 rng(2024);
+  int64_t pruned = 0, all = 0;
+  for (int trial = 0; trial < 60; ++trial) {
+    std::uniform_int_distribution<int> len(150, 1500);
+    const int n = len(rng);
+    const CpdParams p = random_params(rng, trial);
+    std::vector<Step7> steps;
+    switch (trial % 4) {
+      case 0: steps = random_steps(rng, n); break;
+      case 1: steps = bench_like(rng, n, 0.002); break;
+      case 2: steps = bench_like(rng, n, 0.01); break;
+      default: steps = zigzag(rng, n); break;
+    }
+    CpdParams full = p;
+    full.prune = false;
+    CpdParams portable = p;
+    portable.simd = false;
+    const auto a = gap::trainer::cpd_exact(steps, p);
+    const auto b = gap::trainer::cpd_exact(steps, full);
+    const auto c = gap::trainer::cpd_exact(steps, portable);
+    INFO("trial " << trial << " n " << n << " min_segment " << p.min_segment << " penalty " << p.penalty);
+    REQUIRE(a.change_points == b.change_points);
+    REQUIRE(a.cost == b.cost);
+    REQUIRE(a.candidates <= b.candidates);
+    // The portable loop rounds differently (sqrt + div instead of rsqrt + Newton): it may pick
+    // the other side of a near-tie, never a worse segmentation.
+    REQUIRE(c.cost == Approx(a.cost).epsilon(1e-12));
+    if (c.change_points != a.change_points)
+      REQUIRE(gap::trainer::segmentation_cost(steps, c.change_points, p) ==
+              Approx(gap::trainer::segmentation_cost(steps, a.change_points, p)).epsilon(1e-12));
+    if (trial % 4 == 1) {
+      pruned += a.candidates;
+      all += b.candidates;
+    }
+  }
+  // The bench-like trajectories are pruned for real (the comparison above is not vacuous).
+  CHECK(static_cast<double>(pruned) < 0.5 * static_cast<double>(all));
+  // Against the O(n^3) reference where pruning acts (n large enough for several tiles).
+  for (uint32_t seed = 1; seed <= 6; ++seed) {
+    std::mt19937 r2(seed);
+    const auto steps = bench_like(r2, 260, 0.002);
+    CpdParams p;
+    p.penalty = seed % 2 == 0 ? 1.0 : 0.3;
+    const auto fast = gap::trainer::cpd_exact(steps, p);
+    CpdParams full = p;
+    full.prune = false;
+    REQUIRE(fast.candidates < gap::trainer::cpd_exact(steps, full).candidates);
+    const auto slow = gap::trainer::cpd_brute_force(steps, p);
+    REQUIRE(fast.change_points == slow.change_points);
+    REQUIRE(fast.cost == Approx(slow.cost).margin(1e-9));
+  }
+}
+
+TEST_CASE("two threads split the surviving tiles without changing the result") {
+  std::mt19937 rng(99);
+  for (int kind = 0; kind < 2; ++kind) {
+    // zigzag: nothing is pruned, so the second thread starts; bench-like: mostly pruned.
+    const auto steps = kind == 0 ? zigzag(rng, 6000) : bench_like(rng, 6000, 0.002);
+    CpdParams one;
+    CpdParams two = one;
+    two.threads = 2;
+    const auto a = gap::trainer::cpd_exact(steps, one);
+    const auto b = gap::trainer::cpd_exact(steps, two);
+    CHECK(a.change_points == b.change_points);
+    CHECK(a.cost == b.cost);
+  }
+}
 
 TEST_CASE("exact DP equals brute force on random small trajectories") {
   std::mt19937 rng(12345);

@@ -11,6 +11,7 @@
 #define GAP_CPD_AVX512 1
 #endif
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <stdexcept>
@@ -256,6 +257,62 @@ void check_params(const CpdParams& p) {
     throw std::invalid_argument("cpd: alpha, beta and penalty must be finite");
 }
 
+// The pruning bound LB(i, j) of the segment [i, j) (see cpd_exact), from the prefix sums:
+// -|W_p| - |alpha| |W_r| + min_s(-beta cnt_s) for kGap, -|W| for kCosine.
+GAP_CPD_CLONES
+void end_bounds(const Prefix& x, const CpdParams& p, int t, int e0, int e1, double abs_alpha,
+                double* __restrict out) {  // out[b - e0] = LB(t, b), b in [e0, e1)
+  const double* __restrict u[7];
+  double tu[7];
+  for (int d = 0; d < 7; ++d) {
+    u[d] = x.u[d].data();
+    tu[d] = u[d][t];
+  }
+  if (p.cost == CpdCost::kGap) {
+    const double* __restrict cp = x.cnt[0].data();
+    const double* __restrict cz = x.cnt[1].data();
+    const double* __restrict cm = x.cnt[2].data();
+    const double beta = p.beta, tcp = cp[t], tcz = cz[t], tcm = cm[t];
+    for (int b = e0; b < e1; ++b) {
+      const double wx = u[0][b] - tu[0], wy = u[1][b] - tu[1], wz = u[2][b] - tu[2];
+      const double rx = u[3][b] - tu[3], ry = u[4][b] - tu[4], rz = u[5][b] - tu[5];
+      const double g0 = -beta * (cp[b] - tcp), g1 = -beta * (cz[b] - tcz), g2 = -beta * (cm[b] - tcm);
+      const double g = std::min(g0, std::min(g1, g2));
+      out[b - e0] = g - std::sqrt(wx * wx + wy * wy + wz * wz) - abs_alpha * std::sqrt(rx * rx + ry * ry + rz * rz);
+    }
+  } else {
+    for (int b = e0; b < e1; ++b) {
+      double w2 = 0;
+      for (int d = 0; d < 7; ++d) w2 += (u[d][b] - tu[d]) * (u[d][b] - tu[d]);
+      out[b - e0] = -std::sqrt(w2);
+    }
+  }
+}
+
+// H_T = min over a in [t0, t1) of F[a] + LB(a, t1).
+double tile_bound(const Prefix& x, const CpdParams& p, const double* f, int t0, int t1, double abs_alpha) {
+  const double* u[7];
+  for (int d = 0; d < 7; ++d) u[d] = x.u[d].data();
+  double h = kInf;
+  for (int a = t0; a < t1; ++a) {
+    double lb;
+    if (p.cost == CpdCost::kGap) {
+      const double wx = u[0][t1] - u[0][a], wy = u[1][t1] - u[1][a], wz = u[2][t1] - u[2][a];
+      const double rx = u[3][t1] - u[3][a], ry = u[4][t1] - u[4][a], rz = u[5][t1] - u[5][a];
+      double g = kInf;
+      for (int k = 0; k < 3; ++k) g = std::min(g, -p.beta * (x.cnt[k][static_cast<size_t>(t1)] - x.cnt[k][static_cast<size_t>(a)]));
+      lb = g - std::sqrt(wx * wx + wy * wy + wz * wz) - abs_alpha * std::sqrt(rx * rx + ry * ry + rz * rz);
+    } else {
+      double w2 = 0;
+      for (int d = 0; d < 7; ++d) w2 += (u[d][t1] - u[d][a]) * (u[d][t1] - u[d][a]);
+      lb = -std::sqrt(w2);
+    }
+    h = std::min(h, f[a] + lb);
+  }
+  return h;
+}
+
+
 CpdResult backtrack(const std::vector<int>& prev, int n, double cost) {
   CpdResult r;
   r.cost = cost;
@@ -308,13 +365,47 @@ double segment_cost_direct(const std::vector<Step7>& steps, int a, int b, const 
   return c;
 }
 
+double segment_lower_bound(const std::vector<Step7>& steps, int a, int b, const CpdParams& p) {
+  double w[7] = {0, 0, 0, 0, 0, 0, 0}, cnt[3] = {0, 0, 0};
+  for (int i = a; i < b; ++i) {
+    const Step7& s = steps[static_cast<size_t>(i)];
+    if (p.cost == CpdCost::kGap) {
+      const double np = std::sqrt(s[0] * s[0] + s[1] * s[1] + s[2] * s[2]);
+      const double nr = std::sqrt(s[3] * s[3] + s[4] * s[4] + s[5] * s[5]);
+      for (size_t d = 0; d < 3; ++d) {
+        if (np > p.eps_position) w[d] += s[d] / np;
+        if (nr > p.eps_rotation) w[d + 3] += s[d + 3] / nr;
+      }
+      cnt[sign_class(s[6], p.eps_gripper)] += 1.0;
+    } else {
+      double n2 = 0;
+      for (double c : s) n2 += c * c;
+      const double nn = std::sqrt(n2);
+      if (nn > p.eps_position)
+        for (size_t d = 0; d < 7; ++d) w[d] += s[d] / nn;
+    }
+  }
+  if (p.cost == CpdCost::kCosine) {
+    double w2 = 0;
+    for (double c : w) w2 += c * c;
+    return -std::sqrt(w2);
+  }
+  const double g = std::min(-p.beta * cnt[0], std::min(-p.beta * cnt[1], -p.beta * cnt[2]));
+  return g - std::sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]) -
+         std::fabs(p.alpha) * std::sqrt(w[3] * w[3] + w[4] * w[4] + w[5] * w[5]);
+}
+
 CpdResult cpd_exact(const std::vector<Step7>& steps, const CpdParams& p) {
   check_params(p);
   const int n = static_cast<int>(steps.size());
   const Prefix x = build_prefix(steps, p);
   if (n == 0) return {};
   const int mseg = p.min_segment;
-  if (n < 2 * mseg) return CpdResult{{}, prefix_cost(x, p, 0, n) + p.penalty};
+  if (n < 2 * mseg) {
+    CpdResult r{{}, prefix_cost(x, p, 0, n) + p.penalty};
+    r.candidates = 1;
+    return r;
+  }
   std::vector<double> f(static_cast<size_t>(n) + 1, kInf), tmp(static_cast<size_t>(n) + 1, kInf);
   std::vector<int> prev(static_cast<size_t>(n) + 1, 0);
   f[0] = 0.0;
@@ -323,58 +414,116 @@ CpdResult cpd_exact(const std::vector<Step7>& steps, const CpdParams& p) {
 #ifdef GAP_CPD_AVX512
   if (p.simd && have_avx512()) gap_kernel = &eval_gap_avx512;
 #endif
-  std::vector<double> tmp2(p.threads > 1 ? tmp.size() : 0);
+  const bool parallel = p.threads > 1 && n >= 2000;
+  std::vector<double> tmp2(parallel ? tmp.size() : 0);
   // buf[a] = F[a] + c(a, b) for a in [lo, hi).
   auto eval_into = [&](double* buf, int lo, int hi, int b) {
     if (p.cost == CpdCost::kGap) gap_kernel(x, f.data(), lo, hi, b, p.alpha, p.beta, ep2, er2, p.eps_gripper, buf);
     else eval_cosine(x, f.data(), lo, hi, b, ep2, buf);
   };
-  auto eval = [&](int lo, int hi, int b) { eval_into(tmp.data(), lo, hi, b); };
-  const bool parallel = p.threads > 1 && n >= 2000;
-  // Candidates for F[b]: a = 0 and every a in [mseg, b - mseg]. Blocked for the cache: the
-  // prefix arrays of all a's (13 doubles each) outgrow L2 at n = 10,000, so a block of
-  // kBlockB ends b first takes every candidate a that is final for the whole block
-  // (a <= b0 - mseg) tile by tile, each tile reused by all b of the block; then each b in
-  // order takes the few remaining a's near the diagonal. Ties keep the earliest a.
-  constexpr int kBlockB = 32, kBlockA = 1024;
+  // Candidates for F[b]: a = 0 and every a in [mseg, b - mseg]. The starts a >= mseg are cut
+  // into tiles of kTile starts; tile k = [mseg + k kTile, mseg + (k + 1) kTile) is "final" for a
+  // block of kBlockB ends [b0, b1) once its end <= b0 - mseg + 1 (every a in it is a valid
+  // candidate of every b of the block and its F[a] is known). A block first takes the final
+  // tiles, nearest first, each tile reused by all b of the block (the prefix arrays, 13-17
+  // doubles per a, outgrow L2 at n = 10,000), then each b in order takes the few remaining
+  // a's near the diagonal.
+  //
+  // Pruning (exact; docs/trainer.md, "Why the pruning is exact"): LB(a, b) = -|W_p(a,b)| -
+  // |alpha| |W_r(a,b)| + min_s(-beta cnt_s(a,b)), with W the sums of unit step vectors, is a
+  // lower bound of c(a, b) (c uses one particular direction, LB the best one) and
+  // superadditive (a minimum of a sum >= the sum of the minima): LB(a,b) >= LB(a,t) + LB(t,b).
+  // So for every a in tile T = [t0, t1) and b >= t1:
+  //   F[a] + c(a, b) >= H_T + LB(t1, b),   H_T = min_{a in T} (F[a] + LB(a, t1)),
+  // and a tile whose bound exceeds the best candidate found so far (plus a margin far above
+  // the rounding error of either side) cannot hold the minimum, nor tie with it: skipping it
+  // changes neither F[b] nor the chosen a.
+  // Tiles of 64 starts are fine-grained enough for the bound; without pruning, 1024 (fewer
+  // kernel calls, each tile still reused from L2 by the block's 32 ends).
+  constexpr int kBlockB = 32;
+  const int kTile = p.prune ? 64 : 1024;
+  constexpr int64_t kSplitWork = int64_t{1} << 17;  // candidates (~0.2 ms): a thread start is ~0.05 ms
+  const double abs_alpha = std::fabs(p.alpha);
+  // Rounding of either side is ~1e-16 relative to the prefix sums (<= n) and to F: the margin
+  // (with 1e-12 |best| below) is orders of magnitude above it and far below a useful bound gap.
+  const double margin = 1e-9 * (1.0 + n) * (1.0 + abs_alpha + std::fabs(p.beta));
+  std::vector<double> tile_h;  // H_T of the final tiles
+  tile_h.reserve(static_cast<size_t>(n / kTile) + 1);
+  std::vector<double> lb(p.prune ? (static_cast<size_t>(n / kTile) + 1) * kBlockB : 0);
   double best[kBlockB];
   int arg[kBlockB];
+  int64_t evaluated = 0, evaluated2 = 0;
   for (int b0 = mseg; b0 <= n; b0 += kBlockB) {
     const int b1 = std::min(b0 + kBlockB, n + 1);
     for (int b = b0; b < b1; ++b) {
-      eval(0, 1, b);
+      eval_into(tmp.data(), 0, 1, b);
       best[b - b0] = tmp[0];
       arg[b - b0] = 0;
     }
+    evaluated += b1 - b0;
     const int final_hi = b0 - mseg + 1;
-    // Phase 1 for ends [e0, e1) into buffer buf; ends are independent, so two threads can
-    // split them without changing any result.
-    auto phase1 = [&](int e0, int e1, double* buf) {
-      for (int lo = mseg; lo < final_hi; lo += kBlockA) {
-        const int hi = std::min(lo + kBlockA, final_hi);
+    while (mseg + (static_cast<int>(tile_h.size()) + 1) * kTile <= final_hi) {
+      const int t0 = mseg + static_cast<int>(tile_h.size()) * kTile;
+      tile_h.push_back(tile_bound(x, p, f.data(), t0, t0 + kTile, abs_alpha));
+    }
+    const int tiles = static_cast<int>(tile_h.size());
+    const int full_hi = mseg + tiles * kTile;
+    // Final tiles k in [k_lo, k_hi) for ends [e0, e1) into buffer buf, nearest tile first;
+    // ends are independent, so two threads can split them without changing any result.
+    // lb[k * kBlockB + (b - b0)] = LB(end of tile k, b).
+    auto phase1 = [&](int k_lo, int k_hi, int e0, int e1, double* buf, int64_t* count) {
+      for (int k = k_hi - 1; k >= k_lo; --k) {
+        const int t0 = mseg + k * kTile, t1 = t0 + kTile;
+        const double h = tile_h[static_cast<size_t>(k)];
         for (int b = e0; b < e1; ++b) {
-          eval_into(buf, lo, hi, b);
+          double& bb = best[b - b0];
+          if (p.prune && h + lb[static_cast<size_t>(k * kBlockB + (b - b0))] > bb + margin + 1e-12 * std::fabs(bb))
+            continue;
+          eval_into(buf, t0, t1, b);
+          *count += kTile;
           int ia = 0;
-          const double v = min_first(buf, lo, hi, &ia);
-          if (v < best[b - b0]) {
-            best[b - b0] = v;
+          const double v = min_first(buf, t0, t1, &ia);
+          // Tiles go from near to far: on a tie the earlier (smaller) a wins.
+          if (v < bb || (v == bb && ia < arg[b - b0])) {
+            bb = v;
             arg[b - b0] = ia;
           }
         }
       }
     };
-    if (parallel && final_hi - mseg > 256) {
+    if (p.prune)
+      for (int k = 0; k < tiles; ++k)
+        end_bounds(x, p, mseg + (k + 1) * kTile, b0, b1, abs_alpha, lb.data() + static_cast<size_t>(k) * kBlockB);
+    int k_split = tiles;
+    bool split = false;
+    if (parallel && tiles > 1) {
+      // The nearest tile first (it usually holds the minimum, and then the bound prunes most
+      // others); the rest is split between two threads only when what survives the bound so
+      // far is worth starting a thread for.
+      phase1(tiles - 1, tiles, b0, b1, tmp.data(), &evaluated);
+      k_split = tiles - 1;
+      int64_t work = 0;
+      for (int k = 0; k < k_split; ++k)
+        for (int b = b0; b < b1; ++b)
+          if (!p.prune ||
+              !(tile_h[static_cast<size_t>(k)] + lb[static_cast<size_t>(k * kBlockB + (b - b0))] >
+                best[b - b0] + margin + 1e-12 * std::fabs(best[b - b0])))
+            work += kTile;
+      split = work >= kSplitWork;
+    }
+    if (split) {
       const int mid = b0 + (b1 - b0) / 2;
-      std::thread helper(phase1, mid, b1, tmp2.data());
-      phase1(b0, mid, tmp.data());
+      std::thread helper(phase1, 0, k_split, mid, b1, tmp2.data(), &evaluated2);
+      phase1(0, k_split, b0, mid, tmp.data(), &evaluated);
       helper.join();
     } else {
-      phase1(b0, b1, tmp.data());
+      phase1(0, k_split, b0, b1, tmp.data(), &evaluated);
     }
     for (int b = b0; b < b1; ++b) {
-      const int lo = std::max(mseg, final_hi), hi = b - mseg + 1;
+      const int lo = full_hi, hi = b - mseg + 1;
       if (hi > lo) {
-        eval(lo, hi, b);
+        eval_into(tmp.data(), lo, hi, b);
+        evaluated += hi - lo;
         int ia = 0;
         const double v = min_first(tmp.data(), lo, hi, &ia);
         if (v < best[b - b0]) {
@@ -386,7 +535,9 @@ CpdResult cpd_exact(const std::vector<Step7>& steps, const CpdParams& p) {
       prev[static_cast<size_t>(b)] = arg[b - b0];
     }
   }
-  return backtrack(prev, n, f[static_cast<size_t>(n)]);
+  CpdResult r = backtrack(prev, n, f[static_cast<size_t>(n)]);
+  r.candidates = evaluated + evaluated2;
+  return r;
 }
 
 CpdResult cpd_brute_force(const std::vector<Step7>& steps, const CpdParams& p) {

@@ -52,12 +52,17 @@ struct CpdParams {
   /// Threads for cpd_exact on long inputs (n >= 2000): the candidates of a block of ends are
   /// split between them. Results do not depend on it.
   int threads = 1;
+  /// Skip tiles of candidate starts whose lower bound (see cpd.cpp) proves they cannot hold
+  /// the minimum. Exact: the result is the same as without (tests compare); false evaluates
+  /// every candidate (O(n^2) always).
+  bool prune = true;
 };
 
 /// Result of a CPD run.
 struct CpdResult {
   std::vector<int> change_points;  ///< segment starts a (0 < a < n), ascending; step / state index
   double cost = 0.0;               ///< optimal total cost, penalty included
+  int64_t candidates = 0;          ///< cpd_exact: (start, end) candidates evaluated (diagnostic)
 };
 
 /// Step vectors v_i = s_{i+1} - s_i of a state sequence s (each [p(3), theta(3), g]).
@@ -68,9 +73,24 @@ std::vector<Step7> motion_steps(const std::vector<std::array<float, 7>>& states)
 /// @pre 0 <= a < b <= steps.size()
 double segment_cost_direct(const std::vector<Step7>& steps, int a, int b, const CpdParams& params);
 
+/// The lower bound of c(a, b) that cpd_exact() prunes with, evaluated directly:
+///   LB(a, b) = -|W_p| - |alpha| |W_theta| + min_s(-beta cnt_s)
+/// with W the sums of the unit step vectors over [a, b) (0 for steps without direction) and
+/// cnt_s the number of steps of gripper sign s in {+, 0, -} (kCosine: -|W| of the 7-d unit
+/// vectors). It is the minimum of the segment's cost over every choice of direction and
+/// sign, where c uses the segment motion's own, so LB(a, b) <= c(a, b), and a minimum of a
+/// sum is at least the sum of minima, so LB(a, b) >= LB(a, t) + LB(t, b) for a <= t <= b.
+/// @pre 0 <= a <= b <= steps.size()
+double segment_lower_bound(const std::vector<Step7>& steps, int a, int b, const CpdParams& params);
+
 /// Exact optimal segmentation in O(n^2) time, O(n) memory. Ties pick the earliest
 /// previous change point. Throws std::invalid_argument on min_segment < 1 or a
-/// non-finite input.
+/// non-finite input. With params.prune, tiles of 64 candidate starts are skipped where
+/// min_{a in tile}(F[a] + LB(a, t1)) + LB(t1, b) (t1 the tile's end) exceeds the best
+/// candidate of b found so far: by the two properties of LB no start in the tile can reach
+/// or tie it, so the result is the one without pruning (same change points, same cost to
+/// the bit). Typical motion (direction changes every few dozen steps) leaves a few hundred
+/// candidates per end; a trajectory that keeps one direction throughout prunes nothing.
 CpdResult cpd_exact(const std::vector<Step7>& steps, const CpdParams& params);
 
 /// The same optimum by an O(n^3) DP over segment_cost_direct(); for tests (n <= a few hundred).
