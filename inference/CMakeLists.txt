@@ -1,6 +1,6 @@
 # inference: gap-infer (the 10 Hz policy process) and gap-eval (lockstep evaluation).
 #   gap::inference        torch-free: the node (history, staleness, publication), image conversion
-#   gap::inference_torch  the checkpoint-backed PolicyBackend / PhaseEstimator (libtorch)
+#   gap::inference_torch  the checkpoint-backed PolicyBackend / PhaseEstimator, linear probing (libtorch)
 gap_add_library(inference
   SOURCES src/infer_node.cpp src/image_convert.cpp src/eval_report.cpp
   PUBLIC_LIBS gap::common gap::trainer_data
@@ -14,9 +14,9 @@ gap_add_library(inference_eval
 # The checkpoint-backed backends need the policy library (trainer/policy).
 if(TARGET gap_trainer_policy)
   gap_add_library(inference_torch
-    SOURCES src/checkpoint_backend.cpp src/synthetic_checkpoint.cpp
+    SOURCES src/checkpoint_backend.cpp src/synthetic_checkpoint.cpp src/probe.cpp
     PUBLIC_LIBS gap::inference
-    PRIVATE_LIBS gap::trainer_policy)
+    PRIVATE_LIBS gap::trainer_policy nlohmann_json::nlohmann_json)
   gap_add_executable(gap-infer SOURCES apps/gap_infer.cpp LIBS gap::inference_torch)
   gap_add_executable(gap-eval SOURCES apps/gap_eval.cpp
     LIBS gap::inference_eval gap::inference_torch gap::sim_gl_osmesa nlohmann_json::nlohmann_json ${OpenCV_LIBS})

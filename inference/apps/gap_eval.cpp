@@ -14,6 +14,7 @@
 #include "gap/inference/checkpoint_backend.hpp"
 #include "gap/inference/eval_report.hpp"
 #include "gap/inference/evaluator.hpp"
+#include "gap/inference/probe.hpp"
 
 namespace fs = std::filesystem;
 using namespace gap::inference;
@@ -127,11 +128,52 @@ int main(int argc, char** argv) {
   inter->add_option("--window", window, "Window length [policy steps]")->check(CLI::Range(1, 1000))->capture_default_str();
   inter->add_option("--stride", window_stride, "Distance between window starts")->check(CLI::Range(1, 1000))->capture_default_str();
   inter->add_option("--max-start", max_start, "Last window start")->check(CLI::Range(0, 100000))->capture_default_str();
+  auto* probe = app.add_subcommand(
+      "probe",
+      "Linear probing of the frozen visual branch (the paper's appendix): extract the policy's vision-chunk output z_v "
+      "for every dataset sample, train a head on z_v alone to predict the normalised action chunk on the train split, "
+      "report its MSE on the val split next to the same probe on z_s, a predict-the-mean baseline and the policy "
+      "itself. Writes DIR/probe.json and prints a table");
+  ProbeOptions probe_opt;
+  std::string probe_out = "probe";
+  bool no_proprio = false;
+  probe->add_option("--policy", probe_opt.policy, "Checkpoint (gap-train policy)")->required();
+  probe->add_option("--data", probe_opt.data, "Dataset (normally the policy's own: train split trains, val split evaluates)")
+      ->required();
+  probe->add_option("--epochs", probe_opt.epochs, "Probe training epochs")->check(CLI::Range(1, 100000))->capture_default_str();
+  probe->add_option("--head", probe_opt.head, "linear | mlp (the policy head's shape)")
+      ->check(CLI::IsMember({"linear", "mlp"}))
+      ->capture_default_str();
+  probe->add_option("--batch", probe_opt.batch, "Probe batch")->check(CLI::Range(1, 1000000))->capture_default_str();
+  probe->add_option("--lr", probe_opt.lr, "Adam learning rate")->check(CLI::Range(1e-8, 10.0))->capture_default_str();
+  probe->add_option("--weight-decay", probe_opt.weight_decay, "Adam weight decay")->check(CLI::Range(0.0, 10.0))->capture_default_str();
+  probe->add_option("--seed", probe_opt.seed, "Seed of the probe's initialisation and shuffling")->capture_default_str();
+  probe->add_option("--threads", probe_opt.threads, "Torch threads")->check(CLI::Range(1, 256))->capture_default_str();
+  probe->add_option("--device", probe_opt.device, "Device of the frozen policy (cpu | cuda)")->capture_default_str();
+  probe->add_flag("--no-proprio", no_proprio, "Do not probe the proprioception features");
+  probe->add_option("--out", probe_out, "Output directory")->capture_default_str();
+  probe->fallthrough();  // --log-level etc. after the subcommand too
   app.require_subcommand(0, 1);
   // --policy is not needed for the intervention subcommand.
   app.get_option("--policy")->required(false);
 
   return gap::run_main(app, argc, argv, [&]() -> int {
+    if (*probe) {
+      probe_opt.proprio = !no_proprio;
+      gap::ConfigSchema none;  // the probe has no configuration keys; this applies --log-level
+      if (!gap::apply_standard_options(options, none)) return 0;
+      const ProbeResult r = run_probe(probe_opt, [](const char* line) { GAP_LOG_INFO("%s", line); });
+      fs::create_directories(probe_out);
+      const std::string path = probe_out + "/probe.json";
+      std::ofstream f(path);
+      f << probe_json(r) << "\n";
+      if (!f) throw std::runtime_error("cannot write " + path);
+      std::printf("%s\nlinear probe of %s on %s (%lld train / %lld val samples); weights %s; wrote %s\n",
+                  probe_table(r).c_str(), probe_opt.policy.c_str(), probe_opt.data.c_str(),
+                  static_cast<long long>(r.train_samples), static_cast<long long>(r.val_samples),
+                  r.weights_digest_before == r.weights_digest_after ? "unchanged (frozen)" : "CHANGED", path.c_str());
+      return r.weights_digest_before == r.weights_digest_after ? 0 : 1;
+    }
     gap::ConfigSchema schema;
     gap::sim::SimConfig sim;
     gap::controller::ServoConfig servo;

@@ -4,6 +4,9 @@ gap_add_test(test_inference_eval SOURCES test_evaluator.cpp LIBS gap::inference_
 if(TARGET gap_inference_torch)
   gap_add_test(test_inference_checkpoint SOURCES test_infer_checkpoint.cpp LIBS gap::inference_torch TIMEOUT 600)
   add_dependencies(test_inference_checkpoint gap-infer)
+  gap_add_test(test_inference_probe SOURCES test_probe.cpp
+    LIBS gap::inference_torch gap::trainer_policy nlohmann_json::nlohmann_json TIMEOUT 600)
+  add_dependencies(test_inference_probe gap-eval)
 endif()
 
 # The demo's --quick variant end to end (collect -> dataset -> phases -> train -> evaluate),

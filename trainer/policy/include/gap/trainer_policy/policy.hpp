@@ -13,7 +13,24 @@
 #include "gap/trainer/phase_model.hpp"
 #include "gap/trainer_policy/config.hpp"
 
+namespace gap::trainer {
+class Dataset;
+}
+
 namespace gap::trainer_policy {
+
+/// Per-sample outputs of the frozen network's chunks, for linear probing (gap-eval probe).
+/// Row-major float arrays, one row per requested sample, in the order requested.
+struct Features {
+  int64_t samples = 0;
+  int vision_dim = 0;          ///< d: width of z_v
+  int proprio_dim = 0;         ///< d, or 0 for method vision (no proprioception chunk)
+  int target_dim = 0;          ///< L x 8
+  std::vector<float> vision;   ///< [N][vision_dim] z_v: the vision chunk's output, as it enters the fusion
+  std::vector<float> proprio;  ///< [N][proprio_dim] z_s: the proprioception chunk's output (before any mask)
+  std::vector<float> target;   ///< [N][target_dim] normalised targets, exactly what training regresses
+  std::vector<float> prediction;  ///< [N][target_dim] the network's own (normalised) prediction
+};
 
 /// The last H observations, oldest first. Fewer than H are padded by repeating the oldest
 /// (as training does at the start of an episode).
@@ -47,6 +64,16 @@ class Policy {
   ActionChunk act(const Observation& obs);
   /// The network's configuration (presets, cameras, H, L, normalisation).
   const ModelConfig& config() const noexcept;
+  /// Features of samples `indices` of `ds` (no augmentation, eval mode, no gradient; the
+  /// weights are not touched), in batches of `batch`. The dataset must have the model's
+  /// cameras (same names, same order) and horizon; any resolution (frames are resized).
+  /// The first batch is checked against the network's own forward pass (z_v and z_s fused
+  /// through the head must reproduce its prediction).
+  /// @throws std::runtime_error on a mismatching dataset or a failed check;
+  ///         std::out_of_range for an index outside the dataset.
+  Features features(const trainer::Dataset& ds, const std::vector<int64_t>& indices, int batch = 64);
+  /// A digest (FNV-1a) of every parameter and buffer: equal digests, equal weights.
+  uint64_t weights_digest() const;
   /// The dataset's "phases" section (CPD / rho model parameters) as JSON text ("{}" if none).
   const std::string& phases_json() const noexcept;
   /// Bytes of the phase model file stored at training time (empty if none).
