@@ -5,3 +5,12 @@ gap_add_test(test_trainer_labels SOURCES test_labels.cpp LIBS gap::trainer_data 
 if(GAP_WITH_TORCH)
   gap_add_test(test_trainer_ml SOURCES test_phase_ml.cpp LIBS gap::trainer_ml)
 endif()
+# gap-train's configuration (config/train.toml). The process checks run bin/gap-train, which a
+# full build (./run test) has built; no build dependency on it, so that this test builds
+# without libtorch's training code (gap-train pulls in gap-train-policy).
+gap_add_test(test_trainer_config SOURCES test_config.cpp LIBS gap::trainer_data gap::common)
+target_include_directories(test_trainer_config PRIVATE ${CMAKE_SOURCE_DIR}/trainer/apps
+                                                       ${CMAKE_SOURCE_DIR}/trainer/policy/include)
+if(TARGET gap-train)
+  target_compile_definitions(test_trainer_config PRIVATE GAP_HAVE_GAP_TRAIN=1)
+endif()

@@ -1,7 +1,9 @@
 // gap-train: offline training from LCM logs.
 //   gap-train dataset --logs PATH... --out DS     logs -> dataset (docs/dataset-format.md)
 //   gap-train phases  --data DS [...]             CPD + transition probability rho
-// (part 2 adds `policy`). Exit codes: 0 ok, 1 failure, 2 usage / configuration error.
+//   gap-train policy  --data DS --out CKPT [...]  runs gap-train-policy (docs/policy.md)
+// Configuration: --config config/train.toml, --set key=value; flags override the file
+// (train_config.hpp). Exit codes: 0 ok, 1 failure, 2 usage / configuration error.
 #include <unistd.h>
 
 #include <nlohmann/json.hpp>
@@ -12,6 +14,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <iostream>
+#include <limits>
 #include <sstream>
 #include <vector>
 
@@ -24,39 +27,14 @@
 #include "gap/trainer/phases.hpp"
 #include "gap/trainer/plot.hpp"
 #include "gap/trainer/synthetic_log.hpp"
+#include "train_config.hpp"
 
 namespace fs = std::filesystem;
 using namespace gap::trainer;
+using gap::trainer::app::DatasetArgs;
+using gap::trainer::app::PhasesArgs;
 
 namespace {
-
-struct DatasetArgs {
-  std::vector<std::string> logs;
-  std::string out;
-  bool all = false;
-  std::vector<std::string> cameras = {"wrist=CAMERA_WRIST", "front=CAMERA_FRONT"};
-  int width = 96, height = 96, horizon = 0;
-  std::string source_prefix;
-  double val_fraction = 0.1;
-  uint64_t split_seed = 0;
-  bool no_progress = false;
-};
-
-struct PhasesArgs {
-  std::string data;
-  double alpha = 1.0, beta = 2e-3, penalty = CpdParams{}.penalty;
-  int min_segment = CpdParams{}.min_segment;
-  std::string rho = "lstm";
-  float fixed_rho = 0.5f;
-  double sigma = 3.0;
-  bool noise = false, cotpc = false;
-  uint64_t noise_seed = 0;
-  int tolerance = 3;
-  LstmTrainOptions lstm;
-  std::string model_out;
-  int plot = -1;
-  std::string plot_out;
-};
 
 class Progress {
  public:
@@ -96,7 +74,7 @@ int run_dataset(const DatasetArgs& a) {
   o.horizon = a.horizon;
   o.source_prefix = a.source_prefix;
   o.val_fraction = a.val_fraction;
-  o.split_seed = a.split_seed;
+  o.split_seed = static_cast<uint64_t>(a.split_seed);
   const auto files = expand_log_paths(a.logs);
   if (files.empty()) throw gap::ConfigError("--logs", "logs", "no log files found");
   Progress progress(!a.no_progress);
@@ -125,9 +103,11 @@ int run_phases(const PhasesArgs& a) {
   d.cpd.beta = a.beta;
   d.cpd.penalty = a.penalty;
   d.cpd.min_segment = a.min_segment;
+  d.cpd.threads = a.cpd_threads;
+  d.cpd.prune = a.cpd_prune;
   d.on_actions = a.cotpc;
   d.inject_noise = a.noise;
-  d.noise_seed = a.noise_seed;
+  d.noise_seed = static_cast<uint64_t>(a.noise_seed);
   d.tolerance = a.tolerance;
   const auto phases = detect_phases(ds, d);
   const auto n = static_cast<size_t>(ds.num_samples());
@@ -166,7 +146,7 @@ int run_phases(const PhasesArgs& a) {
   } else {
     for (size_t e = 0; e < phases.size(); ++e) {
       const int len = static_cast<int>(ds.episodes()[e].length);
-      const auto r = a.rho == "fixed" ? rho_fixed(len, phases[e].change_points, a.fixed_rho)
+      const auto r = a.rho == "fixed" ? rho_fixed(len, phases[e].change_points, static_cast<float>(a.fixed_rho))
                                       : rho_smooth(len, phases[e].change_points, a.sigma);
       std::copy(r.begin(), r.end(), rho.begin() + ds.episodes()[e].start);
     }
@@ -203,13 +183,36 @@ int run_phases(const PhasesArgs& a) {
 }  // namespace
 
 /// `gap-train policy ...` runs gap-train-policy (beside this binary): policy training links
-/// libtorch's training code, which dataset and phases do not need.
+/// libtorch's training code, which dataset and phases do not need. --config / --set load the
+/// whole train.toml (every section is checked); its [policy] keys become gap-train-policy's
+/// flags unless given on the command line (app::policy_command).
 int exec_policy(int argc, char** argv) {
+  std::vector<std::string> user(argv + 2, argv + argc);
+  gap::trainer::app::TrainConfig cfg;
+  gap::ConfigSchema schema;
+  cfg.bind(schema);
+  std::vector<std::string> forward;
+  gap::trainer::app::ConfigArgs ca;
+  try {
+    ca = gap::trainer::app::split_config_args(user);
+    schema.load(ca.file, ca.overrides);
+  } catch (const gap::ConfigError& e) {
+    std::fprintf(stderr, "gap-train: configuration error: %s\n", e.what());
+    return gap::kExitConfigError;
+  }
+  forward = gap::trainer::app::policy_command(cfg.policy, ca.any(), ca.rest);
   const std::filesystem::path self = std::filesystem::canonical("/proc/self/exe");
   const std::string target = (self.parent_path() / "gap-train-policy").string();
+  if (ca.print_config) {  // the effective configuration and the command it would run
+    std::fputs(schema.to_toml().c_str(), stdout);
+    std::string line = "# gap-train-policy";
+    for (const auto& f : forward) line += " " + f;
+    std::puts(line.c_str());
+    return 0;
+  }
   std::vector<char*> args;
   args.push_back(const_cast<char*>(target.c_str()));
-  for (int i = 2; i < argc; ++i) args.push_back(argv[i]);
+  for (auto& f : forward) args.push_back(f.data());
   args.push_back(nullptr);
   execv(target.c_str(), args.data());
   std::fprintf(stderr, "gap-train: cannot run %s: %s\n", target.c_str(), std::strerror(errno));
@@ -222,9 +225,19 @@ int main(int argc, char** argv) {
   app.require_subcommand(1);
   std::string log_level = "info";
   app.add_option("--log-level", log_level, "debug | info | warn | error")->check(CLI::IsMember({"debug", "info", "warn", "error"}));
+  gap::trainer::app::ConfigArgs ca;
+  app.add_option("--config", ca.file, "Configuration file (TOML, e.g. config/train.toml); flags override it");
+  app.add_option("--set", ca.overrides, "Override one configuration key: --set key=value (repeatable; value in TOML syntax)");
+  app.add_flag("--print-config", ca.print_config, "Print the effective configuration as TOML and exit");
 
-  DatasetArgs da;
+  // The configuration binds the same fields as the flags: the file is loaded after parsing,
+  // then the command line is parsed again so that the flags given win.
+  gap::trainer::app::TrainConfig cfg;
+  gap::ConfigSchema schema;
+  cfg.bind(schema);
+  DatasetArgs& da = cfg.dataset;
   CLI::App* ds = app.add_subcommand("dataset", "Build a dataset from LCM logs (files or directories, recursive)");
+  ds->fallthrough();
   ds->add_option("--logs", da.logs, "Log files or directories")->required();
   ds->add_option("--out", da.out, "Output dataset directory")->required();
   ds->add_flag("--all", da.all, "Keep unsuccessful episodes too");
@@ -234,22 +247,28 @@ int main(int argc, char** argv) {
   ds->add_option("--horizon", da.horizon, "Chunk length L (0: from the first chunk)")->check(CLI::Range(0, 1000));
   ds->add_option("--source-prefix", da.source_prefix, "Only POLICY_ACTION whose source starts with this (e.g. expert:)");
   ds->add_option("--val-fraction", da.val_fraction, "Fraction of episodes for validation")->check(CLI::Range(0.0, 0.9));
-  ds->add_option("--split-seed", da.split_seed, "Seed of the train/validation split");
+  ds->add_option("--split-seed", da.split_seed, "Seed of the train/validation split")
+      ->check(CLI::Range(int64_t{0}, std::numeric_limits<int64_t>::max()));
   ds->add_flag("--no-progress", da.no_progress, "No progress bar");
 
-  PhasesArgs pa;
+  PhasesArgs& pa = cfg.phases;
+  bool no_prune = false;
   CLI::App* ph = app.add_subcommand("phases", "Change point detection and the transition probability rho");
+  ph->fallthrough();
   ph->add_option("--data", pa.data, "Dataset directory (gap-train dataset)")->required();
   ph->add_option("--alpha", pa.alpha, "Rotation weight in the CPD distance")->check(CLI::Range(0.0, 100.0));
   ph->add_option("--beta", pa.beta, "Gripper-sign weight in the CPD distance")->check(CLI::Range(0.0, 100.0));
   ph->add_option("--penalty", pa.penalty, "Cost per segment")->check(CLI::Range(0.0, 1e6));
   ph->add_option("--min-segment", pa.min_segment, "Minimum segment length [ticks]")->check(CLI::Range(1, 100000));
+  ph->add_option("--cpd-threads", pa.cpd_threads, "CPD threads per episode (results unchanged)")->check(CLI::Range(1, 2));
+  ph->add_flag("--no-prune", no_prune, "CPD without the exact pruning (every candidate; results unchanged)");
   ph->add_option("--rho", pa.rho, "lstm | fixed (ablation: rho on CPD indices) | smooth (ablation: Gaussian)")
       ->check(CLI::IsMember({"lstm", "fixed", "smooth"}));
   ph->add_option("--fixed-rho", pa.fixed_rho, "rho at CPD indices for --rho fixed (paper: 0.3/0.5/0.7)")->check(CLI::Range(0.0, 1.0));
   ph->add_option("--smooth-sigma", pa.sigma, "Gaussian sigma [ticks] for --rho smooth")->check(CLI::Range(0.1, 1000.0));
   ph->add_flag("--noise", pa.noise, "Ablation: inject the paper's noise into the CPD indices");
-  ph->add_option("--noise-seed", pa.noise_seed, "Seed of the noise injection");
+  ph->add_option("--noise-seed", pa.noise_seed, "Seed of the noise injection")
+      ->check(CLI::Range(int64_t{0}, std::numeric_limits<int64_t>::max()));
   ph->add_flag("--cotpc", pa.cotpc, "Ablation: CoTPC-style CPD (cosine distance on actions)");
   ph->add_option("--tolerance", pa.tolerance, "Tolerance [ticks] for precision/recall vs expert phases")->check(CLI::Range(0, 1000));
   ph->add_option("--epochs", pa.lstm.epochs, "LSTM passes over the windows (0: from --steps)")->check(CLI::Range(0, 100000));
@@ -261,7 +280,7 @@ int main(int argc, char** argv) {
   ph->add_option("--layers", pa.lstm.layers, "LSTM layers")->check(CLI::Range(1, 8));
   ph->add_option("--lr", pa.lstm.lr, "Adam learning rate")->check(CLI::Range(1e-6, 1.0));
   ph->add_option("--threads", pa.lstm.threads, "Torch threads")->check(CLI::Range(1, 256));
-  ph->add_option("--seed", pa.lstm.seed, "Torch seed");
+  ph->add_option("--seed", pa.lstm_seed, "Torch seed")->check(CLI::Range(int64_t{0}, std::numeric_limits<int64_t>::max()));
   ph->add_option("--model-out", pa.model_out, "Phase model file (default DS/phase_model.bin)");
   ph->add_option("--plot", pa.plot, "Also write a PNG of this episode (index into the dataset)")->check(CLI::Range(0, 100000000));
   ph->add_option("--plot-out", pa.plot_out, "PNG path (default DS/phases_episode<N>.png)");
@@ -273,6 +292,7 @@ int main(int argc, char** argv) {
   SyntheticLogSpec sy;
   std::string sy_out;
   CLI::App* sl = app.add_subcommand("synthetic", "Write a synthetic demonstration log with known switches (to try the pipeline)");
+  sl->fallthrough();
   sl->add_option("--out", sy_out, "Log file to write")->required();
   sl->add_option("--episodes", sy.episodes, "Episodes")->check(CLI::Range(1, 100000));
   sl->add_option("--min-ticks", sy.min_ticks, "Shortest episode [ticks]")->check(CLI::Range(10, 100000));
@@ -283,7 +303,17 @@ int main(int argc, char** argv) {
   sl->add_flag("--jpeg", sy.jpeg, "JPEG frames instead of rgb8");
   sl->add_option("--seed", sy.seed, "Random seed");
 
+  app.footer("Configuration keys (--config FILE, --set key=value; config/train.toml):\n" + schema.describe());
+
   return gap::run_main(app, argc, argv, [&]() {
+    schema.load(ca.file, ca.overrides);
+    app.parse(argc, argv);  // the flags given override the file
+    if (no_prune) pa.cpd_prune = false;
+    pa.lstm.seed = static_cast<uint64_t>(pa.lstm_seed);
+    if (ca.print_config) {
+      std::fputs(schema.to_toml().c_str(), stdout);
+      return 0;
+    }
     gap::LogLevel level;
     if (gap::parse_log_level(log_level, &level)) gap::set_log_level(level);
     if (ds->parsed()) return run_dataset(da);
