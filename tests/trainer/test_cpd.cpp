@@ -2,6 +2,7 @@
 #include <catch2/catch.hpp>
 
 #include <cmath>
+#include <limits>
 #include <random>
 
 #include "gap/trainer/cpd.hpp"
@@ -284,6 +285,23 @@ TEST_CASE("zero motion, a single step and identical states") {
   CHECK_THROWS_AS(gap::trainer::cpd_exact(one, bad), std::invalid_argument);
   std::vector<Step7> nan = {Step7{std::nan(""), 0, 0, 0, 0, 0, 0}};
   CHECK_THROWS_AS(gap::trainer::cpd_exact(nan, p), std::invalid_argument);
+  // Hostile but finite: a huge min_segment is one segment; huge steps (squares overflow) give
+  // some valid segmentation (NaN costs never win), never a crash, with and without pruning.
+  CpdParams huge_seg = p;
+  huge_seg.min_segment = std::numeric_limits<int>::max();
+  CHECK(gap::trainer::cpd_exact(zero, huge_seg).change_points.empty());
+  std::mt19937 rng(5);
+  auto wild = bench_like(rng, 700, 0.002);
+  for (size_t i = 0; i < wild.size(); i += 7) wild[i][static_cast<size_t>(i % 7)] = i % 2 ? 1e200 : -1e300;
+  CpdParams full = p;
+  full.prune = false;
+  for (const auto& w : {gap::trainer::cpd_exact(wild, p), gap::trainer::cpd_exact(wild, full)}) {
+    for (size_t k = 0; k < w.change_points.size(); ++k) {
+      CHECK(w.change_points[k] >= p.min_segment);
+      CHECK(w.change_points[k] <= static_cast<int>(wild.size()) - p.min_segment);
+      if (k > 0) CHECK(w.change_points[k] - w.change_points[k - 1] >= p.min_segment);
+    }
+  }
 }
 
 TEST_CASE("orientation through +-pi stays continuous: no false change point") {

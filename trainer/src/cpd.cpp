@@ -401,7 +401,7 @@ CpdResult cpd_exact(const std::vector<Step7>& steps, const CpdParams& p) {
   const Prefix x = build_prefix(steps, p);
   if (n == 0) return {};
   const int mseg = p.min_segment;
-  if (n < 2 * mseg) {
+  if (int64_t{n} < 2 * int64_t{mseg}) {  // one segment (64-bit: min_segment may be INT_MAX)
     CpdResult r{{}, prefix_cost(x, p, 0, n) + p.penalty};
     r.candidates = 1;
     return r;
@@ -548,7 +548,7 @@ CpdResult cpd_brute_force(const std::vector<Step7>& steps, const CpdParams& p) {
     for (double v : s)
       if (!std::isfinite(v)) throw std::invalid_argument("cpd: non-finite step vector");
   const int mseg = p.min_segment;
-  if (n < 2 * mseg) return CpdResult{{}, segment_cost_direct(steps, 0, n, p) + p.penalty};
+  if (int64_t{n} < 2 * int64_t{mseg}) return CpdResult{{}, segment_cost_direct(steps, 0, n, p) + p.penalty};
   std::vector<double> f(static_cast<size_t>(n) + 1, kInf);
   std::vector<int> prev(static_cast<size_t>(n) + 1, 0);
   f[0] = 0.0;
