@@ -18,6 +18,9 @@ void ExpertConfig::bind(gap::ConfigSchema& s) {
   s.add("expert.speed", &speed, 0.01, 1.0, "reference speed in free space [m/s]");
   s.add("expert.slow_speed", &slow_speed, 0.005, 1.0, "reference speed near contact [m/s]");
   s.add("expert.yaw_speed", &yaw_speed, 0.05, 5.0, "reference yaw rate [rad/s]");
+  s.add("expert.acceleration", &acceleration, 0.05, 20.0,
+        "reference acceleration and deceleration along each segment [m/s^2]");
+  s.add("expert.yaw_acceleration", &yaw_acceleration, 0.1, 50.0, "reference yaw acceleration [rad/s^2]");
   s.add("expert.position_tolerance", &position_tolerance, 0.0005, 0.05, "a waypoint counts as reached within this [m]");
   s.add("expert.noise_std", &noise_std, 0.0, 0.05, "random offsets of free-space waypoints [m] (diverse demonstrations)");
   s.add("expert.noise_seed", &noise_seed, 0, INT64_MAX, "mixed with the episode seed for the noise");
@@ -44,6 +47,22 @@ void tool_down_quat(double yaw, double out[4]) {
   out[1] = std::cos(0.5 * yaw);
   out[2] = std::sin(0.5 * yaw);
   out[3] = 0.0;
+}
+/// One step of a trapezoidal speed profile toward a target `dist` ahead: speed up by a dt,
+/// cap at vmax, and never go faster than what still stops at the target with deceleration a
+/// when stepping every dt (stopping from s covers s^2 / 2a + s dt / 2). Updates `speed`;
+/// returns the distance to advance (the whole rest on arrival, where the speed drops to 0).
+double eased_step(double dist, double vmax, double a, double dt, double* speed) {
+  const double h = 0.5 * a * dt;
+  const double stop = -h + std::sqrt(h * h + 2.0 * a * std::max(dist, 0.0));
+  const double s = std::min({*speed + a * dt, vmax, stop});
+  const double step = s * dt;
+  if (step >= dist) {
+    *speed = 0.0;
+    return dist;
+  }
+  *speed = s;
+  return step;
 }
 Eigen::Vector3d rot_z(double yaw, const Eigen::Vector3d& v) {
   return Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitZ()) * v;
@@ -95,6 +114,8 @@ void ScriptedExpert::build(const gap::arm_state_t& state, const gap::sim_task_t&
   ref_p_ = tcp;
   ref_yaw_ = yaw_of(state.ee_orientation);
   ref_g_ = state.gripper;
+  ref_speed_ = 0.0;
+  ref_yaw_rate_ = 0.0;
   Eigen::Vector3d grasp = tcp;
   double yaw = ref_yaw_;
   double close_to = 0.0;
@@ -270,15 +291,21 @@ ExpertPlan ScriptedExpert::plan(const gap::arm_state_t& state, const gap::sim_ta
   chunk->position.assign(static_cast<size_t>(L), std::vector<double>(3, 0.0));
   chunk->orientation.assign(static_cast<size_t>(L), std::vector<double>(4, 0.0));
   chunk->gripper.assign(static_cast<size_t>(L), 0.0);
+  // The reference eases in and out of every waypoint (a trapezoidal speed profile on each
+  // straight segment, and on the yaw) so that demonstrations have no velocity steps the arm's
+  // acceleration limits would have to cut, and the tool follows the chunks closely.
   Eigen::Vector3d p = ref_p_;
   double yaw = ref_yaw_;
-  const double v = (w.slow ? config_.slow_speed : config_.speed) * config_.dt;
-  const double dyaw = config_.yaw_speed * config_.dt;
+  double speed = ref_speed_, yaw_rate = ref_yaw_rate_;
+  const double vmax = w.slow ? config_.slow_speed : config_.speed;
   for (int i = 0; i < L; ++i) {
     const Eigen::Vector3d d = w.p - p;
-    p = d.norm() <= v ? w.p : Eigen::Vector3d(p + d * (v / d.norm()));
+    const double dist = d.norm();
+    const double adv = eased_step(dist, vmax, config_.acceleration, config_.dt, &speed);
+    p = adv >= dist ? w.p : Eigen::Vector3d(p + d * (adv / dist));
     const double e = wrap(w.yaw - yaw);
-    yaw = std::abs(e) <= dyaw ? w.yaw : yaw + std::copysign(dyaw, e);
+    const double turn = eased_step(std::abs(e), config_.yaw_speed, config_.yaw_acceleration, config_.dt, &yaw_rate);
+    yaw = turn >= std::abs(e) ? w.yaw : yaw + std::copysign(turn, e);
     for (int k = 0; k < 3; ++k) chunk->position[static_cast<size_t>(i)][static_cast<size_t>(k)] = p[k];
     double q[4];
     tool_down_quat(yaw, q);
@@ -287,6 +314,8 @@ ExpertPlan ScriptedExpert::plan(const gap::arm_state_t& state, const gap::sim_ta
     if (i == 0) {  // the reference advances by one step per plan (plans come every dt)
       ref_p_ = p;
       ref_yaw_ = std::abs(wrap(yaw - w.yaw)) < 1e-12 ? w.yaw : yaw;
+      ref_speed_ = speed;
+      ref_yaw_rate_ = yaw_rate;
       ref_g_ = w.gripper;
     }
   }

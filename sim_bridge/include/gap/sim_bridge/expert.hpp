@@ -34,6 +34,8 @@ struct ExpertConfig {
   double speed = 0.25;            ///< expert.speed [m/s] reference speed in free space
   double slow_speed = 0.08;       ///< expert.slow_speed [m/s] near contact (approach, insert)
   double yaw_speed = 1.5;         ///< expert.yaw_speed [rad/s]
+  double acceleration = 0.6;      ///< expert.acceleration [m/s^2] easing in and out of waypoints
+  double yaw_acceleration = 6.0;  ///< expert.yaw_acceleration [rad/s^2]
   double position_tolerance = 0.006;  ///< expert.position_tolerance [m] waypoint reached
   double noise_std = 0.0;         ///< expert.noise_std [m] random offsets of free-space waypoints
   int64_t noise_seed = 0;         ///< expert.noise_seed: mixed with the episode seed
@@ -90,6 +92,8 @@ class ScriptedExpert {
   Eigen::Vector3d ref_p_ = Eigen::Vector3d::Zero();
   double ref_yaw_ = 0;
   double ref_g_ = 1;
+  double ref_speed_ = 0;     // reference speed along the current segment [m/s]
+  double ref_yaw_rate_ = 0;  // |yaw rate| of the reference [rad/s]
   std::string grasped_;  // body held after the grasp
   Eigen::Vector3d grasp_offset_ = Eigen::Vector3d::Zero();  // object - tcp in the tool's yaw frame
   double grasp_yaw_offset_ = 0;                              // object yaw - tool yaw
