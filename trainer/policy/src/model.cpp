@@ -3,6 +3,8 @@
 #include "model.hpp"
 
 #include <algorithm>
+#include <atomic>
+#include <cmath>
 #include <stdexcept>
 
 namespace gap::trainer_policy {
@@ -54,7 +56,72 @@ nn::Sequential mlp3(int64_t in, int64_t hidden, int64_t out) {
                         nn::Linear(hidden, out));
 }
 
+// A Sequential of Linear / ReLU (mlp3) through dense(); other modules as they are.
+torch::Tensor mlp_forward(nn::Sequential& s, torch::Tensor x) {
+  for (auto& m : *s) {
+    if (const auto* l = m.ptr()->as<nn::Linear>())
+      x = dense(x, l->weight, l->bias);
+    else
+      x = m.forward(x);
+  }
+  return x;
+}
+
+bool active(double p, bool training) { return training && p > 0.0; }
+
+// One post-norm encoder layer, computed op for op as PyTorch's nn.TransformerEncoderLayer
+// (1.13, training path, ReLU, need_weights=False) from the libtorch layer's parameters.
+// libtorch's own forward computes the same function less efficiently: its F::linear splits
+// 3-D inputs into matmul + add (Python's fuses them into addmm), its attention compares
+// query, key and value element-wise (torch::equal, twice) to detect self-attention and
+// always averages the attention weights over the heads for a caller that drops them.
+torch::Tensor encoder_layer_forward(nn::TransformerEncoderLayer& layer, const torch::Tensor& x) {
+  auto& L = *layer;
+  const auto& mha = *L.self_attn;
+  const int64_t S = x.size(0), N = x.size(1), E = x.size(2);
+  const int64_t heads = mha.options.num_heads(), hd = E / heads;
+  const bool train = L.is_training();
+  const double p = L.options.dropout(), pa = mha.options.dropout();
+  const auto qkv = dense(x, mha.in_proj_weight, mha.in_proj_bias).chunk(3, -1);
+  const torch::Tensor q = qkv[0].contiguous().view({S, N * heads, hd}).transpose(0, 1);
+  const torch::Tensor k = qkv[1].contiguous().view({S, N * heads, hd}).transpose(0, 1);
+  const torch::Tensor v = qkv[2].contiguous().view({S, N * heads, hd}).transpose(0, 1);
+  torch::Tensor w = torch::bmm(q / std::sqrt(static_cast<double>(hd)), k.transpose(-2, -1));
+  w = torch::softmax(w, -1);
+  if (active(pa, train)) w = torch::dropout(w, pa, true);
+  torch::Tensor a = torch::bmm(w, v).transpose(0, 1).contiguous().view({S * N, E});
+  a = dense(a, mha.out_proj->weight, mha.out_proj->bias).view({S, N, E});
+  if (active(p, train)) a = torch::dropout(a, p, true);
+  torch::Tensor y = L.norm1(x + a);
+  torch::Tensor h = torch::relu(dense(y, L.linear1->weight, L.linear1->bias));
+  if (active(p, train)) h = torch::dropout(h, p, true);
+  h = dense(h, L.linear2->weight, L.linear2->bias);
+  if (active(p, train)) h = torch::dropout(h, p, true);
+  return L.norm2(y + h);
+}
+
+std::atomic<bool> g_onednn_dense{true};
+
 }  // namespace
+
+void set_onednn_dense(bool on) { g_onednn_dense.store(on); }
+bool onednn_dense() { return g_onednn_dense.load(); }
+
+torch::Tensor dense(const torch::Tensor& x, const torch::Tensor& weight, const torch::Tensor& bias) {
+  const int64_t in = x.size(-1), out = weight.size(0);
+  const int64_t rows = in > 0 ? x.numel() / in : 0;
+  // On the CPU, with at least 16 rows (below that, single-threaded, libtorch would not pick
+  // oneDNN for a 1x1 convolution and the product would go through the slower path), the
+  // product runs as a 1x1 convolution: oneDNN's kernels, forward and backward, instead of
+  // the BLAS that libtorch was built with (Debian's: the netlib reference sgemm).
+  if (g_onednn_dense.load(std::memory_order_relaxed) && x.device().is_cpu() && x.scalar_type() == torch::kFloat32 && weight.scalar_type() == torch::kFloat32 &&
+      rows >= 16 && at::hasMKLDNN() && at::globalContext().userEnabledMkldnn()) {
+    std::vector<int64_t> sizes = x.sizes().vec();
+    sizes.back() = out;
+    return torch::conv2d(x.reshape({rows, in, 1, 1}), weight.view({out, in, 1, 1}), bias).view(sizes);
+  }
+  return torch::linear(x, weight, bias);  // at::linear: addmm for 2-D and contiguous 3-D inputs
+}
 
 ImageEncoderImpl::ImageEncoderImpl(const ModelConfig& c) {
   const int64_t g = c.group_norm_groups;
@@ -92,7 +159,7 @@ ImageEncoderImpl::ImageEncoderImpl(const ModelConfig& c) {
 
 torch::Tensor ImageEncoderImpl::forward(torch::Tensor x) {
   x = body_->forward(x);
-  return torch::relu(out_(x.flatten(1)));
+  return torch::relu(dense(x.flatten(1), out_->weight, out_->bias));
 }
 
 TemporalTransformerImpl::TemporalTransformerImpl(const ModelConfig& c) {
@@ -105,7 +172,7 @@ TemporalTransformerImpl::TemporalTransformerImpl(const ModelConfig& c) {
 }
 
 torch::Tensor TemporalTransformerImpl::forward(torch::Tensor x) {
-  for (auto& l : layers_) x = l(x);
+  for (auto& l : layers_) x = encoder_layer_forward(l, x);
   return x;
 }
 
@@ -152,20 +219,24 @@ NetOutputs PolicyNetImpl::forward(const NetInputs& in) {
   const int64_t B = in.images.size(0), H = c.history, C = static_cast<int64_t>(c.cameras.size());
   const int64_t d = c.d_model;
   // uint8 HWC -> float CHW, centred; conversion here keeps batches 4x smaller in transit.
+  // Contiguous NCHW, transposed while still uint8: the permuted view alone is channels_last,
+  // which the float copy would keep, and libtorch 1.13's GroupNorm (forward and backward)
+  // and convolution backward are several times slower on channels_last tensors.
   torch::Tensor x = in.images.reshape({B * H * C, c.image_height, c.image_width, 3})
                         .permute({0, 3, 1, 2})
+                        .contiguous()
                         .to(torch::kFloat32)
                         .div_(255.0)
                         .sub_(0.5)
                         .div_(0.25);
-  torch::Tensor f = vproj_(encoder_(x)).reshape({B, H, C, d});
+  torch::Tensor f = dense(encoder_(x), vproj_->weight, vproj_->bias).reshape({B, H, C, d});
   torch::Tensor tok = f + cam_embed_.reshape({1, 1, C, d}) + vtime_embed_.reshape({1, H, 1, d});
   tok = vtrans_(tok.reshape({B, H * C, d}).transpose(0, 1));            // [H*C][B][d]
   torch::Tensor zv = tok.slice(0, (H - 1) * C, H * C).mean(0);        // current step's tokens
   NetOutputs out;
   torch::Tensor z = zv;
   if (uses_proprio(c.method)) {
-    torch::Tensor p = pmlp_->forward(in.state) + ptime_embed_.reshape({1, H, d});
+    torch::Tensor p = mlp_forward(pmlp_, in.state) + ptime_embed_.reshape({1, H, d});
     torch::Tensor zs = ptrans_(p.transpose(0, 1)).select(0, H - 1);   // [B][d]
     if (in.grad_coef.defined()) {
       // GAP: scale sample k's gradient into the proprioception chunk by c_k; the forward
@@ -180,16 +251,16 @@ NetOutputs PolicyNetImpl::forward(const NetInputs& in) {
     } else if (c.fusion == Fusion::kSum) {
       z = zv + zs;
     } else {
-      const auto gb = film_(zs).chunk(2, 1);
+      const auto gb = dense(zs, film_->weight, film_->bias).chunk(2, 1);
       z = zv * (1 + gb[0]) + gb[1];
     }
   }
-  out.pred = head_->forward(z).reshape({B, c.horizon, 8});
+  out.pred = mlp_forward(head_, z).reshape({B, c.horizon, 8});
   if (aux_) {
     // HumanPlus-style auxiliary task: predict the next frame's visual features from the
     // current ones (target detached so that it cannot collapse to a constant).
     torch::Tensor fm = f.mean(2);  // [B][H][d], cameras averaged
-    torch::Tensor predf = aux_->forward(fm.slice(1, 0, H - 1));
+    torch::Tensor predf = mlp_forward(aux_, fm.slice(1, 0, H - 1));
     out.aux_loss = torch::mse_loss(predf, fm.slice(1, 1, H).detach());
   }
   return out;

@@ -10,6 +10,14 @@
 
 namespace gap::trainer_policy {
 
+/// y = x W^T + b over the last dimension of x (weight [out][in]), the network's every dense
+/// layer: on the CPU a 1x1 convolution (oneDNN) for 16 rows or more, else torch::linear.
+torch::Tensor dense(const torch::Tensor& x, const torch::Tensor& weight, const torch::Tensor& bias);
+/// Process-wide: false sends every dense() to torch::linear (the build's BLAS), to measure
+/// the kernel choice (gap-bench train --dense blas). Default true.
+void set_onednn_dense(bool on);
+bool onednn_dense();
+
 /// Network inputs of one batch.
 struct NetInputs {
   torch::Tensor images;     ///< uint8 [B][H][C][h][w][3]
