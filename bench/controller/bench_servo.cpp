@@ -12,6 +12,7 @@
 #include <algorithm>
 #include <cstdio>
 #include <new>
+#include <optional>
 #include <random>
 #include <vector>
 
@@ -24,44 +25,7 @@
 #include "gap/sim_bridge/expert.hpp"
 #include "gap/sim_bridge/sim_node.hpp"
 #include "gap/sim_bridge/tasks.hpp"
-
-// ---- allocation counting for this binary (operator new and malloc of the main thread) ----
-extern "C" {
-void* __libc_malloc(size_t);
-void* __libc_calloc(size_t, size_t);
-void* __libc_realloc(void*, size_t);
-void __libc_free(void*);
-}
-namespace {
-thread_local bool t_count = false;
-thread_local uint64_t t_allocs = 0;
-}  // namespace
-extern "C" {
-void* malloc(size_t n) {
-  if (t_count) ++t_allocs;
-  return __libc_malloc(n);
-}
-void* calloc(size_t a, size_t b) {
-  if (t_count) ++t_allocs;
-  return __libc_calloc(a, b);
-}
-void* realloc(void* p, size_t n) {
-  if (t_count) ++t_allocs;
-  return __libc_realloc(p, n);
-}
-void free(void* p) { __libc_free(p); }
-}
-void* operator new(size_t n) {
-  if (t_count) ++t_allocs;
-  void* p = __libc_malloc(n == 0 ? 1 : n);
-  if (p == nullptr) throw std::bad_alloc();
-  return p;
-}
-void* operator new[](size_t n) { return operator new(n); }
-void operator delete(void* p) noexcept { __libc_free(p); }
-void operator delete[](void* p) noexcept { __libc_free(p); }
-void operator delete(void* p, size_t) noexcept { __libc_free(p); }
-void operator delete[](void* p, size_t) noexcept { __libc_free(p); }
+#include "alloc_counter.hpp"
 
 namespace {
 
@@ -158,8 +122,7 @@ nlohmann::json bench_core(const gap::RobotModel& robot, int ticks, bool ensemble
   std::vector<double> tick_us(static_cast<size_t>(ticks)), tick_cpu_us(static_cast<size_t>(ticks)), chunk_us;
   chunk_us.reserve(chunks.size());
   core.tick(st, &cmd);
-  t_allocs = 0;
-  t_count = true;
+  std::optional<gap::testing::AllocationCounter> count(std::in_place);
   for (int k = 0; k < ticks; ++k) {
     if (k % 100 == 0) {
       auto& c = chunks[static_cast<size_t>(k / 100)];
@@ -179,8 +142,8 @@ nlohmann::json bench_core(const gap::RobotModel& robot, int ticks, bool ensemble
     tick_us[static_cast<size_t>(k)] = static_cast<double>(t1 - t0) * 1e-3;
     tick_cpu_us[static_cast<size_t>(k)] = static_cast<double>(cpu_ns() - c0) * 1e-3;
   }
-  t_count = false;
-  const uint64_t allocs = t_allocs;
+  const uint64_t allocs = count->total();
+  count.reset();
   return {{"ticks", ticks},
           {"tick_us", to_json(summarize(tick_us))},
           {"tick_us_p99_per_block", block_p99(tick_us, 10)},
@@ -208,7 +171,7 @@ nlohmann::json bench_node(const gap::RobotModel& robot, int ticks) {
   st.ee_orientation[0] = 1.0;
   gap::action_chunk_t chunk = moving_chunk(0, 0, 0.0);
   std::vector<double> handle_us(static_cast<size_t>(ticks));
-  uint64_t allocs_new = 0;
+  std::optional<gap::testing::AllocationCounter> count;
   for (int k = -2000; k < ticks; ++k) {
     if (k % 100 == 0) {
       chunk = moving_chunk(st.utime, chunk.seq + 1, 0.001 * static_cast<double>(st.utime - 1000000) * 1e-3);
@@ -216,10 +179,7 @@ nlohmann::json bench_node(const gap::RobotModel& robot, int ticks) {
       node.handle_pending();
     }
     state_pub.publish(&st);
-    if (k == 0) {
-      t_allocs = 0;
-      t_count = true;
-    }
+    if (k == 0) count.emplace();
     const int64_t t0 = now_ns();
     node.handle_pending();  // the servo's ARM_STATE handler: decode, tick, publish
     const int64_t t1 = now_ns();
@@ -232,8 +192,8 @@ nlohmann::json bench_node(const gap::RobotModel& robot, int ticks) {
     st.utime += 1000;
     ++st.seq;
   }
-  t_count = false;
-  allocs_new = t_allocs;
+  const uint64_t allocs_new = count->total();
+  count.reset();
   return {{"ticks", ticks},
           {"handler_us", to_json(summarize(handle_us))},
           {"handler_us_p99_per_block", block_p99(handle_us, 10)},

@@ -19,7 +19,7 @@ gap_add_test(test_servo_property
 # Own binary: it replaces the global allocation functions.
 gap_add_test(test_servo_alloc
   SOURCES test_servo_alloc.cpp
-  LIBS gap::controller)
+  LIBS gap::controller gap_alloc_counter)
 gap_add_test(test_servo_node
   SOURCES test_servo_node.cpp
   LIBS gap::controller)

@@ -1,7 +1,8 @@
-// Zero heap allocations per tick: this binary replaces the global operator new/delete and
-// interposes malloc/calloc/realloc, counting calls made by the test thread while counting is
-// on. The core is checked for both; the LCM node over memq:// for operator new (LCM's memq
-// provider itself mallocs a copy of every published message, outside our code).
+// Zero heap allocations per tick: this binary links gap_alloc_counter (replaced global
+// operator new/delete, interposed malloc/calloc/realloc), counting calls made by the test
+// thread while counting is on. The core is checked for both; the LCM node over memq:// for
+// operator new (LCM's memq provider itself mallocs a copy of every published message,
+// outside our code).
 #include <catch2/catch.hpp>
 
 #include <cstdlib>
@@ -13,64 +14,10 @@
 #include "gap/common/log.hpp"
 #include "gap/controller/servo_core.hpp"
 #include "gap/controller/servo_node.hpp"
+#include "alloc_counter.hpp"
 #include "servo_test_util.hpp"
 
-extern "C" {
-void* __libc_malloc(size_t);
-void* __libc_calloc(size_t, size_t);
-void* __libc_realloc(void*, size_t);
-void __libc_free(void*);
-}
-
-namespace {
-thread_local bool t_counting = false;
-thread_local uint64_t t_news = 0;
-thread_local uint64_t t_mallocs = 0;
-
-struct Counting {
-  Counting() {
-    t_news = 0;
-    t_mallocs = 0;
-    t_counting = true;
-  }
-  ~Counting() { t_counting = false; }
-  uint64_t news() const { return t_news; }
-  uint64_t mallocs() const { return t_mallocs; }
-};
-}  // namespace
-
-extern "C" {
-void* malloc(size_t n) {
-  if (t_counting) ++t_mallocs;
-  return __libc_malloc(n);
-}
-void* calloc(size_t a, size_t b) {
-  if (t_counting) ++t_mallocs;
-  return __libc_calloc(a, b);
-}
-void* realloc(void* p, size_t n) {
-  if (t_counting) ++t_mallocs;
-  return __libc_realloc(p, n);
-}
-void free(void* p) { __libc_free(p); }
-}
-
-void* operator new(size_t n) {
-  if (t_counting) ++t_news;
-  void* p = __libc_malloc(n == 0 ? 1 : n);
-  if (p == nullptr) throw std::bad_alloc();
-  return p;
-}
-void* operator new[](size_t n) { return operator new(n); }
-void* operator new(size_t n, const std::nothrow_t&) noexcept {
-  if (t_counting) ++t_news;
-  return __libc_malloc(n == 0 ? 1 : n);
-}
-void* operator new[](size_t n, const std::nothrow_t& t) noexcept { return operator new(n, t); }
-void operator delete(void* p) noexcept { __libc_free(p); }
-void operator delete[](void* p) noexcept { __libc_free(p); }
-void operator delete(void* p, size_t) noexcept { __libc_free(p); }
-void operator delete[](void* p, size_t) noexcept { __libc_free(p); }
+using Counting = gap::testing::AllocationCounter;
 
 namespace {
 const Eigen::Quaterniond kDown =
@@ -80,7 +27,7 @@ const Eigen::Quaterniond kDown =
 TEST_CASE("the counting hooks see allocations", "[alloc]") {
   Counting c;
   std::vector<int>* v = new std::vector<int>(100);
-  void* m = std::malloc(10);
+  void* volatile m = std::malloc(10);  // volatile: GCC may elide an unused malloc/free pair
   const uint64_t news = c.news(), mallocs = c.mallocs();
   delete v;
   std::free(m);

@@ -13,7 +13,7 @@ gap_add_test(test_drivers_can SOURCES test_can_driver.cpp LIBS gap_drivers_emu L
 add_dependencies(test_drivers_can gap-driver-can)
 gap_add_test(test_drivers_serial SOURCES test_serial_driver.cpp LIBS gap_drivers_emu LABELS drivers TIMEOUT 120)
 add_dependencies(test_drivers_serial gap-driver-serial)
-gap_add_test(test_drivers_alloc SOURCES test_alloc.cpp LIBS gap_drivers_emu LABELS drivers TIMEOUT 120)
+gap_add_test(test_drivers_alloc SOURCES test_alloc.cpp LIBS gap_drivers_emu gap_alloc_counter LABELS drivers TIMEOUT 120)
 gap_add_test(test_drivers_node SOURCES test_driver_node.cpp LIBS gap_drivers_emu gap::controller LABELS drivers TIMEOUT 120)
 gap_add_test(test_drivers_processes SOURCES test_processes.cpp LIBS gap::common LABELS drivers TIMEOUT 180)
 add_dependencies(test_drivers_processes gap-driver-can gap-driver-serial gap-emu-can gap-emu-dynamixel)

@@ -1,49 +1,30 @@
-// The driver cycle allocates nothing after start-up: global operator new counts the calls
-// of this thread while ArmDriver::cycle / set_command / status run (CAN and serial, enabled,
-// following commands, and through a fault, damping and power-off).
+// The driver cycle allocates nothing after start-up: gap_alloc_counter counts this thread's
+// operator new and malloc calls while ArmDriver::cycle / set_command / status run (CAN and
+// serial, enabled, following commands, and through a fault, damping and power-off).
 #include <catch2/catch.hpp>
 
+#include <cmath>
 #include <cstdlib>
 #include <new>
-#include <cmath>
+#include <optional>
 
+#include "alloc_counter.hpp"
 #include "driver_fixtures.hpp"
 #include "gap/common/log.hpp"
-
-namespace {
-thread_local bool g_counting = false;
-thread_local long g_allocations = 0;
-}  // namespace
-
-void* operator new(std::size_t size) {
-  if (g_counting) ++g_allocations;
-  if (void* p = std::malloc(size == 0 ? 1 : size)) return p;
-  throw std::bad_alloc();
-}
-void* operator new[](std::size_t size) {
-  if (g_counting) ++g_allocations;
-  if (void* p = std::malloc(size == 0 ? 1 : size)) return p;
-  throw std::bad_alloc();
-}
-void operator delete(void* p) noexcept { std::free(p); }
-void operator delete[](void* p) noexcept { std::free(p); }
-void operator delete(void* p, std::size_t) noexcept { std::free(p); }
-void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
 
 using namespace gap;
 using namespace gap::drivers;
 
 namespace {
 template <class Rig>
-long count_cycles(Rig& rig, bool inject_fault) {
+uint64_t count_cycles(Rig& rig, bool inject_fault) {
   gap::rt_log_start();
   REQUIRE(rig.until(DriverState::kEnabled));
   // Warm-up commands outside the count (the command copy is sized by the first one).
   auto c = test::command_for(rig.driver->state(), arm_command_t::MODE_POSITION, {});
   rig.driver->set_command(c, rig.now);
   rig.cycle();
-  g_allocations = 0;
-  g_counting = true;
+  gap::testing::AllocationCounter count;
   for (int k = 0; k < 500; ++k) {
     for (size_t i = 0; i < c.q.size(); ++i) c.q[i] = 0.1 * std::sin(0.01 * k + static_cast<double>(i));
     c.state_seq = rig.driver->state().seq;
@@ -55,8 +36,7 @@ long count_cycles(Rig& rig, bool inject_fault) {
     rig.driver->request_stop();
     for (int k = 0; k < 100; ++k) rig.cycle();
   }
-  g_counting = false;
-  return g_allocations;
+  return count.total();
 }
 }  // namespace
 
@@ -73,8 +53,7 @@ TEST_CASE("alloc: the CAN driver allocates nothing through faults and expiry", "
   auto c = test::command_for(rig.driver->state(), arm_command_t::MODE_IMPEDANCE, {});
   rig.driver->set_command(c, rig.now);
   rig.cycle();
-  g_allocations = 0;
-  g_counting = true;
+  std::optional<gap::testing::AllocationCounter> count(std::in_place);
   rig.cycles(40);                  // expiry -> damping (logs through rt_log)
   rig.driver->request_recover();
   rig.cycles(100);
@@ -82,8 +61,9 @@ TEST_CASE("alloc: the CAN driver allocates nothing through faults and expiry", "
   rig.driver->set_command(c, rig.now);  // rejected
   rig.emu->drop_replies(1, -1);         // missing replies -> fault -> power off
   rig.cycles(40);
-  g_counting = false;
-  CHECK(g_allocations == 0);
+  const uint64_t allocations = count->total();
+  count.reset();
+  CHECK(allocations == 0);
   CHECK(rig.driver->driver_state() == DriverState::kFault);
 }
 
@@ -93,10 +73,13 @@ TEST_CASE("alloc: the serial driver cycle allocates nothing", "[alloc]") {
 }
 
 TEST_CASE("alloc: the counter counts", "[alloc]") {
-  g_allocations = 0;
-  g_counting = true;
+  std::optional<gap::testing::AllocationCounter> count(std::in_place);
   auto* v = new std::vector<int>(100);
-  g_counting = false;
+  void* volatile m = std::malloc(16);  // volatile: GCC may elide an unused malloc/free pair
+  const uint64_t news = count->news(), mallocs = count->mallocs();
+  count.reset();
   delete v;
-  CHECK(g_allocations == 2);
+  std::free(m);
+  CHECK(news == 2);
+  CHECK(mallocs == 1);
 }

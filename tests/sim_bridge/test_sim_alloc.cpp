@@ -1,5 +1,5 @@
-// The sim step path allocates nothing after start-up: counted with replaced global
-// allocation functions, per thread (LCM's receive thread is not ours).
+// The sim step path allocates nothing after start-up: counted with the replaced global
+// allocation functions of gap_alloc_counter, per thread (LCM's receive thread is not ours).
 #include <catch2/catch.hpp>
 
 #include <unistd.h>
@@ -9,50 +9,14 @@
 #include <string>
 
 #include "gap/common/channels.hpp"
+#include "alloc_counter.hpp"
 #include "sim_test_util.hpp"
 
-extern "C" void* __libc_malloc(size_t);
-extern "C" void* __libc_calloc(size_t, size_t);
-extern "C" void* __libc_realloc(void*, size_t);
-extern "C" void __libc_free(void*);
-
-namespace {
-thread_local bool t_counting = false;
-thread_local uint64_t t_allocations = 0;
-inline void note() noexcept {
-  if (t_counting) ++t_allocations;
-}
+// news + mallocs of this thread while alive.
 struct Counting {
-  Counting() { t_allocations = 0; t_counting = true; }
-  ~Counting() { t_counting = false; }
-  uint64_t count() const { return t_allocations; }
+  gap::testing::AllocationCounter counter;
+  uint64_t count() const { return counter.total(); }
 };
-}  // namespace
-
-extern "C" void* malloc(size_t n) {
-  note();
-  return __libc_malloc(n);
-}
-extern "C" void* calloc(size_t a, size_t b) {
-  note();
-  return __libc_calloc(a, b);
-}
-extern "C" void* realloc(void* p, size_t n) {
-  note();
-  return __libc_realloc(p, n);
-}
-extern "C" void free(void* p) { __libc_free(p); }
-void* operator new(size_t n) {
-  note();
-  void* p = __libc_malloc(n == 0 ? 1 : n);
-  if (p == nullptr) throw std::bad_alloc();
-  return p;
-}
-void* operator new[](size_t n) { return operator new(n); }
-void operator delete(void* p) noexcept { __libc_free(p); }
-void operator delete[](void* p) noexcept { __libc_free(p); }
-void operator delete(void* p, size_t) noexcept { __libc_free(p); }
-void operator delete[](void* p, size_t) noexcept { __libc_free(p); }
 
 using gap::arm_command_t;
 

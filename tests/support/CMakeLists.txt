@@ -1,0 +1,6 @@
+# gap_alloc_counter: replacement allocation functions that count per thread, for the tests
+# and benchmarks that prove a real-time path allocates nothing (alloc_counter.hpp). An
+# object library, so the replacements land in the executable itself.
+add_library(gap_alloc_counter OBJECT alloc_counter.cpp)
+target_include_directories(gap_alloc_counter PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+gap_target_warnings(gap_alloc_counter)
