@@ -233,80 +233,119 @@ class LoggerProcess {
 
 }  // namespace
 
+struct LiveEpisodes::Impl {
+  explicit Impl(gap::LcmNode& n)
+      : node(n), control(n, gap::channels::kSimControl), episodes(n, gap::channels::kEpisode),
+        task_sub(n, gap::channels::kSimTask) {}
+  gap::LcmNode& node;
+  gap::Publisher<gap::sim_control_t> control;
+  gap::Publisher<gap::episode_t> episodes;
+  gap::LatestSubscription<gap::sim_task_t> task_sub;
+};
+
+LiveEpisodes::LiveEpisodes(gap::LcmNode& node) : impl_(std::make_unique<Impl>(node)) {}
+LiveEpisodes::~LiveEpisodes() = default;
+
+EpisodeResult LiveEpisodes::run(const Request& q, const std::function<int64_t()>& steps,
+                                const std::function<void()>& poll) {
+  Impl& m = *impl_;
+  const TaskSpec* spec = find_task(q.task);
+  if (spec == nullptr) throw gap::ConfigError("live episode", "task", "unknown task '" + q.task + "'");
+  const auto placement = parse_placement(q.placement);
+  const auto perturbation = parse_perturbation(q.perturbation);
+  if (!placement || !perturbation) throw gap::ConfigError("live episode", "placement", "bad placement or perturbation");
+  const double limit = q.time_limit_s > 0 ? q.time_limit_s : spec->time_limit_s;
+  using Clock = std::chrono::steady_clock;
+  auto poll_for = [&](int ms) {
+    m.node.handle_for(ms);
+    if (poll) poll();
+  };
+  EpisodeResult r;
+  r.episode = q.index;
+  r.task = q.task;
+  r.seed = q.seed;
+  r.placement = placement_name(*placement);
+  r.perturbation = perturbation_name(*perturbation);
+  gap::sim_control_t c{};
+  c.command = gap::sim_control_t::COMMAND_RESET;
+  c.task = q.task;
+  c.seed = r.seed;
+  c.placement = r.placement;
+  c.perturbation = r.perturbation;
+  m.control.publish(&c);
+  // Wait for the new episode's first SIM_TASK.
+  const auto reset_deadline = Clock::now() + std::chrono::duration<double>(q.reset_timeout_s);
+  const gap::sim_task_t* t = nullptr;
+  while (true) {
+    poll_for(50);
+    t = m.task_sub.latest();
+    if (t != nullptr && t->task == q.task && t->seed == r.seed && t->elapsed_s < 0.5) break;
+    if (Clock::now() > reset_deadline) throw std::runtime_error("gap-sim did not answer SIM_CONTROL reset");
+  }
+  gap::episode_t ev{};
+  ev.utime = t->utime;
+  ev.event = gap::episode_t::EVENT_START;
+  ev.episode = q.index;
+  ev.task = r.task;
+  ev.seed = r.seed;
+  ev.placement = r.placement;
+  ev.perturbation = r.perturbation;
+  m.episodes.publish(&ev);
+  const int64_t start_us = t->utime;
+  int64_t end_us = start_us;
+  auto heard = Clock::now();
+  while (!gap::stop_requested()) {
+    poll_for(50);
+    if (m.task_sub.take() != nullptr) heard = Clock::now();
+    if (std::chrono::duration<double>(Clock::now() - heard).count() > q.silence_timeout_s)
+      throw std::runtime_error("gap-sim fell silent (no SIM_TASK for " + std::to_string(q.silence_timeout_s) + " s)");
+    t = m.task_sub.latest();
+    end_us = t->utime;
+    if (t->success) {
+      r.success = true;
+      break;
+    }
+    if (t->elapsed_s >= limit) break;
+  }
+  r.duration_s = static_cast<double>(end_us - start_us) * 1e-6;
+  r.steps = steps ? steps() : static_cast<int64_t>(std::llround(r.duration_s * 10.0));  // chunks at 10 Hz
+  ev.utime = end_us;
+  ev.event = gap::episode_t::EVENT_STOP;
+  ev.success = r.success;
+  ev.duration_s = r.duration_s;
+  ev.steps = static_cast<int32_t>(r.steps);
+  m.episodes.publish(&ev);
+  return r;
+}
+
 CollectSummary run_live_collection(const CollectConfig& cfg, const std::string& lcm_url, const std::string& logger) {
   gap::LcmNode node(lcm_url);
-  gap::Publisher<gap::sim_control_t> control(node, gap::channels::kSimControl);
-  gap::Publisher<gap::episode_t> episodes(node, gap::channels::kEpisode);
-  gap::LatestSubscription<gap::sim_task_t> task_sub(node, gap::channels::kSimTask);
+  LiveEpisodes live(node);
   std::filesystem::create_directories(cfg.out_dir);
-  const TaskSpec* spec = find_task(cfg.task);
-  if (spec == nullptr) throw gap::ConfigError("config", "collect.task", "unknown task");
-  const auto placement = parse_placement(cfg.placement);
-  const auto perturbation = parse_perturbation(cfg.perturbation);
-  if (!placement || !perturbation) throw gap::ConfigError("config", "collect.placement", "bad placement or perturbation");
+  if (find_task(cfg.task) == nullptr) throw gap::ConfigError("config", "collect.task", "unknown task");
+  if (!parse_placement(cfg.placement) || !parse_perturbation(cfg.perturbation))
+    throw gap::ConfigError("config", "collect.placement", "bad placement or perturbation");
   CollectSummary s;
   const auto t0 = std::chrono::steady_clock::now();
   int64_t ok = 0;
   for (int64_t i = 0; i < cfg.episodes && !gap::stop_requested(); ++i) {
-    EpisodeResult r;
-    r.episode = i;
-    r.task = cfg.task;
-    r.seed = cfg.seed + i;
-    r.placement = placement_name(*placement);
-    r.perturbation = perturbation_name(*perturbation);
     std::unique_ptr<LoggerProcess> log;
+    std::string log_file;
     if (!logger.empty() && cfg.write_logs) {
       char name[64];
       std::snprintf(name, sizeof(name), "episode_%05lld.lcmlog", static_cast<long long>(i));
-      r.log_file = name;
+      log_file = name;
       log = std::make_unique<LoggerProcess>(logger, lcm_url, (std::filesystem::path(cfg.out_dir) / name).string());
       std::this_thread::sleep_for(std::chrono::milliseconds(500));  // let it subscribe
     }
-    gap::sim_control_t c{};
-    c.command = gap::sim_control_t::COMMAND_RESET;
-    c.task = cfg.task;
-    c.seed = r.seed;
-    c.placement = r.placement;
-    c.perturbation = r.perturbation;
-    control.publish(&c);
-    // Wait for the new episode's first SIM_TASK.
-    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(10);
-    const gap::sim_task_t* t = nullptr;
-    while (true) {
-      node.handle_for(50);
-      t = task_sub.latest();
-      if (t != nullptr && t->task == cfg.task && t->seed == r.seed && t->elapsed_s < 0.5) break;
-      if (std::chrono::steady_clock::now() > deadline) throw std::runtime_error("gap-sim did not answer SIM_CONTROL reset");
-    }
-    gap::episode_t ev{};
-    ev.utime = t->utime;
-    ev.event = gap::episode_t::EVENT_START;
-    ev.episode = i;
-    ev.task = r.task;
-    ev.seed = r.seed;
-    ev.placement = r.placement;
-    ev.perturbation = r.perturbation;
-    episodes.publish(&ev);
-    const int64_t start_us = t->utime;
-    int64_t end_us = start_us;
-    while (!gap::stop_requested()) {
-      node.handle_for(50);
-      t = task_sub.latest();
-      end_us = t->utime;
-      if (t->success) {
-        r.success = true;
-        break;
-      }
-      if (t->elapsed_s >= spec->time_limit_s) break;
-    }
-    r.duration_s = static_cast<double>(end_us - start_us) * 1e-6;
-    r.steps = static_cast<int64_t>(std::llround(r.duration_s * 10.0));  // chunks at 10 Hz
-    ev.utime = end_us;
-    ev.event = gap::episode_t::EVENT_STOP;
-    ev.success = r.success;
-    ev.duration_s = r.duration_s;
-    ev.steps = static_cast<int32_t>(r.steps);
-    episodes.publish(&ev);
+    LiveEpisodes::Request q;
+    q.index = i;
+    q.task = cfg.task;
+    q.seed = cfg.seed + i;
+    q.placement = cfg.placement;
+    q.perturbation = cfg.perturbation;
+    EpisodeResult r = live.run(q);
+    r.log_file = log_file;
     std::this_thread::sleep_for(std::chrono::milliseconds(200));  // the logger hears the stop
     log.reset();
     ok += r.success ? 1 : 0;

@@ -7,6 +7,8 @@
 /// gap::sim_bridge itself does not depend on the controller.
 
 #include <cstdint>
+#include <functional>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -64,6 +66,41 @@ class Collector {
   EpisodeResult run_episode(int64_t index, int64_t seed);
   /// Runs all configured episodes and writes out_dir/summary.json (and returns it).
   CollectSummary run();
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+/// Episodes of a running gap-sim driven over `node` (SIM_CONTROL, SIM_TASK, EPISODE): the
+/// part of live collection that gap-eval --live shares.
+class LiveEpisodes {
+ public:
+  struct Request {
+    int64_t index = 0;               ///< EPISODE.episode
+    std::string task;
+    int64_t seed = 0;
+    std::string placement = "id";    ///< id | ood
+    std::string perturbation;
+    double time_limit_s = 0.0;       ///< sim time; 0: the task's own limit
+    double reset_timeout_s = 10.0;   ///< wall clock for gap-sim to answer the reset
+    double silence_timeout_s = 10.0; ///< wall clock without SIM_TASK that ends the episode with an error
+  };
+  /// Subscribes and advertises on `node`, which must outlive this object.
+  explicit LiveEpisodes(gap::LcmNode& node);
+  ~LiveEpisodes();
+  LiveEpisodes(const LiveEpisodes&) = delete;
+  LiveEpisodes& operator=(const LiveEpisodes&) = delete;
+  /// Publishes SIM_CONTROL RESET, waits for the new episode's first SIM_TASK, publishes
+  /// EPISODE start, waits (wall clock, handling `node`, so the caller's subscriptions on it
+  /// are served too) for a SIM_TASK with success or elapsed_s >= the time limit, publishes
+  /// EPISODE stop. Ends early (success false) once gap::stop_requested(). `steps` (may be
+  /// empty) gives the policy steps for the result and the stop event (default: duration x
+  /// 10 Hz); `poll` (may be empty) is called every 50 ms and may throw to abort.
+  /// @throws std::runtime_error when gap-sim does not answer the reset or falls silent;
+  ///         gap::ConfigError for an unknown task, placement or perturbation.
+  EpisodeResult run(const Request& request, const std::function<int64_t()>& steps = {},
+                    const std::function<void()>& poll = {});
 
  private:
   struct Impl;
