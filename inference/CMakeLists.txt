@@ -6,10 +6,12 @@ gap_add_library(inference
   PUBLIC_LIBS gap::common gap::trainer_data
   PRIVATE_LIBS ${OpenCV_LIBS} nlohmann_json::nlohmann_json)
 
-# Evaluation composes the simulator and the servo (still torch-free).
+# Evaluation composes the simulator and the servo (still torch-free); --live drives the real
+# processes through gap-launch and sim_collect's LiveEpisodes.
 gap_add_library(inference_eval
-  SOURCES src/evaluator.cpp
-  PUBLIC_LIBS gap::inference gap::sim_bridge gap::controller)
+  SOURCES src/evaluator.cpp src/live_eval.cpp
+  PUBLIC_LIBS gap::inference gap::sim_bridge gap::controller
+  PRIVATE_LIBS gap::sim_collect)
 
 # The checkpoint-backed backends need the policy library (trainer/policy).
 if(TARGET gap_trainer_policy)

@@ -14,6 +14,7 @@
 #include "gap/inference/checkpoint_backend.hpp"
 #include "gap/inference/eval_report.hpp"
 #include "gap/inference/evaluator.hpp"
+#include "gap/inference/live_eval.hpp"
 #include "gap/inference/probe.hpp"
 
 namespace fs = std::filesystem;
@@ -101,7 +102,8 @@ void plot_intervention(const std::string& path, const std::vector<int>& starts, 
 int main(int argc, char** argv) {
   CLI::App app{"gap-eval: evaluate policies in simulation, in lockstep (gap-sim + gap-servo + the policy in one\n"
                "process over memq://: deterministic, inference included). Writes DIR/results.json and a\n"
-               "paper-style table DIR/results.md (success mean +- std over seeds).",
+               "paper-style table DIR/results.md (success mean +- std over seeds). --live runs the real processes\n"
+               "instead (real time, not deterministic); `gap-eval probe` probes a policy's frozen visual features.",
                "gap-eval"};
   gap::StandardOptions options;
   gap::add_standard_options(app, options);
@@ -117,6 +119,21 @@ int main(int argc, char** argv) {
   app.add_option("--perturb", perturb, "table-color | object-color | lighting")
       ->check(CLI::IsMember({"", "table-color", "object-color", "lighting"}));
   app.add_option("--out", out, "Output directory")->capture_default_str();
+  double time_limit = 0.0;
+  app.add_option("--time-limit", time_limit, "Rollout time limit [s of sim time]; 0: the task's own")
+      ->check(CLI::Range(0.0, 3600.0))
+      ->capture_default_str();
+  bool live = false;
+  LiveOptions live_opt;
+  app.add_flag("--live", live,
+               "Run the real processes (gap-sim in real time, gap-servo, gap-infer or gap-expert) under gap-launch on a "
+               "private udpm:// URL (--lcm-url to choose one) and drive the episodes over SIM_CONTROL / EPISODE; "
+               "not deterministic. --set keys are passed to the process they belong to");
+  app.add_option("--config-dir", live_opt.config_dir, "--live: directory of sim.toml, servo.toml, infer.toml, expert.toml")
+      ->capture_default_str();
+  app.add_option("--ready-timeout", live_opt.ready_timeout_s, "--live: seconds for the stack to come up")
+      ->check(CLI::Range(1.0, 3600.0))
+      ->capture_default_str();
 
   auto* inter = app.add_subcommand("intervention",
                                    "The paper's intervention experiment: run --base; replace its actions by --switch's "
@@ -168,8 +185,8 @@ int main(int argc, char** argv) {
       std::ofstream f(path);
       f << probe_json(r) << "\n";
       if (!f) throw std::runtime_error("cannot write " + path);
-      std::printf("%s\nlinear probe of %s on %s (%lld train / %lld val samples); weights %s; wrote %s\n",
-                  probe_table(r).c_str(), probe_opt.policy.c_str(), probe_opt.data.c_str(),
+      std::printf("%s\n%s probe of %s on %s (%lld train / %lld val samples); weights %s; wrote %s\n",
+                  probe_table(r).c_str(), probe_opt.head.c_str(), probe_opt.policy.c_str(), probe_opt.data.c_str(),
                   static_cast<long long>(r.train_samples), static_cast<long long>(r.val_samples),
                   r.weights_digest_before == r.weights_digest_after ? "unchanged (frozen)" : "CHANGED", path.c_str());
       return r.weights_digest_before == r.weights_digest_after ? 0 : 1;
@@ -182,7 +199,6 @@ int main(int argc, char** argv) {
     servo.bind(schema);
     infer.bind(schema);
     if (!gap::apply_standard_options(options, schema)) return 0;
-    const auto robot = gap::RobotModel::load(servo.robot);
     fs::create_directories(out);
     EvalPlan plan;
     plan.task = task;
@@ -191,6 +207,39 @@ int main(int argc, char** argv) {
     plan.seed_base = seed_base;
     plan.placement = placement;
     plan.perturbation = perturb;
+    plan.time_limit_s = time_limit;
+    if (live) {
+      if (*inter) throw gap::ConfigError("--live", "intervention", "the intervention experiment runs in lockstep only");
+      if (gap::sim::find_task(task) == nullptr) throw gap::ConfigError("--task", "task", "unknown task '" + task + "'");
+      gap::install_stop_signal_handlers();
+      live_opt.work_dir = out + "/live";
+      live_opt.lcm_url = options.lcm_url;
+      live_opt.overrides = options.overrides;
+      const std::vector<std::string> specs = split(policies);
+      if (specs.empty()) throw gap::ConfigError("--policy", "policy", "no policy given");
+      const int total = static_cast<int>(specs.size()) * episodes * seeds;
+      int done = 0;
+      const int64_t t0 = gap::monotonic_us();
+      std::vector<RolloutResult> all;
+      for (const auto& spec : specs) {
+        const std::string label = spec == "expert" ? "expert" : fs::path(spec).stem().string();
+        LiveStack stack;
+        auto r = run_live(label, spec, plan, live_opt, [&](const RolloutResult& x) {
+          print_progress(x, ++done, total, (gap::monotonic_us() - t0) * 1e-6);
+        }, &stack);
+        all.insert(all.end(), r.begin(), r.end());
+        std::fprintf(stderr, "%s: stack %s stopped (gap-launch exit %d), output in %s\n", label.c_str(),
+                     stack.launch_file.c_str(), stack.launch_exit, stack.log_file.c_str());
+      }
+      write_results_json(out + "/results.json", all);
+      const std::string table =
+          markdown_table(all, task + " (" + placement + (perturb.empty() ? "" : ", " + perturb) + ", live)");
+      std::ofstream(out + "/results.md") << table;
+      std::printf("%s\nwrote %s/results.json and %s/results.md (%.1f s, live: real time, not deterministic)\n",
+                  table.c_str(), out.c_str(), out.c_str(), (gap::monotonic_us() - t0) * 1e-6);
+      return gap::stop_requested() ? 1 : 0;
+    }
+    const auto robot = gap::RobotModel::load(servo.robot);
     Evaluator evaluator(robot, sim, servo, sim.camera.enabled ? gap::sim::osmesa_context_factory() : gap::sim::GlContextFactory{});
     const int64_t t0 = gap::monotonic_us();
 

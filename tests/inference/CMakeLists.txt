@@ -7,6 +7,10 @@ if(TARGET gap_inference_torch)
   gap_add_test(test_inference_probe SOURCES test_probe.cpp
     LIBS gap::inference_torch gap::trainer_policy nlohmann_json::nlohmann_json TIMEOUT 600)
   add_dependencies(test_inference_probe gap-eval)
+  # gap-eval --live with the real processes under gap-launch.
+  gap_add_test(test_inference_live SOURCES test_live_eval.cpp
+    LIBS gap::inference_eval gap::inference_torch nlohmann_json::nlohmann_json TIMEOUT 900)
+  add_dependencies(test_inference_live gap-eval gap-launch gap-sim gap-servo gap-infer)
 endif()
 
 # The demo's --quick variant end to end (collect -> dataset -> phases -> train -> evaluate),
