@@ -1,5 +1,6 @@
-// gap-bench cpd: exact CPD on a 10,000-step trajectory, with and without the exact pruning,
-// on 1 and 2 threads; the pruning's worst case (one straight motion, nothing can be pruned);
+// gap-bench cpd: exact CPD on a 10,000-step trajectory: the default (lower-bound pruning and
+// the float32 filter), each bound alone and neither (the reference), on 1 and 2 threads; a
+// straight motion and a zigzag built against the lower bound;
 // the O(n^3) brute force on a smaller n (it would take hours at 10,000), with the measured
 // ratio at that n and the brute force extrapolated to 10,000 by n^3 scaling. Every timing is
 // reported as best and median of its repeats (wall-clock and thread CPU), from the same runs.
@@ -104,42 +105,51 @@ nlohmann::json to_json(const Timing& t) {
 
 bool same(const CpdResult& a, const CpdResult& b) { return a.change_points == b.change_points && a.cost == b.cost; }
 
+double frac(int64_t part, int64_t all) { return static_cast<double>(part) / static_cast<double>(std::max<int64_t>(all, 1)); }
+
 }  // namespace
 
 int main() {
   const int n = 10000, n_small = 400;
   constexpr double kLimitMs = 50.0;
-  CpdParams p;  // prune = true, threads = 1, AVX-512 where present: the defaults
+  CpdParams p;  // the defaults: prune and float filter on, 1 thread, AVX-512 where present
   CpdParams p2 = p;
   p2.threads = 2;
-  CpdParams full = p;
+  CpdParams prune_only = p;
+  prune_only.float_filter = false;
+  CpdParams float_only = p;
+  float_only.prune = false;
+  CpdParams full = p;  // the reference: every candidate in double (the DP before the bounds)
   full.prune = false;
+  full.float_filter = false;
   CpdParams full2 = full;
   full2.threads = 2;
-  CpdParams portable = p;
+  CpdParams portable = full;
   portable.simd = false;
   const auto big = trajectory(n, 7);
-  CpdResult r, r2, rf, rf2, rp;
+  CpdResult r, r2, rpo, rfo, rf, rf2, rp;
   // Warm up (page faults of the first allocation, CPU clock), then the measured repeats.
   r = cpd_exact(big, p);
   const Timing t1 = time_runs(21, [&] { r = cpd_exact(big, p); });
   const Timing t2 = time_runs(21, [&] { r2 = cpd_exact(big, p2); });
-  const Timing tp = time_runs(5, [&] { rp = cpd_exact(big, portable); });
+  const Timing tpo = time_runs(11, [&] { rpo = cpd_exact(big, prune_only); });
+  const Timing tfo = time_runs(5, [&] { rfo = cpd_exact(big, float_only); });
   const Timing tf = time_runs(5, [&] { rf = cpd_exact(big, full); });
   const Timing tf2 = time_runs(5, [&] { rf2 = cpd_exact(big, full2); });
+  const Timing tp = time_runs(3, [&] { rp = cpd_exact(big, portable); });
   const auto line = straight(n, 9);
-  CpdResult s1, s2, sf;
+  CpdResult s1, sf;
   const Timing ts1 = time_runs(5, [&] { s1 = cpd_exact(line, p); });
-  const Timing ts2 = time_runs(5, [&] { s2 = cpd_exact(line, p2); });
   const Timing tsf = time_runs(3, [&] { sf = cpd_exact(line, full); });
   const auto zz = zigzag(n, 10);
-  CpdResult z1, z2, zf;
-  const Timing tz1 = time_runs(5, [&] { z1 = cpd_exact(zz, p); });
-  const Timing tz2 = time_runs(5, [&] { z2 = cpd_exact(zz, p2); });
+  CpdResult z1, z2, zpo, zf;
+  const Timing tz1 = time_runs(7, [&] { z1 = cpd_exact(zz, p); });
+  const Timing tz2 = time_runs(7, [&] { z2 = cpd_exact(zz, p2); });
+  const Timing tzpo = time_runs(3, [&] { zpo = cpd_exact(zz, prune_only); });
   const Timing tzf = time_runs(3, [&] { zf = cpd_exact(zz, full); });
   const auto small = trajectory(n_small, 8);
   CpdResult a, af, b;
-  const Timing ta = time_runs(9, [&] { a = cpd_exact(small, p); });
+  const Timing ta = time_runs(9, [&] { a = cpd_exact(small, p); });  // (too short for the bounds to matter)
   const Timing taf = time_runs(9, [&] { af = cpd_exact(small, full); });
   const Timing tb = time_runs(1, [&] { b = cpd_brute_force(small, p); });
   const double scale = static_cast<double>(n) / n_small;
@@ -160,41 +170,42 @@ int main() {
       {"exact_2threads_ok", t2.median_ms <= kLimitMs},
       {"exact_2threads", to_json(t2)},
       {"exact_2threads_same_result", same(r2, r)},
-      {"candidates_evaluated", r.candidates},
       {"candidates_all", rf.candidates},
-      {"candidates_fraction", static_cast<double>(r.candidates) / static_cast<double>(std::max<int64_t>(rf.candidates, 1))},
-      // Without pruning: every candidate (the O(n^2) DP of before), same result to the bit.
-      {"unpruned_ms", tf.median_ms},
-      {"unpruned_best_ms", tf.best_ms},
-      {"unpruned", to_json(tf)},
-      {"unpruned_2threads", to_json(tf2)},
-      {"pruned_same_result", same(r, rf)},
-      {"unpruned_2threads_same_result", same(rf2, rf)},
-      {"portable_loop_ms", tp.median_ms},
-      {"portable_loop", to_json(tp)},
-      {"portable_same_result", rp.change_points == r.change_points},
-      {"portable_cost_diff", rp.cost - r.cost},
+      {"candidates_double", r.candidates},
+      {"candidates_float", r.candidates_float},
+      {"candidates_double_fraction", frac(r.candidates, rf.candidates)},
+      // One bound at a time, and neither (the reference: every candidate in double, the DP
+      // before this change); all must give the same result to the bit.
+      {"prune_only", to_json(tpo)},
+      {"prune_only_candidates_double_fraction", frac(rpo.candidates, rf.candidates)},
+      {"float_only", to_json(tfo)},
+      {"float_only_candidates_double_fraction", frac(rfo.candidates, rf.candidates)},
+      {"reference_ms", tf.median_ms},
+      {"reference", to_json(tf)},
+      {"reference_2threads", to_json(tf2)},
+      {"same_result_as_reference", same(r, rf) && same(rpo, rf) && same(rfo, rf) && same(rf2, rf)},
+      {"portable_reference", to_json(tp)},
+      {"portable_same_change_points", rp.change_points == rf.change_points},
+      {"portable_cost_diff", rp.cost - rf.cost},
       {"change_points", r.change_points.size()},
       {"cost", r.cost},
       // One straight motion (one segment).
-      {"straight_ms", ts1.median_ms},
       {"straight", to_json(ts1)},
-      {"straight_2threads", to_json(ts2)},
-      {"straight_unpruned", to_json(tsf)},
-      {"straight_candidates_fraction",
-       static_cast<double>(s1.candidates) / static_cast<double>(std::max<int64_t>(sf.candidates, 1))},
-      {"straight_same_result", same(s1, sf) && same(s2, sf)},
-      // Against the bound (the pruning's bad case): near O(n^2).
+      {"straight_reference", to_json(tsf)},
+      {"straight_candidates_double_fraction", frac(s1.candidates, sf.candidates)},
+      {"straight_same_result", same(s1, sf)},
+      // Against the lower bound (the pruning's bad case): the float filter carries it.
       {"zigzag_ms", tz1.median_ms},
       {"zigzag", to_json(tz1)},
       {"zigzag_2threads", to_json(tz2)},
-      {"zigzag_unpruned", to_json(tzf)},
-      {"zigzag_candidates_fraction",
-       static_cast<double>(z1.candidates) / static_cast<double>(std::max<int64_t>(zf.candidates, 1))},
-      {"zigzag_same_result", same(z1, zf) && same(z2, zf)},
+      {"zigzag_prune_only", to_json(tzpo)},
+      {"zigzag_reference", to_json(tzf)},
+      {"zigzag_candidates_double_fraction", frac(z1.candidates, zf.candidates)},
+      {"zigzag_prune_only_candidates_double_fraction", frac(zpo.candidates, zf.candidates)},
+      {"zigzag_same_result", same(z1, zf) && same(z2, zf) && same(zpo, zf)},
       {"n_small", n_small},
       {"exact_small_ms", ta.median_cpu_ms},
-      {"unpruned_small_ms", taf.median_cpu_ms},
+      {"reference_small_ms", taf.median_cpu_ms},
       {"brute_force_small_ms", tb.median_cpu_ms},
       {"ratio_at_n_small", tb.median_cpu_ms / std::max(ta.median_cpu_ms, 1e-6)},
       {"same_result_at_n_small", a.change_points == b.change_points && af.change_points == b.change_points},

@@ -111,7 +111,7 @@ TEST_CASE("the pruning bound: LB <= c and LB is superadditive") {
   }
 }
 
-TEST_CASE("pruning changes nothing: same change points and cost to the bit, also vs brute force") {
+TEST_CASE("the bounds change nothing: same change points and cost to the bit, also vs brute force") {
   std::mt19937 rng(2024);
   int64_t pruned = 0, all = 0;
   for (int trial = 0; trial < 60; ++trial) {
@@ -125,8 +125,12 @@ TEST_CASE("pruning changes nothing: same change points and cost to the bit, also
       case 2: steps = bench_like(rng, n, 0.01); break;
       default: steps = zigzag(rng, n); break;
     }
-    CpdParams full = p;
+    CpdParams full = p;  // the reference: every candidate in double
     full.prune = false;
+    full.float_filter = false;
+    CpdParams prune_only = p, float_only = p;
+    prune_only.float_filter = false;
+    float_only.prune = false;
     CpdParams portable = p;
     portable.simd = false;
     const auto a = gap::trainer::cpd_exact(steps, p);
@@ -135,6 +139,12 @@ TEST_CASE("pruning changes nothing: same change points and cost to the bit, also
     INFO("trial " << trial << " n " << n << " min_segment " << p.min_segment << " penalty " << p.penalty);
     REQUIRE(a.change_points == b.change_points);
     REQUIRE(a.cost == b.cost);
+    for (const CpdParams& q : {prune_only, float_only}) {
+      const auto d = gap::trainer::cpd_exact(steps, q);
+      REQUIRE(d.change_points == b.change_points);
+      REQUIRE(d.cost == b.cost);
+      REQUIRE(d.candidates <= b.candidates);
+    }
     REQUIRE(a.candidates <= b.candidates);
     // The portable loop rounds differently (sqrt + div instead of rsqrt + Newton): it may pick
     // the other side of a near-tie, never a worse segmentation.
@@ -149,15 +159,28 @@ TEST_CASE("pruning changes nothing: same change points and cost to the bit, also
   }
   // The bench-like trajectories are pruned for real (the comparison above is not vacuous).
   CHECK(static_cast<double>(pruned) < 0.5 * static_cast<double>(all));
+  // The float filter alone skips most of the zigzag, which the lower bound cannot prune (on
+  // CPUs without AVX-512 there is no float filter and both evaluate everything).
+  std::mt19937 rz(31);
+  const auto zz = zigzag(rz, 1500);
+  CpdParams p0, pf, pn;
+  pf.prune = false;
+  pn.prune = false;
+  pn.float_filter = false;
+  const auto zf = gap::trainer::cpd_exact(zz, pf), zn = gap::trainer::cpd_exact(zz, pn);
+  CHECK(zf.change_points == zn.change_points);
+  CHECK(zf.cost == zn.cost);
+  if (__builtin_cpu_supports("avx512f")) CHECK(zf.candidates < zn.candidates / 2);
   // Against the O(n^3) reference where pruning acts (n large enough for several tiles).
-  for (uint32_t seed = 1; seed <= 6; ++seed) {
+  for (uint32_t seed = 1; seed <= 4; ++seed) {
     std::mt19937 r2(seed);
-    const auto steps = bench_like(r2, 260, 0.002);
+    const auto steps = bench_like(r2, 520, 0.002);
     CpdParams p;
     p.penalty = seed % 2 == 0 ? 1.0 : 0.3;
     const auto fast = gap::trainer::cpd_exact(steps, p);
     CpdParams full = p;
     full.prune = false;
+    full.float_filter = false;
     REQUIRE(fast.candidates < gap::trainer::cpd_exact(steps, full).candidates);
     const auto slow = gap::trainer::cpd_brute_force(steps, p);
     REQUIRE(fast.change_points == slow.change_points);
@@ -168,15 +191,24 @@ TEST_CASE("pruning changes nothing: same change points and cost to the bit, also
 TEST_CASE("two threads split the surviving tiles without changing the result") {
   std::mt19937 rng(99);
   for (int kind = 0; kind < 2; ++kind) {
-    // zigzag: nothing is pruned, so the second thread starts; bench-like: mostly pruned.
+    // zigzag: the lower bound prunes nothing (the second thread starts without the float
+    // filter); bench-like: mostly pruned.
     const auto steps = kind == 0 ? zigzag(rng, 6000) : bench_like(rng, 6000, 0.002);
     CpdParams one;
     CpdParams two = one;
     two.threads = 2;
+    CpdParams ref = one;
+    ref.prune = false;
+    ref.float_filter = false;
+    CpdParams ref2 = ref;
+    ref2.threads = 2;
     const auto a = gap::trainer::cpd_exact(steps, one);
     const auto b = gap::trainer::cpd_exact(steps, two);
+    const auto c = gap::trainer::cpd_exact(steps, ref2);
     CHECK(a.change_points == b.change_points);
     CHECK(a.cost == b.cost);
+    CHECK(c.change_points == a.change_points);
+    CHECK(c.cost == a.cost);
   }
 }
 
@@ -286,7 +318,7 @@ TEST_CASE("zero motion, a single step and identical states") {
   std::vector<Step7> nan = {Step7{std::nan(""), 0, 0, 0, 0, 0, 0}};
   CHECK_THROWS_AS(gap::trainer::cpd_exact(nan, p), std::invalid_argument);
   // Hostile but finite: a huge min_segment is one segment; huge steps (squares overflow) give
-  // some valid segmentation (NaN costs never win), never a crash, with and without pruning.
+  // some valid segmentation (NaN costs never win), never a crash, with and without the bounds.
   CpdParams huge_seg = p;
   huge_seg.min_segment = std::numeric_limits<int>::max();
   CHECK(gap::trainer::cpd_exact(zero, huge_seg).change_points.empty());
@@ -295,6 +327,7 @@ TEST_CASE("zero motion, a single step and identical states") {
   for (size_t i = 0; i < wild.size(); i += 7) wild[i][static_cast<size_t>(i % 7)] = i % 2 ? 1e200 : -1e300;
   CpdParams full = p;
   full.prune = false;
+  full.float_filter = false;
   for (const auto& w : {gap::trainer::cpd_exact(wild, p), gap::trainer::cpd_exact(wild, full)}) {
     for (size_t k = 0; k < w.change_points.size(); ++k) {
       CHECK(w.change_points[k] >= p.min_segment);

@@ -13,12 +13,21 @@
 
 #include <algorithm>
 #include <cmath>
+#ifdef GAP_CPD_VERIFY_FLOAT_BOUND
+#include <cstdio>
+#include <cstdlib>
+#endif
 #include <limits>
 #include <stdexcept>
 #include <thread>
 
 namespace gap::trainer {
 namespace {
+
+#ifndef GAP_CPD_FINE_TILE
+#define GAP_CPD_FINE_TILE 128
+#endif
+constexpr int kFineTile = GAP_CPD_FINE_TILE;  // a multiple of 16 (the float filter's width)
 
 constexpr double kInf = std::numeric_limits<double>::infinity();
 
@@ -188,6 +197,143 @@ __attribute__((target("avx512f"))) void eval_gap_avx512(const Prefix& x, const d
 bool have_avx512() {
   static const bool yes = __builtin_cpu_supports("avx512f") != 0;
   return yes;
+}
+
+// The float32 filter (kGap, AVX-512): for a tile of starts and one end b, a lower bound of
+// min_a (F[a] + c(a, b)) computed in float, 16 candidates per instruction, from values stored
+// relative to the tile's first start r (so that their magnitudes stay small). The tile is
+// evaluated in double only when this bound does not exceed the best candidate so far, so the
+// result is the double path's, to the bit. The bound is v_float - tol with tol a worst-case
+// bound of |v_float - v_double| (first-order rounding analysis, times 2-4 for safety):
+//   cos terms: |tp_f - tp| <= 2 eps (Du + |W|) + 4 eps (Dm + |P|) |W| / |P| + 12 eps |W|
+//   (P, W: segment motion and unit-vector sum, |W| <= L = b - a; Dm, Du: the largest |value -
+//   value at r| in the tile, from the float rounding of tile-relative inputs), likewise alpha tr;
+//   exact counts for beta; eps |F[a] - F[r]| and eps per addition for the rest.
+// Lanes where float cannot decide a dead band (|P|^2 near eps_p^2, |R|^2 near eps_r^2, |g| near
+// eps_g, within the same error bound) and non-finite lanes get -inf: the tile is re-evaluated.
+struct FloatTiles {
+  std::vector<float> m[7], u[6], c[3], f;  // per start a: value at a minus value at its tile's r
+  std::vector<double> dm, dr, du, dur, dg, df;  // per tile: largest relative magnitudes
+};
+
+void add_float_tile(const Prefix& x, const double* f, int t0, int t1, double slack_m, double slack_u, FloatTiles* ft) {
+  const int r = t0;
+  double dm = 0, dr = 0, du = 0, dur = 0, dg = 0, df = 0;
+  for (int a = t0; a < t1; ++a) {
+    double q[4] = {0, 0, 0, 0};
+    for (int d = 0; d < 7; ++d) {
+      const double v = x.m[d][static_cast<size_t>(a)] - x.m[d][static_cast<size_t>(r)];
+      ft->m[d][static_cast<size_t>(a)] = static_cast<float>(v);
+      if (d < 6) q[d / 3] += v * v;
+      else dg = std::max(dg, std::fabs(v));
+    }
+    for (int d = 0; d < 6; ++d) {
+      const double v = x.u[d][static_cast<size_t>(a)] - x.u[d][static_cast<size_t>(r)];
+      ft->u[d][static_cast<size_t>(a)] = static_cast<float>(v);
+      q[2 + d / 3] += v * v;
+    }
+    for (int k = 0; k < 3; ++k)
+      ft->c[k][static_cast<size_t>(a)] =
+          static_cast<float>(x.cnt[k][static_cast<size_t>(a)] - x.cnt[k][static_cast<size_t>(r)]);
+    const double fv = f[a] - f[r];
+    ft->f[static_cast<size_t>(a)] = static_cast<float>(fv);
+    dm = std::max(dm, std::sqrt(q[0]));
+    dr = std::max(dr, std::sqrt(q[1]));
+    du = std::max(du, std::sqrt(q[2]));
+    dur = std::max(dur, std::sqrt(q[3]));
+    df = std::max(df, std::fabs(fv));
+  }
+  // slack: the double path's own rounding of prefix differences, relative to the prefix sums.
+  ft->dm.push_back(dm + slack_m);
+  ft->dr.push_back(dr + slack_m);
+  ft->du.push_back(du + slack_u);
+  ft->dur.push_back(dur + slack_u);
+  ft->dg.push_back(dg + slack_m);
+  ft->df.push_back(df);
+}
+
+// min over a in [t0, t1) (t1 - t0 a multiple of 16) of a lower bound of F[a] - F[t0] + c(a, b).
+__attribute__((target("avx512f"))) float float_tile_bound(const Prefix& x, const FloatTiles& ft, size_t k, int t0,
+                                                         int t1, int b, const CpdParams& p) {
+  constexpr double kEps = 1.0 / 16777216.0;  // float unit roundoff 2^-24
+  const int r = t0;
+  const size_t sb = static_cast<size_t>(b), sr = static_cast<size_t>(r);
+  __m512 bm[7], bu[6], bc[3];
+  for (int d = 0; d < 7; ++d) bm[d] = _mm512_set1_ps(static_cast<float>(x.m[d][sb] - x.m[d][sr]));
+  for (int d = 0; d < 6; ++d) bu[d] = _mm512_set1_ps(static_cast<float>(x.u[d][sb] - x.u[d][sr]));
+  for (int c = 0; c < 3; ++c) bc[c] = _mm512_set1_ps(static_cast<float>(x.cnt[c][sb] - x.cnt[c][sr]));
+  const double aa = std::fabs(p.alpha), ab = std::fabs(p.beta);
+  const double dm = ft.dm[k], dr = ft.dr[k], du = ft.du[k], dur = ft.dur[k], dg = ft.dg[k], df = ft.df[k];
+  // tol = eps (A0 + L (A1 + Cp / |P| + Cr / |R|)), each term 2-4x its first-order bound.
+  const __m512 a0 = _mm512_set1_ps(static_cast<float>(kEps * (8 * du + 8 * aa * dur + 8 * df)));
+  const __m512 a1 = _mm512_set1_ps(static_cast<float>(kEps * (72 + 72 * aa + 2 * ab + 6 * (1 + aa + ab))));
+  const __m512 cp16 = _mm512_set1_ps(static_cast<float>(kEps * 16 * dm));
+  const __m512 cr16 = _mm512_set1_ps(static_cast<float>(kEps * 16 * aa * dr));
+  const double ep2 = p.eps_position * p.eps_position, er2 = p.eps_rotation * p.eps_rotation;
+  const __m512 vep2 = _mm512_set1_ps(static_cast<float>(ep2)), ver2 = _mm512_set1_ps(static_cast<float>(er2));
+  const __m512 bandp = _mm512_set1_ps(static_cast<float>(ep2 * 16 * kEps * (1 + dm / p.eps_position) + 1e-30));
+  const __m512 bandr = _mm512_set1_ps(static_cast<float>(er2 * 16 * kEps * (1 + dr / p.eps_rotation) + 1e-30));
+  const __m512 veg = _mm512_set1_ps(static_cast<float>(p.eps_gripper));
+  const __m512 bandg0 = _mm512_set1_ps(static_cast<float>(8 * kEps * dg + 1e-30)), bandg1 = _mm512_set1_ps(static_cast<float>(8 * kEps));
+  const __m512 va = _mm512_set1_ps(static_cast<float>(p.alpha)), vb = _mm512_set1_ps(static_cast<float>(p.beta));
+  const __m512 half = _mm512_set1_ps(0.5f), three_half = _mm512_set1_ps(1.5f);
+  const __m512 ninf = _mm512_set1_ps(-std::numeric_limits<float>::infinity());
+  const __m512 lane = _mm512_set_ps(15, 14, 13, 12, 11, 10, 9, 8, 7, 6, 5, 4, 3, 2, 1, 0);
+  __m512 acc = _mm512_set1_ps(std::numeric_limits<float>::infinity());
+  for (int a = t0; a < t1; a += 16) {
+    const size_t sa = static_cast<size_t>(a);
+#define GAP_LDF(arr) _mm512_loadu_ps(ft.arr.data() + sa)
+    const __m512 px = _mm512_sub_ps(bm[0], GAP_LDF(m[0])), py = _mm512_sub_ps(bm[1], GAP_LDF(m[1])),
+                 pz = _mm512_sub_ps(bm[2], GAP_LDF(m[2]));
+    const __m512 rx = _mm512_sub_ps(bm[3], GAP_LDF(m[3])), ry = _mm512_sub_ps(bm[4], GAP_LDF(m[4])),
+                 rz = _mm512_sub_ps(bm[5], GAP_LDF(m[5]));
+    const __m512 np2 = _mm512_fmadd_ps(px, px, _mm512_fmadd_ps(py, py, _mm512_mul_ps(pz, pz)));
+    const __m512 nr2 = _mm512_fmadd_ps(rx, rx, _mm512_fmadd_ps(ry, ry, _mm512_mul_ps(rz, rz)));
+    const __m512 dp = _mm512_fmadd_ps(px, _mm512_sub_ps(bu[0], GAP_LDF(u[0])),
+                                      _mm512_fmadd_ps(py, _mm512_sub_ps(bu[1], GAP_LDF(u[1])),
+                                                      _mm512_mul_ps(pz, _mm512_sub_ps(bu[2], GAP_LDF(u[2])))));
+    const __m512 dq = _mm512_fmadd_ps(rx, _mm512_sub_ps(bu[3], GAP_LDF(u[3])),
+                                      _mm512_fmadd_ps(ry, _mm512_sub_ps(bu[4], GAP_LDF(u[4])),
+                                                      _mm512_mul_ps(rz, _mm512_sub_ps(bu[5], GAP_LDF(u[5])))));
+    const __mmask16 okp = _mm512_cmp_ps_mask(np2, vep2, _CMP_GT_OQ);
+    const __mmask16 okr = _mm512_cmp_ps_mask(nr2, ver2, _CMP_GT_OQ);
+    __m512 ip = _mm512_maskz_rsqrt14_ps(okp, np2);
+    ip = _mm512_mul_ps(ip, _mm512_fnmadd_ps(_mm512_mul_ps(_mm512_mul_ps(half, np2), ip), ip, three_half));
+    __m512 ir = _mm512_maskz_rsqrt14_ps(okr, nr2);
+    ir = _mm512_mul_ps(ir, _mm512_fnmadd_ps(_mm512_mul_ps(_mm512_mul_ps(half, nr2), ir), ir, three_half));
+    ip = _mm512_maskz_mov_ps(okp, ip);
+    ir = _mm512_maskz_mov_ps(okr, ir);
+    const __m512 tp = _mm512_mul_ps(dp, ip), tr = _mm512_mul_ps(dq, ir);
+    const __m512 g = _mm512_sub_ps(bm[6], GAP_LDF(m[6]));
+    const __mmask16 gp = _mm512_cmp_ps_mask(g, veg, _CMP_GT_OQ);
+    const __mmask16 gm = _mm512_cmp_ps_mask(g, _mm512_sub_ps(_mm512_setzero_ps(), veg), _CMP_LT_OQ);
+    __m512 same = _mm512_sub_ps(bc[1], GAP_LDF(c[1]));
+    same = _mm512_mask_blend_ps(gp, same, _mm512_sub_ps(bc[0], GAP_LDF(c[0])));
+    same = _mm512_mask_blend_ps(gm, same, _mm512_sub_ps(bc[2], GAP_LDF(c[2])));
+    __m512 v = _mm512_sub_ps(GAP_LDF(f), tp);
+    v = _mm512_fnmadd_ps(va, tr, v);
+    v = _mm512_fnmadd_ps(vb, same, v);
+#undef GAP_LDF
+    const __m512 len = _mm512_sub_ps(_mm512_set1_ps(static_cast<float>(b - a)), lane);  // exact below 2^24
+    const __m512 tol =
+        _mm512_fmadd_ps(len, _mm512_fmadd_ps(cp16, ip, _mm512_fmadd_ps(cr16, ir, a1)), a0);
+    __m512 lb = _mm512_sub_ps(v, tol);
+    // Undecidable dead bands and non-finite lanes: -inf (the tile goes to the double kernel).
+    const __m512 absg = _mm512_abs_ps(g);
+    __mmask16 amb = _mm512_cmp_ps_mask(_mm512_abs_ps(_mm512_sub_ps(np2, vep2)), bandp, _CMP_LE_OQ);
+    amb |= _mm512_cmp_ps_mask(_mm512_abs_ps(_mm512_sub_ps(nr2, ver2)), bandr, _CMP_LE_OQ);
+    amb |= _mm512_cmp_ps_mask(_mm512_abs_ps(_mm512_sub_ps(absg, veg)), _mm512_fmadd_ps(bandg1, absg, bandg0),
+                              _CMP_LE_OQ);
+    amb |= _mm512_cmp_ps_mask(lb, lb, _CMP_UNORD_Q);
+    amb |= _mm512_cmp_ps_mask(_mm512_abs_ps(lb), _mm512_set1_ps(std::numeric_limits<float>::max()), _CMP_GT_OQ);
+    lb = _mm512_mask_mov_ps(lb, amb, ninf);
+    acc = _mm512_maskz_min_ps(0xFFFF, acc, lb);  // maskz: GCC 12 warns on the plain form
+  }
+  alignas(64) float lanes[16];  // (_mm512_reduce_min_ps trips GCC 12's uninitialized warning)
+  _mm512_store_ps(lanes, acc);
+  float m = lanes[0];
+  for (int i = 1; i < 16; ++i) m = lanes[i] < m ? lanes[i] : m;
+  return m;
 }
 #endif
 
@@ -413,6 +559,25 @@ CpdResult cpd_exact(const std::vector<Step7>& steps, const CpdParams& p) {
   auto* gap_kernel = &eval_gap;
 #ifdef GAP_CPD_AVX512
   if (p.simd && have_avx512()) gap_kernel = &eval_gap_avx512;
+  // The float32 filter (see float_tile_bound): kGap, AVX-512, positive dead bands (its error
+  // bound divides by them), counts and lengths exact in float.
+  const bool use_float = p.float_filter && p.simd && have_avx512() && p.cost == CpdCost::kGap &&
+                         p.eps_position > 0 && p.eps_rotation > 0 && p.eps_gripper >= 0 && n < (1 << 23);
+  FloatTiles ft;
+  double slack_m = 0, slack_u = 0;
+  if (use_float) {
+    for (auto& v : ft.m) v.resize(static_cast<size_t>(n) + 1);
+    for (auto& v : ft.u) v.resize(static_cast<size_t>(n) + 1);
+    for (auto& v : ft.c) v.resize(static_cast<size_t>(n) + 1);
+    ft.f.resize(static_cast<size_t>(n) + 1);
+    double mmax = 0;
+    for (int d = 0; d < 7; ++d)
+      for (double v : x.m[d]) mmax = std::max(mmax, std::fabs(v));
+    slack_m = 1e-7 * mmax;
+    slack_u = 1e-7 * n;
+  }
+#else
+  const bool use_float = false;
 #endif
   const bool parallel = p.threads > 1 && n >= 2000;
   std::vector<double> tmp2(parallel ? tmp.size() : 0);
@@ -438,10 +603,10 @@ CpdResult cpd_exact(const std::vector<Step7>& steps, const CpdParams& p) {
   // and a tile whose bound exceeds the best candidate found so far (plus a margin far above
   // the rounding error of either side) cannot hold the minimum, nor tie with it: skipping it
   // changes neither F[b] nor the chosen a.
-  // Tiles of 64 starts are fine-grained enough for the bound; without pruning, 1024 (fewer
+  // Tiles of 128 starts are fine-grained enough for the bounds; with neither bound, 1024 (fewer
   // kernel calls, each tile still reused from L2 by the block's 32 ends).
   constexpr int kBlockB = 32;
-  const int kTile = p.prune ? 64 : 1024;
+  const int kTile = p.prune || use_float ? kFineTile : 1024;
   constexpr int64_t kSplitWork = int64_t{1} << 17;  // candidates (~0.2 ms): a thread start is ~0.05 ms
   const double abs_alpha = std::fabs(p.alpha);
   // Rounding of either side is ~1e-16 relative to the prefix sums (<= n) and to F: the margin
@@ -452,7 +617,7 @@ CpdResult cpd_exact(const std::vector<Step7>& steps, const CpdParams& p) {
   std::vector<double> lb(p.prune ? (static_cast<size_t>(n / kTile) + 1) * kBlockB : 0);
   double best[kBlockB];
   int arg[kBlockB];
-  int64_t evaluated = 0, evaluated2 = 0;
+  int64_t evaluated = 0, evaluated2 = 0, evaluated_f = 0, evaluated2_f = 0;
   for (int b0 = mseg; b0 <= n; b0 += kBlockB) {
     const int b1 = std::min(b0 + kBlockB, n + 1);
     for (int b = b0; b < b1; ++b) {
@@ -465,20 +630,41 @@ CpdResult cpd_exact(const std::vector<Step7>& steps, const CpdParams& p) {
     while (mseg + (static_cast<int>(tile_h.size()) + 1) * kTile <= final_hi) {
       const int t0 = mseg + static_cast<int>(tile_h.size()) * kTile;
       tile_h.push_back(tile_bound(x, p, f.data(), t0, t0 + kTile, abs_alpha));
+#ifdef GAP_CPD_AVX512
+      if (use_float) add_float_tile(x, f.data(), t0, t0 + kTile, slack_m, slack_u, &ft);
+#endif
     }
     const int tiles = static_cast<int>(tile_h.size());
     const int full_hi = mseg + tiles * kTile;
     // Final tiles k in [k_lo, k_hi) for ends [e0, e1) into buffer buf, nearest tile first;
     // ends are independent, so two threads can split them without changing any result.
     // lb[k * kBlockB + (b - b0)] = LB(end of tile k, b).
-    auto phase1 = [&](int k_lo, int k_hi, int e0, int e1, double* buf, int64_t* count) {
+    auto phase1 = [&](int k_lo, int k_hi, int e0, int e1, double* buf, int64_t* count, int64_t* count_float) {
       for (int k = k_hi - 1; k >= k_lo; --k) {
         const int t0 = mseg + k * kTile, t1 = t0 + kTile;
         const double h = tile_h[static_cast<size_t>(k)];
         for (int b = e0; b < e1; ++b) {
           double& bb = best[b - b0];
-          if (p.prune && h + lb[static_cast<size_t>(k * kBlockB + (b - b0))] > bb + margin + 1e-12 * std::fabs(bb))
-            continue;
+          const double thr = bb + margin + 1e-12 * std::fabs(bb);
+          if (p.prune && h + lb[static_cast<size_t>(k * kBlockB + (b - b0))] > thr) continue;
+#ifdef GAP_CPD_AVX512
+          if (use_float) {
+            *count_float += kTile;
+            const double fb = f[static_cast<size_t>(t0)] +
+                              static_cast<double>(float_tile_bound(x, ft, static_cast<size_t>(k), t0, t1, b, p));
+#ifdef GAP_CPD_VERIFY_FLOAT_BOUND  // test builds: the bound must hold for every tile, not only the chosen
+            eval_into(buf, t0, t1, b);
+            for (int a = t0; a < t1; ++a)
+              if (std::isfinite(buf[a]) && fb > buf[a]) {
+                std::fprintf(stderr, "float bound %.17g > %.17g (a %d b %d)\n", fb, buf[a], a, b);
+                std::abort();
+              }
+#endif
+            if (fb > thr) continue;
+          }
+#else
+          (void)count_float;
+#endif
           eval_into(buf, t0, t1, b);
           *count += kTile;
           int ia = 0;
@@ -500,7 +686,7 @@ CpdResult cpd_exact(const std::vector<Step7>& steps, const CpdParams& p) {
       // The nearest tile first (it usually holds the minimum, and then the bound prunes most
       // others); the rest is split between two threads only when what survives the bound so
       // far is worth starting a thread for.
-      phase1(tiles - 1, tiles, b0, b1, tmp.data(), &evaluated);
+      phase1(tiles - 1, tiles, b0, b1, tmp.data(), &evaluated, &evaluated_f);
       k_split = tiles - 1;
       int64_t work = 0;
       for (int k = 0; k < k_split; ++k)
@@ -513,11 +699,11 @@ CpdResult cpd_exact(const std::vector<Step7>& steps, const CpdParams& p) {
     }
     if (split) {
       const int mid = b0 + (b1 - b0) / 2;
-      std::thread helper(phase1, 0, k_split, mid, b1, tmp2.data(), &evaluated2);
-      phase1(0, k_split, b0, mid, tmp.data(), &evaluated);
+      std::thread helper(phase1, 0, k_split, mid, b1, tmp2.data(), &evaluated2, &evaluated2_f);
+      phase1(0, k_split, b0, mid, tmp.data(), &evaluated, &evaluated_f);
       helper.join();
     } else {
-      phase1(0, k_split, b0, b1, tmp.data(), &evaluated);
+      phase1(0, k_split, b0, b1, tmp.data(), &evaluated, &evaluated_f);
     }
     for (int b = b0; b < b1; ++b) {
       const int lo = full_hi, hi = b - mseg + 1;
@@ -537,6 +723,8 @@ CpdResult cpd_exact(const std::vector<Step7>& steps, const CpdParams& p) {
   }
   CpdResult r = backtrack(prev, n, f[static_cast<size_t>(n)]);
   r.candidates = evaluated + evaluated2;
+  r.candidates_float = evaluated_f + evaluated2_f;
+  (void)use_float;
   return r;
 }
 

@@ -56,13 +56,19 @@ struct CpdParams {
   /// the minimum. Exact: the result is the same as without (tests compare); false evaluates
   /// every candidate (O(n^2) always).
   bool prune = true;
+  /// With the AVX-512 kernel (kGap): a float32 pass (16 candidates per instruction) bounds
+  /// each tile from below, with a worst-case rounding error bound, and only tiles that may
+  /// hold the minimum are evaluated in double. Exact too (same result as false, tested);
+  /// false: the double kernel only.
+  bool float_filter = true;
 };
 
 /// Result of a CPD run.
 struct CpdResult {
   std::vector<int> change_points;  ///< segment starts a (0 < a < n), ascending; step / state index
   double cost = 0.0;               ///< optimal total cost, penalty included
-  int64_t candidates = 0;          ///< cpd_exact: (start, end) candidates evaluated (diagnostic)
+  int64_t candidates = 0;          ///< cpd_exact: (start, end) candidates evaluated in double (diagnostic)
+  int64_t candidates_float = 0;    ///< cpd_exact: candidates bounded by the float32 filter (diagnostic)
 };
 
 /// Step vectors v_i = s_{i+1} - s_i of a state sequence s (each [p(3), theta(3), g]).
@@ -85,12 +91,14 @@ double segment_lower_bound(const std::vector<Step7>& steps, int a, int b, const 
 
 /// Exact optimal segmentation in O(n^2) time, O(n) memory. Ties pick the earliest
 /// previous change point. Throws std::invalid_argument on min_segment < 1 or a
-/// non-finite input. With params.prune, tiles of 64 candidate starts are skipped where
+/// non-finite input. With params.prune, tiles of 128 candidate starts are skipped where
 /// min_{a in tile}(F[a] + LB(a, t1)) + LB(t1, b) (t1 the tile's end) exceeds the best
 /// candidate of b found so far: by the two properties of LB no start in the tile can reach
 /// or tie it, so the result is the one without pruning (same change points, same cost to
 /// the bit). Typical motion (direction changes every few dozen steps) leaves a few hundred
-/// candidates per end; a trajectory that keeps one direction throughout prunes nothing.
+/// candidates per end; motion built against the bound (gap-bench cpd's zigzag) prunes nothing.
+/// With params.float_filter the remaining tiles are bounded in float32 first (see CpdParams):
+/// again exact. Worst case O(n^2) either way.
 CpdResult cpd_exact(const std::vector<Step7>& steps, const CpdParams& params);
 
 /// The same optimum by an O(n^3) DP over segment_cost_direct(); for tests (n <= a few hundred).
