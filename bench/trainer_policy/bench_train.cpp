@@ -9,13 +9,19 @@
 
 #include <chrono>
 #include <cstdio>
+#include <algorithm>
 #include <filesystem>
+#include <fstream>
+#include <map>
 #include <memory>
 #include <string>
+#include <vector>
 
 #include "gap/trainer_policy/train.hpp"
 #include "synthetic.hpp"
 #include "trainer_impl.hpp"
+
+#include <torch/csrc/autograd/profiler_legacy.h>
 
 using namespace gap::trainer_policy;
 using nlohmann::json;
@@ -31,13 +37,21 @@ double cpu_seconds() {
          1e-6 * static_cast<double>(u.ru_utime.tv_usec + u.ru_stime.tv_usec);
 }
 
+// /proc/loadavg's first three fields: the neighbours' load during the run.
+std::string loadavg() {
+  std::ifstream f("/proc/loadavg");
+  std::string a, b, c;
+  f >> a >> b >> c;
+  return a + " " + b + " " + c;
+}
+
 double seconds_since(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
 
 // Times PolicyTrainer::step (method gap, per-sample hook, concat fusion, 2 cameras) on a
 // fixed random batch: the same work reference_train.py times.
-json bench_cpp(const std::string& preset, int batch, int steps, int warmup) {
+json bench_cpp(const std::string& preset, int batch, int steps, int warmup, const std::string& profile = {}) {
   ModelConfig c = preset_config(preset);
   c.method = Method::kGap;
   c.fusion = Fusion::kConcat;
@@ -59,6 +73,12 @@ json bench_cpp(const std::string& preset, int batch, int steps, int warmup) {
   b.keep = torch::ones({B});
   b.global_rho_mean = b.rho.mean().item<double>();
   for (int i = 0; i < warmup; ++i) tr.step(b, true, nullptr);
+  if (!profile.empty()) {
+    // The autograd profiler's chrome trace of the timed steps (reference_train.py
+    // --profile writes the same for Python); timing below is then not representative.
+    torch::autograd::profiler::RecordProfile guard(profile);
+    for (int i = 0; i < steps; ++i) tr.step(b, true, nullptr);
+  }
   const auto t0 = std::chrono::steady_clock::now();
   const double c0 = cpu_seconds();
   for (int i = 0; i < steps; ++i) tr.step(b, true, nullptr);
@@ -72,11 +92,12 @@ json bench_cpp(const std::string& preset, int batch, int steps, int warmup) {
 }
 
 json bench_python(const std::string& python, const std::string& preset, int batch, int steps, int warmup,
-                  int threads) {
+                  int threads, const std::string& dense, const std::string& profile = {}) {
   const std::string script = std::string(GAP_SOURCE_DIR) + "/bench/trainer_policy/reference_train.py";
   const std::string cmd = python + " " + script + " --preset " + preset + " --batch " + std::to_string(batch) +
                           " --steps " + std::to_string(steps) + " --warmup " + std::to_string(warmup) +
-                          " --threads " + std::to_string(threads) + " 2>&1";
+                          " --threads " + std::to_string(threads) + " --dense " + dense +
+                          (profile.empty() ? std::string() : " --profile " + profile) + " 2>&1";
   std::unique_ptr<FILE, int (*)(FILE*)> p(popen(cmd.c_str(), "r"), pclose);
   if (!p) return {{"error", "cannot run " + python}};
   std::string out;
@@ -100,13 +121,15 @@ int main(int argc, char** argv) {
   int demos = 50, demo_length = 80, demo_epochs = 2, demo_batch = 64, demo_full_epochs = 100;
   std::string python = "/usr/bin/python3", scratch = "/tmp/gap-bench-train";
   bool skip_python = false, skip_paper = false, skip_demo = false;
+  std::string profile_dir, dense = "onednn";
+  std::vector<std::string> python_dense = {"blas"};
   app.add_option("--threads", threads, "intra-op threads for both")->capture_default_str();
   app.add_option("--batch-small", batch_small)->capture_default_str();
   app.add_option("--batch-paper", batch_paper)->capture_default_str();
   app.add_option("--steps-small", steps_small)->capture_default_str();
   app.add_option("--steps-paper", steps_paper)->capture_default_str();
   app.add_option("--warmup", warmup)->capture_default_str();
-  app.add_option("--repeats", repeats, "alternating C++ / Python runs; the best of each counts")->capture_default_str();
+  app.add_option("--repeats", repeats, "alternating C++ / Python runs; best and median of each are reported")->capture_default_str();
   app.add_option("--python", python, "Python with Debian's python3-torch")->capture_default_str();
   app.add_option("--demos", demos)->capture_default_str();
   app.add_option("--demo-length", demo_length, "steps per demonstration")->capture_default_str();
@@ -117,13 +140,28 @@ int main(int argc, char** argv) {
   app.add_flag("--skip-python", skip_python);
   app.add_flag("--skip-paper", skip_paper);
   app.add_flag("--skip-demo", skip_demo);
+  app.add_option("--dense", dense, "C++ dense layers: onednn (1x1 convolutions, the trainer's default) or blas "
+                 "(torch::linear)")->check(CLI::IsMember({"onednn", "blas"}))->capture_default_str();
+  app.add_option("--python-dense", python_dense,
+                 "Python sides, each timed in the alternation: blas (stock nn.Linear / nn.TransformerEncoderLayer, "
+                 "the reference) and/or onednn (reference_train.py --dense onednn: the C++ kernels)")
+      ->check(CLI::IsMember({"onednn", "blas"}))->delimiter(',')->capture_default_str();
+  app.add_option("--profile-dir", profile_dir,
+                 "write autograd-profiler chrome traces of the first repeat's steps (cpp-PRESET.trace, "
+                 "py-PRESET.trace; compare with bench/trainer_policy/compare_profiles.py)");
   CLI11_PARSE(app, argc, argv);
   at::set_num_threads(threads);
   json out;
   out["bench"] = "train";
   out["threads"] = threads;
-  out["note"] = "samples/s of PolicyTrainer::step (method gap, concat, 2 cameras, H=5, L=9, Adam) vs the same step in "
-                "PyTorch Python (bench/trainer_policy/reference_train.py); ratio = C++ / Python in wall time, ratio_cpu_time in process CPU time; measured back to back";
+  out["loadavg_start"] = loadavg();
+  out["note"] =
+      "samples/s of PolicyTrainer::step (method gap, concat, 2 cameras, H=5, L=9, Adam) vs the same step in PyTorch "
+      "Python (bench/trainer_policy/reference_train.py), alternating repeats; cpp/python: best run of each side "
+      "(samples_per_s_median: the median); ratio = C++ / stock Python (nn.Linear, nn.TransformerEncoderLayer) in "
+      "wall time of the best runs, ratio_median of the medians, ratio_cpu_time in process CPU time; "
+      "ratio_onednn* = C++ / Python with the C++ kernels (reference_train.py --dense onednn), when measured";
+  out["mkldnn"] = at::hasMKLDNN() && at::globalContext().userEnabledMkldnn();
   json thr = json::array();
   struct P {
     std::string name;
@@ -138,30 +176,62 @@ int main(int argc, char** argv) {
     if (!b.contains("samples_per_s")) return a;
     return a["samples_per_s"].get<double>() >= b["samples_per_s"].get<double>() ? a : b;
   };
+  // One side of the comparison: C++ with the given dense kernels, or Python with them.
+  struct Side {
+    std::string name;  // key in the JSON
+    bool cpp;
+    std::string dense;
+  };
+  std::vector<Side> sides = {{"cpp", true, dense}};
+  if (!skip_python)
+    for (const auto& d : python_dense) sides.push_back({d == "blas" ? "python" : "python_" + d, false, d});
+  auto median = [](std::vector<double> v) {
+    if (v.empty()) return -1.0;
+    std::sort(v.begin(), v.end());
+    const size_t n = v.size();
+    return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+  };
   for (const auto& p : presets) {
     json r;
     r["preset"] = p.name;
     r["repeats"] = repeats;
-    json cpp_runs = json::array(), py_runs = json::array();
+    std::map<std::string, std::vector<double>> sps, cps;
     for (int k = 0; k < repeats; ++k) {
-      const json c = bench_cpp(p.name, p.batch, p.steps, warmup);
-      cpp_runs.push_back(c["samples_per_s"]);
-      r["cpp"] = k == 0 ? c : best(r["cpp"], c);
-      if (!skip_python) {
-        const json py = bench_python(python, p.name, p.batch, p.steps, warmup, threads);
-        py_runs.push_back(py.value("samples_per_s", -1.0));
-        r["python"] = k == 0 ? py : best(r["python"], py);
+      for (const auto& sd : sides) {
+        const std::string prof = k == 0 && !profile_dir.empty() ? profile_dir + "/" + sd.name + "-" + p.name + ".trace" : "";
+        json x;
+        if (sd.cpp) {
+          set_onednn_dense(sd.dense == "onednn");
+          x = bench_cpp(p.name, p.batch, p.steps, warmup, prof);
+          set_onednn_dense(true);
+        } else {
+          x = bench_python(python, p.name, p.batch, p.steps, warmup, threads, sd.dense, prof);
+        }
+        x["dense"] = sd.dense;
+        sps[sd.name].push_back(x.value("samples_per_s", -1.0));
+        cps[sd.name].push_back(x.value("samples_per_cpu_s", -1.0));
+        r[sd.name] = k == 0 ? x : best(r[sd.name], x);
       }
     }
-    r["cpp_samples_per_s_runs"] = cpp_runs;
-    r["python_samples_per_s_runs"] = py_runs;
-    if (!skip_python) {
-      if (r["python"].contains("samples_per_s")) {
-        r["ratio"] = r["cpp"]["samples_per_s"].get<double>() / r["python"]["samples_per_s"].get<double>();
-        r["ratio_cpu_time"] =
-            r["cpp"]["samples_per_cpu_s"].get<double>() / r["python"]["samples_per_cpu_s"].get<double>();
-        r["same_param_count"] = r["cpp"]["params"] == r["python"]["params"];
-      }
+    for (const auto& sd : sides) {
+      r[sd.name + "_samples_per_s_runs"] = sps[sd.name];
+      r[sd.name + "_samples_per_cpu_s_runs"] = cps[sd.name];
+      r[sd.name]["samples_per_s_median"] = median(sps[sd.name]);
+      r[sd.name]["samples_per_cpu_s_median"] = median(cps[sd.name]);
+    }
+    // ratio*: C++ over each Python side; best = best run of each, median = median of each.
+    for (size_t i = 1; i < sides.size(); ++i) {
+      const std::string& n = sides[i].name;
+      if (!r[n].contains("samples_per_s")) continue;
+      const std::string suf = n == "python" ? "" : n.substr(6);  // "", "_onednn"
+      const json& c = r["cpp"];
+      const json& q = r[n];
+      r["ratio" + suf] = c["samples_per_s"].get<double>() / q["samples_per_s"].get<double>();
+      r["ratio_median" + suf] = c["samples_per_s_median"].get<double>() / q["samples_per_s_median"].get<double>();
+      r["ratio_cpu_time" + suf] = c["samples_per_cpu_s"].get<double>() / q["samples_per_cpu_s"].get<double>();
+      r["ratio_cpu_time_median" + suf] =
+          c["samples_per_cpu_s_median"].get<double>() / q["samples_per_cpu_s_median"].get<double>();
+      r["same_param_count" + suf] = c["params"] == q["params"];
     }
     thr.push_back(r);
   }
@@ -206,6 +276,7 @@ int main(int argc, char** argv) {
                    {"val_loss_last", s.records.empty() ? -1.0 : s.records.back().val_loss},
                    {"train_loss_last", s.records.empty() ? -1.0 : s.records.back().train_loss}};
   }
+  out["loadavg_end"] = loadavg();
   std::printf("%s\n", out.dump(2).c_str());
   return 0;
 }

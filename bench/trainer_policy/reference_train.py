@@ -6,11 +6,17 @@ post-norm transformer layers, GAP hook on the proprioceptive features, Adam with
 parameter groups) and times the same step on the same synthetic batch shape, so the
 samples/s of the two can be compared as a ratio. Debian's python3-torch 1.13.
 
-usage: reference_train.py --preset cpu-small|paper --batch B --steps N --threads T
+usage: reference_train.py --preset cpu-small|paper --batch B --steps N --threads T [--dense blas|onednn]
 prints one JSON object: {"samples_per_s": ..., "params": ..., ...}
+
+--dense blas (default, the reference): stock nn.Linear and nn.TransformerEncoderLayer, i.e. the
+build's BLAS. --dense onednn: every dense layer as model.cpp's dense() computes it (a 1x1
+convolution, oneDNN, for >= 16 rows on the CPU) and the encoder layer op for op as
+model.cpp's encoder_layer_forward, to compare the two languages with the same kernels.
 """
 import argparse
 import json
+import math
 import time
 
 import torch
@@ -24,6 +30,58 @@ PRESETS = {
     "paper": dict(image=96, encoder="resnet18", conv=[], feature=512, d=256, layers=4, heads=8,
                   ff=1024, dropout=0.1, ph=256, hh=512, groups=32),
 }
+
+
+DENSE = "blas"
+
+
+def dense(x, weight, bias):
+    """model.cpp's dense(): y = x W^T + b, as a 1x1 convolution for >= 16 rows on the CPU."""
+    k, o = x.shape[-1], weight.shape[0]
+    rows = x.numel() // k if k else 0
+    if x.device.type == "cpu" and x.dtype == torch.float32 and rows >= 16 and torch.backends.mkldnn.is_available() \
+            and torch._C._get_mkldnn_enabled():
+        return F.conv2d(x.reshape(rows, k, 1, 1), weight.view(o, k, 1, 1), bias).view(*x.shape[:-1], o)
+    return F.linear(x, weight, bias)
+
+
+def lin(m, x):
+    return m(x) if DENSE == "blas" else dense(x, m.weight, m.bias)
+
+
+def seq(s, x):
+    if DENSE == "blas":
+        return s(x)
+    for m in s:
+        x = dense(x, m.weight, m.bias) if isinstance(m, nn.Linear) else m(x)
+    return x
+
+
+def encoder_layer_forward(l, x):
+    """model.cpp's encoder_layer_forward: nn.TransformerEncoderLayer's training path, with dense()."""
+    S, N, E = x.shape
+    a = l.self_attn
+    h_, hd = a.num_heads, E // a.num_heads
+    drop = l.training and l.dropout.p > 0
+    q, k, v = dense(x, a.in_proj_weight, a.in_proj_bias).chunk(3, -1)
+    q = q.contiguous().view(S, N * h_, hd).transpose(0, 1)
+    k = k.contiguous().view(S, N * h_, hd).transpose(0, 1)
+    v = v.contiguous().view(S, N * h_, hd).transpose(0, 1)
+    w = torch.softmax(torch.bmm(q / math.sqrt(hd), k.transpose(-2, -1)), -1)
+    if l.training and a.dropout > 0:
+        w = F.dropout(w, a.dropout)
+    o = torch.bmm(w, v).transpose(0, 1).contiguous().view(S * N, E)
+    o = dense(o, a.out_proj.weight, a.out_proj.bias).view(S, N, E)
+    if drop:
+        o = F.dropout(o, l.dropout.p)
+    y = l.norm1(x + o)
+    h = F.relu(dense(y, l.linear1.weight, l.linear1.bias))
+    if drop:
+        h = F.dropout(h, l.dropout.p)
+    h = dense(h, l.linear2.weight, l.linear2.bias)
+    if drop:
+        h = F.dropout(h, l.dropout.p)
+    return l.norm2(y + h)
 
 
 def groups_for(ch, want):
@@ -78,7 +136,7 @@ class Encoder(nn.Module):
         self.out = nn.Linear(flat, c["feature"])
 
     def forward(self, x):
-        return F.relu(self.out(self.body(x).flatten(1)))
+        return F.relu(lin(self.out, self.body(x).flatten(1)))
 
 
 def mlp3(i, h, o):
@@ -93,7 +151,7 @@ class Temporal(nn.Module):
 
     def forward(self, x):
         for l in self.layers:
-            x = l(x)
+            x = l(x) if DENSE == "blas" else encoder_layer_forward(l, x)
         return x
 
 
@@ -119,16 +177,18 @@ class Policy(nn.Module):
 
     def forward(self, images, state, coef):
         B, H, C, d, s = images.shape[0], self.H, self.C, self.c["d"], self.c["image"]
-        x = images.reshape(B * H * C, s, s, 3).permute(0, 3, 1, 2).float().div_(255.0).sub_(0.5).div_(0.25)
-        f = self.vproj(self.encoder(x)).reshape(B, H, C, d)
+        # Contiguous NCHW before the float copy (as model.cpp): the permuted view is channels_last,
+        # on which 1.13's GroupNorm and convolution backward are several times slower.
+        x = images.reshape(B * H * C, s, s, 3).permute(0, 3, 1, 2).contiguous().float().div_(255.0).sub_(0.5).div_(0.25)
+        f = lin(self.vproj, self.encoder(x)).reshape(B, H, C, d)
         tok = f + self.cam_embed.reshape(1, 1, C, d) + self.vtime_embed.reshape(1, H, 1, d)
         tok = self.vtrans(tok.reshape(B, H * C, d).transpose(0, 1))
         zv = tok[(H - 1) * C:H * C].mean(0)
-        p = self.pmlp(state) + self.ptime_embed.reshape(1, H, d)
+        p = seq(self.pmlp, state) + self.ptime_embed.reshape(1, H, d)
         zs = self.ptrans(p.transpose(0, 1))[H - 1]
         c = coef.reshape(B, 1)
         zs.register_hook(lambda g: g * c)  # GAP, per sample
-        return self.head(torch.cat([zv, zs], 1)).reshape(B, self.L, 8)
+        return seq(self.head, torch.cat([zv, zs], 1)).reshape(B, self.L, 8)
 
 
 def main():
@@ -139,7 +199,11 @@ def main():
     ap.add_argument("--warmup", type=int, default=2)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--cameras", type=int, default=2)
+    ap.add_argument("--dense", default="blas", choices=["blas", "onednn"])
+    ap.add_argument("--profile", default="", help="chrome trace of the autograd profiler over the steps")
     a = ap.parse_args()
+    global DENSE
+    DENSE = a.dense
     torch.set_num_threads(a.threads)
     torch.manual_seed(0)
     c = PRESETS[a.preset]
@@ -166,6 +230,11 @@ def main():
 
     for _ in range(a.warmup):
         step()
+    if a.profile:
+        with torch.autograd.profiler.profile(use_kineto=False) as prof:
+            for _ in range(a.steps):
+                step()
+        prof.export_chrome_trace(a.profile)
     t0, c0 = time.perf_counter(), time.process_time()
     for _ in range(a.steps):
         step()
@@ -174,7 +243,7 @@ def main():
                       "seconds": dt, "cpu_seconds": cpu, "samples_per_s": B * a.steps / dt,
                       "samples_per_cpu_s": B * a.steps / cpu,
                       "params": sum(p.numel() for p in net.parameters()),
-                      "torch": torch.__version__}))
+                      "dense": a.dense, "torch": torch.__version__}))
 
 
 if __name__ == "__main__":
