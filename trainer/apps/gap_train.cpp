@@ -105,6 +105,7 @@ int run_phases(const PhasesArgs& a) {
   d.cpd.min_segment = a.min_segment;
   d.cpd.threads = a.cpd_threads;
   d.cpd.prune = a.cpd_prune;
+  d.cpd.float_filter = a.cpd_float_filter;
   d.on_actions = a.cotpc;
   d.inject_noise = a.noise;
   d.noise_seed = static_cast<uint64_t>(a.noise_seed);
@@ -252,7 +253,7 @@ int main(int argc, char** argv) {
   ds->add_flag("--no-progress", da.no_progress, "No progress bar");
 
   PhasesArgs& pa = cfg.phases;
-  bool no_prune = false;
+  bool no_prune = false, no_float_filter = false;
   CLI::App* ph = app.add_subcommand("phases", "Change point detection and the transition probability rho");
   ph->fallthrough();
   ph->add_option("--data", pa.data, "Dataset directory (gap-train dataset)")->required();
@@ -261,7 +262,8 @@ int main(int argc, char** argv) {
   ph->add_option("--penalty", pa.penalty, "Cost per segment")->check(CLI::Range(0.0, 1e6));
   ph->add_option("--min-segment", pa.min_segment, "Minimum segment length [ticks]")->check(CLI::Range(1, 100000));
   ph->add_option("--cpd-threads", pa.cpd_threads, "CPD threads per episode (results unchanged)")->check(CLI::Range(1, 2));
-  ph->add_flag("--no-prune", no_prune, "CPD without the exact pruning (every candidate; results unchanged)");
+  ph->add_flag("--no-prune", no_prune, "CPD without the exact lower-bound pruning (results unchanged)");
+  ph->add_flag("--no-float-filter", no_float_filter, "CPD without the exact float32 pre-pass (results unchanged)");
   ph->add_option("--rho", pa.rho, "lstm | fixed (ablation: rho on CPD indices) | smooth (ablation: Gaussian)")
       ->check(CLI::IsMember({"lstm", "fixed", "smooth"}));
   ph->add_option("--fixed-rho", pa.fixed_rho, "rho at CPD indices for --rho fixed (paper: 0.3/0.5/0.7)")->check(CLI::Range(0.0, 1.0));
@@ -309,6 +311,7 @@ int main(int argc, char** argv) {
     schema.load(ca.file, ca.overrides);
     app.parse(argc, argv);  // the flags given override the file
     if (no_prune) pa.cpd_prune = false;
+    if (no_float_filter) pa.cpd_float_filter = false;
     pa.lstm.seed = static_cast<uint64_t>(pa.lstm_seed);
     if (ca.print_config) {
       std::fputs(schema.to_toml().c_str(), stdout);

@@ -41,6 +41,7 @@ struct PhasesArgs {
   int min_segment = CpdParams{}.min_segment;
   int cpd_threads = CpdParams{}.threads;
   bool cpd_prune = CpdParams{}.prune;
+  bool cpd_float_filter = CpdParams{}.float_filter;
   std::string rho = "lstm";
   double fixed_rho = 0.5;
   double sigma = 3.0;
@@ -95,6 +96,7 @@ struct TrainConfig {
     s.add("phases.cpd.min_segment", &p.min_segment, 1, 100000, "minimum segment length [ticks] (--min-segment)");
     s.add("phases.cpd.threads", &p.cpd_threads, 1, 2, "CPD threads per episode (--cpd-threads)");
     s.add("phases.cpd.prune", &p.cpd_prune, "exact pruning of provably worse segment starts (--no-prune: off)");
+    s.add("phases.cpd.float_filter", &p.cpd_float_filter, "exact float32 pre-pass, AVX-512 (--no-float-filter: off)");
     s.add("phases.rho", &p.rho, {"lstm", "fixed", "smooth"}, "lstm | fixed | smooth (--rho)");
     s.add("phases.fixed_rho", &p.fixed_rho, 0.0, 1.0, "rho at CPD indices for rho = fixed (--fixed-rho)");
     s.add("phases.smooth_sigma", &p.sigma, 0.1, 1000.0, "Gaussian sigma [ticks] for rho = smooth (--smooth-sigma)");
