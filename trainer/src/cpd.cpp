@@ -648,7 +648,7 @@ CpdResult cpd_exact(const std::vector<Step7>& steps, const CpdParams& p) {
           const double thr = bb + margin + 1e-12 * std::fabs(bb);
           if (p.prune && h + lb[static_cast<size_t>(k * kBlockB + (b - b0))] > thr) continue;
 #ifdef GAP_CPD_AVX512
-          if (use_float) {
+          if (use_float && k != tiles - 1) {  // the nearest tile usually holds the minimum: straight to double
             *count_float += kTile;
             const double fb = f[static_cast<size_t>(t0)] +
                               static_cast<double>(float_tile_bound(x, ft, static_cast<size_t>(k), t0, t1, b, p));
