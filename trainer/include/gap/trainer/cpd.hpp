@@ -50,7 +50,8 @@ struct CpdParams {
   /// when the CPU has it; false forces the portable loop (tests compare both).
   bool simd = true;
   /// Threads for cpd_exact on long inputs (n >= 2000): the candidates of a block of ends are
-  /// split between them. Results do not depend on it.
+  /// split between two threads where what survives the bounds is worth a thread start
+  /// (values > 2 act as 2). Results do not depend on it.
   int threads = 1;
   /// Skip tiles of candidate starts whose lower bound (see cpd.cpp) proves they cannot hold
   /// the minimum. Exact: the result is the same as without (tests compare); false evaluates
