@@ -602,7 +602,9 @@ CpdResult cpd_exact(const std::vector<Step7>& steps, const CpdParams& p) {
   //   F[a] + c(a, b) >= H_T + LB(t1, b),   H_T = min_{a in T} (F[a] + LB(a, t1)),
   // and a tile whose bound exceeds the best candidate found so far (plus a margin far above
   // the rounding error of either side) cannot hold the minimum, nor tie with it: skipping it
-  // changes neither F[b] nor the chosen a.
+  // changes neither F[b] nor the chosen a. A tile that survives is bounded once more by the
+  // float32 filter (float_tile_bound: float values minus a worst-case rounding bound) before
+  // the double kernel evaluates it; the nearest tile goes straight to double.
   // Tiles of 128 starts are fine-grained enough for the bounds; with neither bound, 1024 (fewer
   // kernel calls, each tile still reused from L2 by the block's 32 ends).
   constexpr int kBlockB = 32;
@@ -724,7 +726,6 @@ CpdResult cpd_exact(const std::vector<Step7>& steps, const CpdParams& p) {
   CpdResult r = backtrack(prev, n, f[static_cast<size_t>(n)]);
   r.candidates = evaluated + evaluated2;
   r.candidates_float = evaluated_f + evaluated2_f;
-  (void)use_float;
   return r;
 }
 
