@@ -273,6 +273,37 @@ TEST_CASE("known switches of piecewise-straight trajectories are recovered") {
   }
 }
 
+TEST_CASE("known switches of a long piecewise-straight trajectory, with the bounds active") {
+  // 40 phases (the 5 directions above, with varying lengths), ~1800 steps: far tiles are
+  // skipped, and the result is the reference's (every candidate in double) to the bit.
+  const std::vector<Step7> base = {{0.01, 0, 0, 0, 0, 0, 0},
+                                   {0, 0.01, 0, 0, 0, 0, 0},
+                                   {0, 0, -0.01, 0, 0, 0.02, 0},
+                                   {0, 0, 0.01, 0, 0, 0, -0.05},
+                                   {-0.007, 0.007, 0.004, 0, 0, 0, 0}};
+  std::vector<Step7> dirs;
+  std::vector<int> lens;
+  std::mt19937 rng(8);
+  std::uniform_int_distribution<int> len(15, 75);
+  for (int k = 0; k < 40; ++k) {
+    dirs.push_back(base[static_cast<size_t>(k % 5)]);
+    lens.push_back(len(rng));
+  }
+  std::vector<int> truth;
+  const auto steps = piecewise(dirs, lens, 0.0015, 3, &truth);
+  CpdParams p;
+  CpdParams ref = p;
+  ref.prune = false;
+  ref.float_filter = false;
+  const auto r = gap::trainer::cpd_exact(steps, p);
+  const auto q = gap::trainer::cpd_exact(steps, ref);
+  REQUIRE(r.change_points.size() == truth.size());
+  for (size_t k = 0; k < truth.size(); ++k) REQUIRE(std::abs(r.change_points[k] - truth[k]) <= 1);
+  CHECK(r.change_points == q.change_points);
+  CHECK(r.cost == q.cost);
+  CHECK(r.candidates < q.candidates / 4);
+}
+
 TEST_CASE("long trajectories: two threads, the portable loop and one thread agree") {
   std::mt19937 rng(77);
   const auto steps = random_steps(rng, 3000);
