@@ -168,6 +168,8 @@ int main(int argc, char** argv) {
   probe->add_option("--threads", probe_opt.threads, "Torch threads")->check(CLI::Range(1, 256))->capture_default_str();
   probe->add_option("--device", probe_opt.device, "Device of the frozen policy (cpu | cuda)")->capture_default_str();
   probe->add_flag("--no-proprio", no_proprio, "Do not probe the proprioception features");
+  probe->add_option("--eval-data", probe_opt.eval_data,
+                    "A second dataset (e.g. collected with --placement ood) to evaluate the trained probes on, all samples");
   probe->add_option("--out", probe_out, "Output directory")->capture_default_str();
   probe->fallthrough();  // --log-level etc. after the subcommand too
   app.require_subcommand(0, 1);

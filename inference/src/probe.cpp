@@ -67,8 +67,8 @@ torch::nn::Sequential make_head(const std::string& kind, int64_t in, int64_t hid
 }
 
 ProbeRun train_probe(const std::string& name, const ProbeOptions& o, int64_t hidden, torch::Tensor xtr,
-                     const torch::Tensor& ytr, torch::Tensor xva, const torch::Tensor& yva, double baseline,
-                     void (*log)(const char*)) {
+                     const torch::Tensor& ytr, torch::Tensor xva, const torch::Tensor& yva, torch::Tensor xev,
+                     const torch::Tensor& yev, double baseline, void (*log)(const char*)) {
   ProbeRun run;
   run.features = name;
   run.dim = static_cast<int>(xtr.size(1));
@@ -78,6 +78,7 @@ ProbeRun train_probe(const std::string& name, const ProbeOptions& o, int64_t hid
   const torch::Tensor stdv = xtr.std({0}, /*unbiased=*/false, true).clamp_min(1e-6);
   xtr = (xtr - mean) / stdv;
   xva = (xva - mean) / stdv;
+  if (xev.defined()) xev = (xev - mean) / stdv;
   torch::manual_seed(o.seed);
   torch::nn::Sequential head = make_head(o.head, xtr.size(1), hidden, ytr.size(1));
   torch::optim::Adam opt(head->parameters(), torch::optim::AdamOptions(o.lr).weight_decay(o.weight_decay));
@@ -112,6 +113,7 @@ ProbeRun train_probe(const std::string& name, const ProbeOptions& o, int64_t hid
   run.train = mse_of(head->forward(xtr), ytr);
   run.val = mse_of(head->forward(xva), yva);
   run.val_r2 = baseline > 0 ? 1.0 - run.val.all / baseline : 0.0;
+  if (xev.defined()) run.eval = mse_of(head->forward(xev), yev);
   return run;
 }
 
@@ -149,8 +151,17 @@ ProbeResult run_probe(const ProbeOptions& o, void (*log)(const char*)) {
   auto t0 = std::chrono::steady_clock::now();
   tp::Features ftr = policy.features(ds, train, o.feature_batch);
   tp::Features fva = policy.features(ds, val, o.feature_batch);
-  r.extract_s = seconds_since(t0);
   r.target_dim = ftr.target_dim;
+  tp::Features fev;
+  if (!o.eval_data.empty()) {
+    const gap::trainer::Dataset eds = gap::trainer::Dataset::open(o.eval_data);
+    std::vector<int64_t> all(static_cast<size_t>(eds.num_samples()));
+    for (size_t i = 0; i < all.size(); ++i) all[i] = static_cast<int64_t>(i);
+    if (all.empty()) throw std::runtime_error(o.eval_data + ": no samples");
+    fev = policy.features(eds, all, o.feature_batch);
+    r.eval_samples = fev.samples;
+  }
+  r.extract_s = seconds_since(t0);
   if (log != nullptr) {
     char line[160];
     std::snprintf(line, sizeof(line), "features of %lld train and %lld val samples in %.1f s",
@@ -163,11 +174,21 @@ ProbeResult run_probe(const ProbeOptions& o, void (*log)(const char*)) {
   const torch::Tensor ytr = as_tensor(ftr.target, ntr, D), yva = as_tensor(fva.target, nva, D);
   r.baseline_val = mse_of(ytr.mean({0}, true).expand({nva, D}), yva);
   r.policy_val = mse_of(as_tensor(fva.prediction, nva, D), yva);
+  const int64_t nev = fev.samples;
+  torch::Tensor yev, xev_v, xev_s;
+  if (nev > 0) {
+    yev = as_tensor(fev.target, nev, D);
+    r.baseline_eval = mse_of(ytr.mean({0}, true).expand({nev, D}), yev);
+    r.policy_eval = mse_of(as_tensor(fev.prediction, nev, D), yev);
+    xev_v = as_tensor(fev.vision, nev, fev.vision_dim);
+    if (fev.proprio_dim > 0) xev_s = as_tensor(fev.proprio, nev, fev.proprio_dim);
+  }
   r.runs.push_back(train_probe("vision", o, c.head_hidden, as_tensor(ftr.vision, ntr, ftr.vision_dim), ytr,
-                               as_tensor(fva.vision, nva, fva.vision_dim), yva, r.baseline_val.all, log));
+                               as_tensor(fva.vision, nva, fva.vision_dim), yva, xev_v, yev, r.baseline_val.all, log));
   if (o.proprio && ftr.proprio_dim > 0)
     r.runs.push_back(train_probe("proprio", o, c.head_hidden, as_tensor(ftr.proprio, ntr, ftr.proprio_dim), ytr,
-                                 as_tensor(fva.proprio, nva, fva.proprio_dim), yva, r.baseline_val.all, log));
+                                 as_tensor(fva.proprio, nva, fva.proprio_dim), yva, xev_s, yev, r.baseline_val.all,
+                                 log));
   r.train_s = seconds_since(t0);
   r.weights_digest_after = policy.weights_digest();
   return r;
@@ -192,15 +213,25 @@ std::string probe_json(const ProbeResult& r) {
   j["target_dim"] = r.target_dim;
   j["baseline_val_mse"] = mse_json(r.baseline_val);
   j["policy_val_mse"] = mse_json(r.policy_val);
+  const bool ev = r.eval_samples > 0;
+  if (ev) {
+    j["eval_data"] = o.eval_data;
+    j["eval_samples"] = r.eval_samples;
+    j["baseline_eval_mse"] = mse_json(r.baseline_eval);
+    j["policy_eval_mse"] = mse_json(r.policy_eval);
+  }
   j["probes"] = nlohmann::json::array();
-  for (const auto& p : r.runs)
-    j["probes"].push_back({{"features", p.features},
-                           {"dim", p.dim},
-                           {"train_loss", p.train_loss},
-                           {"val_mse_curve", p.val_mse},
-                           {"train_mse", mse_json(p.train)},
-                           {"val_mse", mse_json(p.val)},
-                           {"val_r2", p.val_r2}});
+  for (const auto& p : r.runs) {
+    nlohmann::json q = {{"features", p.features},
+                        {"dim", p.dim},
+                        {"train_loss", p.train_loss},
+                        {"val_mse_curve", p.val_mse},
+                        {"train_mse", mse_json(p.train)},
+                        {"val_mse", mse_json(p.val)},
+                        {"val_r2", p.val_r2}};
+    if (ev) q["eval_mse"] = mse_json(p.eval);
+    j["probes"].push_back(q);
+  }
   j["frozen"] = r.weights_digest_before == r.weights_digest_after;
   j["weights_digest_before"] = hex(r.weights_digest_before);
   j["weights_digest_after"] = hex(r.weights_digest_after);
@@ -210,18 +241,26 @@ std::string probe_json(const ProbeResult& r) {
 }
 
 std::string probe_table(const ProbeResult& r) {
+  const bool ev = r.eval_samples > 0;
   std::string s = "| features (" + r.options.head + " probe, " + r.policy_method + " policy) | val MSE | position | "
-                  "orientation | gripper | R^2 vs mean |\n| --- | --- | --- | --- | --- | --- |\n";
+                  "orientation | gripper | R^2 vs mean |" + std::string(ev ? " eval-data MSE |" : "") +
+                  "\n| --- | --- | --- | --- | --- | --- |" + std::string(ev ? " --- |" : "") + "\n";
   char line[256];
-  auto row = [&](const std::string& name, const ProbeMse& m, double r2) {
-    std::snprintf(line, sizeof(line), "| %s | %.4f | %.4f | %.4f | %.4f | %.3f |\n", name.c_str(), m.all, m.position,
+  auto row = [&](const std::string& name, const ProbeMse& m, double r2, const ProbeMse& e) {
+    std::snprintf(line, sizeof(line), "| %s | %.4f | %.4f | %.4f | %.4f | %.3f |", name.c_str(), m.all, m.position,
                   m.orientation, m.gripper, r2);
     s += line;
+    if (ev) {
+      std::snprintf(line, sizeof(line), " %.4f |", e.all);
+      s += line;
+    }
+    s += "\n";
   };
   const double base = r.baseline_val.all;
-  for (const auto& p : r.runs) row(p.features == "vision" ? "z_v (frozen vision chunk)" : "z_s (frozen proprio chunk)", p.val, p.val_r2);
-  row("mean of train targets", r.baseline_val, 0.0);
-  row("the policy itself", r.policy_val, base > 0 ? 1.0 - r.policy_val.all / base : 0.0);
+  for (const auto& p : r.runs)
+    row(p.features == "vision" ? "z_v (frozen vision chunk)" : "z_s (frozen proprio chunk)", p.val, p.val_r2, p.eval);
+  row("mean of train targets", r.baseline_val, 0.0, r.baseline_eval);
+  row("the policy itself", r.policy_val, base > 0 ? 1.0 - r.policy_val.all / base : 0.0, r.policy_eval);
   return s;
 }
 

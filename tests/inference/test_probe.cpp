@@ -148,7 +148,7 @@ TEST_CASE("gap-eval probe writes probe.json and a table", "[probe][process]") {
   const Fixture& f = fixture();
   const fs::path out = f.dir / "out";
   const Exit e = gap_eval("probe --policy " + f.ckpt + " --data " + f.data + " --epochs 12 --out " + out.string() +
-                          " --log-level warn");
+                          " --eval-data " + f.data + " --log-level warn");
   INFO(e.err);
   REQUIRE(e.code == 0);
   const auto j = nlohmann::json::parse(slurp(out / "probe.json"));
@@ -166,6 +166,11 @@ TEST_CASE("gap-eval probe writes probe.json and a table", "[probe][process]") {
   CHECK(v["train_loss"].back().get<double>() < v["train_loss"].front().get<double>());
   for (const char* k : {"all", "position", "orientation", "gripper"}) CHECK(v["val_mse"].contains(k));
   CHECK(v.contains("val_r2"));
+  // --eval-data: every sample of the second dataset (here the same one) evaluated too.
+  CHECK(j["eval_samples"].get<int64_t>() == j["train_samples"].get<int64_t>() + j["val_samples"].get<int64_t>());
+  CHECK(j.contains("baseline_eval_mse"));
+  CHECK(j.contains("policy_eval_mse"));
+  CHECK(v["eval_mse"].contains("all"));
 }
 
 TEST_CASE("gap-eval probe: bad checkpoints and datasets are clear errors, not crashes", "[probe][process]") {

@@ -28,6 +28,9 @@ struct ProbeOptions {
   int threads = 2;             ///< torch intra-op threads
   std::string device = "cpu";  ///< for the frozen policy's feature extraction
   int feature_batch = 64;      ///< batch of the feature extraction
+  /// Optional second dataset (e.g. out-of-distribution demonstrations) on all of whose
+  /// samples the trained probes, the baseline and the policy are evaluated too.
+  std::string eval_data;
 };
 
 /// Mean squared error over all L x 8 normalised dimensions, and split by kind.
@@ -47,6 +50,7 @@ struct ProbeRun {
   ProbeMse train;                     ///< after training, on the whole train split
   ProbeMse val;                       ///< after training, on the val split
   double val_r2 = 0.0;                ///< 1 - val.all / baseline val MSE
+  ProbeMse eval;                      ///< on options.eval_data (if given)
 };
 
 struct ProbeResult {
@@ -59,6 +63,8 @@ struct ProbeResult {
   int target_dim = 0;                  ///< L x 8
   ProbeMse baseline_val;               ///< predicting the train split's mean target
   ProbeMse policy_val;                 ///< the full policy's own prediction (vision + proprioception)
+  int64_t eval_samples = 0;            ///< samples of options.eval_data (0: none given)
+  ProbeMse baseline_eval, policy_eval; ///< the same on options.eval_data
   std::vector<ProbeRun> runs;          ///< vision first, then proprio (if probed)
   uint64_t weights_digest_before = 0;  ///< the policy's weights before and after probing
   uint64_t weights_digest_after = 0;
@@ -75,7 +81,8 @@ ProbeResult run_probe(const ProbeOptions& options, void (*log)(const char* line)
 /// policy_method, policy_fusion, preset, train_samples, val_samples, target_dim,
 /// baseline_val_mse {all, position, orientation, gripper}, policy_val_mse {...},
 /// probes [{features, dim, train_loss [], val_mse_curve [], train_mse {...}, val_mse {...},
-/// val_r2}], frozen (digests equal), weights_digest_before/after (hex), extract_s, train_s.
+/// val_r2}], with eval_data also eval_data, eval_samples, baseline_eval_mse,
+/// policy_eval_mse and per probe eval_mse; frozen (digests equal), weights_digest_before/after (hex), extract_s, train_s.
 std::string probe_json(const ProbeResult& result);
 /// A short Markdown table: one row per probe plus the baseline and the full policy.
 std::string probe_table(const ProbeResult& result);
