@@ -2,6 +2,8 @@
 // round trip of the format.
 #include <catch2/catch.hpp>
 
+#include <cmath>
+
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -89,6 +91,16 @@ TEST_CASE("alignment to the policy ticks on a synthetic log with known timestamp
         for (int d = 0; d < 3; ++d)
           REQUIRE(ds.action()[(i * spec.horizon + j) * kActionDim + d] ==
                   Approx(t.position[kk + static_cast<size_t>(j) + 1][static_cast<size_t>(d)]).margin(1e-6));
+      // The current orientation at obs_utime: unit, and what the previous chunk's first
+      // step asked for (step 0 of tick k - 1 targets the pose of tick k).
+      REQUIRE(ds.ee_quat() != nullptr);
+      const float* q = ds.ee_quat() + i * 4;
+      REQUIRE(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3] == Approx(1.0).margin(1e-5));
+      if (k > 0) {
+        const float* prev = ds.action() + ((i - 1) * spec.horizon) * kActionDim + 3;
+        const float dot = q[0] * prev[0] + q[1] * prev[1] + q[2] * prev[2] + q[3] * prev[3];
+        REQUIRE(std::fabs(dot) == Approx(1.0).margin(1e-5));
+      }
     }
     // Expert phases switch exactly at the segment starts.
     std::vector<int> switches;
@@ -246,6 +258,9 @@ TEST_CASE("dataset format round trip, split, statistics, phase labels, damage de
     EpisodeData bad = eps[0];
     bad.state.pop_back();
     CHECK_THROWS_AS(w.add_episode(bad), std::invalid_argument);
+    EpisodeData with_quat = eps[0];  // the others have none: all or nothing
+    with_quat.ee_quat.assign(with_quat.utime.size(), {1.0f, 0.0f, 0.0f, 0.0f});
+    CHECK_THROWS_AS(w.add_episode(with_quat), std::invalid_argument);
     w.finish("{\"note\": 1}");
   }
   const Dataset ds = Dataset::open((dir / "ds").string());
@@ -269,6 +284,7 @@ TEST_CASE("dataset format round trip, split, statistics, phase labels, damage de
   }
   CHECK(n_val >= 1);
   CHECK(n_val < 5);
+  CHECK(ds.ee_quat() == nullptr);  // built without orientations
   // Statistics come from the training split only: state[1] is the episode number.
   double sum = 0, n = 0;
   for (const auto& ep : ds.episodes())
@@ -293,4 +309,32 @@ TEST_CASE("dataset format round trip, split, statistics, phase labels, damage de
   fs::resize_file(dir / "ds" / "state.f32", 12);
   CHECK_THROWS_AS(Dataset::open((dir / "ds").string()), std::runtime_error);
   CHECK_THROWS_AS(Dataset::open((dir / "nothing").string()), std::runtime_error);
+}
+
+TEST_CASE("dataset format: the current orientation round-trips, its length is checked") {
+  const fs::path dir = scratch("quat");
+  {
+    DatasetWriter w((dir / "ds").string(), {}, 1, 0.0, 1);
+    EpisodeData d;
+    d.info.task = "q";
+    for (int k = 0; k < 4; ++k) {
+      d.utime.push_back(k);
+      d.state.push_back({0, 0, 0, 0, 0, 0, 1});
+      for (int j = 0; j < kActionDim; ++j) d.action.push_back(0.0f);
+      d.expert_phase.push_back(0);
+      const float c = std::cos(0.1f * static_cast<float>(k)), s = std::sin(0.1f * static_cast<float>(k));
+      d.ee_quat.push_back({c, 0.0f, 0.0f, s});
+    }
+    EpisodeData short_quat = d;
+    short_quat.ee_quat.pop_back();
+    CHECK_THROWS_AS(w.add_episode(short_quat), std::invalid_argument);
+    w.add_episode(d);
+    w.finish("");
+  }
+  const Dataset ds = Dataset::open((dir / "ds").string());
+  REQUIRE(ds.ee_quat() != nullptr);
+  CHECK(ds.ee_quat()[3 * 4 + 0] == Approx(std::cos(0.3f)));
+  CHECK(ds.ee_quat()[3 * 4 + 3] == Approx(std::sin(0.3f)));
+  fs::resize_file(dir / "ds" / "ee_quat.f32", 8);
+  CHECK_THROWS_AS(Dataset::open((dir / "ds").string()), std::runtime_error);
 }

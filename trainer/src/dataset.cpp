@@ -131,6 +131,8 @@ struct DatasetWriter::Impl {
   double val_fraction = 0.1;
   uint64_t split_seed = 0;
   OutFile utime, state, action, phase, rho, cpd;
+  std::unique_ptr<OutFile> ee_quat;  // opened by the first episode that has it
+  bool have_quat = false, decided_quat = false;
   std::vector<std::unique_ptr<OutFile>> images;
   std::vector<Moments> m_state, m_delta, m_action;  // per episode
 
@@ -171,8 +173,15 @@ void DatasetWriter::add_episode(const EpisodeData& e) {
   const size_t t = e.utime.size();
   const size_t l = static_cast<size_t>(impl_->horizon);
   if (t == 0 || e.state.size() != t || e.expert_phase.size() != t || e.action.size() != t * l * kActionDim ||
-      e.images.size() != impl_->cameras.size())
+      e.images.size() != impl_->cameras.size() || (!e.ee_quat.empty() && e.ee_quat.size() != t))
     throw std::invalid_argument("dataset: episode arrays disagree in length");
+  if (!impl_->decided_quat) {
+    impl_->decided_quat = true;
+    impl_->have_quat = !e.ee_quat.empty();
+    if (impl_->have_quat) impl_->ee_quat = std::make_unique<OutFile>(impl_->dir / "ee_quat.f32");
+  } else if (impl_->have_quat != !e.ee_quat.empty()) {
+    throw std::invalid_argument("dataset: every episode must have ee_quat, or none");
+  }
   for (size_t c = 0; c < impl_->cameras.size(); ++c) {
     const auto& spec = impl_->cameras[c];
     if (e.images[c].size() != t * static_cast<size_t>(spec.width) * static_cast<size_t>(spec.height) * 3)
@@ -180,6 +189,7 @@ void DatasetWriter::add_episode(const EpisodeData& e) {
   }
   impl_->utime.write(e.utime.data(), t * sizeof(int64_t));
   impl_->state.write(e.state.data(), t * sizeof(State7));
+  if (impl_->have_quat) impl_->ee_quat->write(e.ee_quat.data(), t * sizeof(e.ee_quat[0]));
   impl_->action.write(e.action.data(), e.action.size() * sizeof(float));
   impl_->phase.write(e.expert_phase.data(), t * sizeof(int32_t));
   const std::vector<float> zeros(t, 0.0f);
@@ -212,6 +222,7 @@ void DatasetWriter::add_episode(const EpisodeData& e) {
 void DatasetWriter::finish(const std::string& report_json) {
   impl_->utime.close();
   impl_->state.close();
+  if (impl_->ee_quat) impl_->ee_quat->close();
   impl_->action.close();
   impl_->phase.close();
   impl_->rho.close();
@@ -273,6 +284,10 @@ void DatasetWriter::finish(const std::string& report_json) {
                  {"action", stats_json(ma.stats())}, {"over", "train split"}}},
       {"build", report_json.empty() ? json::object() : json::parse(report_json)},
       {"phases", nullptr}};
+  if (impl_->have_quat)
+    m["arrays"]["ee_quat"] = {{"file", "ee_quat.f32"}, {"dtype", "f32"}, {"shape", {samples_, 4}}};
+  else
+    fs::remove(impl_->dir / "ee_quat.f32");  // a stale one from an earlier build in this directory
   write_text_atomic(impl_->dir / "manifest.json", m.dump(1));
 }
 
@@ -321,7 +336,8 @@ struct Dataset::Impl {
   std::vector<CameraSpec> cameras;
   std::vector<EpisodeInfo> episodes;
   NormStats s_state, s_delta, s_action;
-  Mapped utime, state, action, phase, rho, cpd;
+  Mapped utime, state, action, phase, rho, cpd, ee_quat;
+  bool have_quat = false;
   std::vector<std::unique_ptr<Mapped>> images;
 };
 
@@ -375,12 +391,14 @@ Dataset Dataset::open(const std::string& dir) {
     x.s_state = stats_from(st.at("state"));
     x.s_delta = stats_from(st.at("delta_state"));
     x.s_action = stats_from(st.at("action"));
+    x.have_quat = m.contains("arrays") && m.at("arrays").contains("ee_quat");
   } catch (const json::exception& e) {
     throw std::runtime_error(std::string("dataset: bad manifest: ") + e.what());
   }
   const auto n = static_cast<size_t>(x.n);
   x.utime.map(root / "utime.i64", n * 8);
   x.state.map(root / "state.f32", n * kStateDim * 4);
+  if (x.have_quat) x.ee_quat.map(root / "ee_quat.f32", n * 4 * 4);
   x.action.map(root / "action.f32", n * static_cast<size_t>(x.horizon) * kActionDim * 4);
   x.phase.map(root / "expert_phase.i32", n * 4);
   x.rho.map(root / "rho.f32", n * 4);
@@ -402,6 +420,9 @@ const NormStats& Dataset::delta_stats() const noexcept { return impl_->s_delta; 
 const NormStats& Dataset::action_stats() const noexcept { return impl_->s_action; }
 const int64_t* Dataset::utime() const noexcept { return reinterpret_cast<const int64_t*>(impl_->utime.p); }
 const float* Dataset::state() const noexcept { return reinterpret_cast<const float*>(impl_->state.p); }
+const float* Dataset::ee_quat() const noexcept {
+  return impl_->have_quat ? reinterpret_cast<const float*>(impl_->ee_quat.p) : nullptr;
+}
 const float* Dataset::action() const noexcept { return reinterpret_cast<const float*>(impl_->action.p); }
 const int32_t* Dataset::expert_phase() const noexcept { return reinterpret_cast<const int32_t*>(impl_->phase.p); }
 const float* Dataset::rho() const noexcept { return reinterpret_cast<const float*>(impl_->rho.p); }

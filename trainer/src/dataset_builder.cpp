@@ -340,6 +340,9 @@ class Builder {
       out.utime.push_back(a.obs_utime);
       out.state.push_back(tracker.update(s.p, s.q, s.g));
       const Eigen::Vector4d qs(s.q[0], s.q[1], s.q[2], s.q[3]);
+      const Eigen::Vector4d qn = qs.normalized();  // valid_pose: finite, near unit length
+      out.ee_quat.push_back({static_cast<float>(qn[0]), static_cast<float>(qn[1]), static_cast<float>(qn[2]),
+                             static_cast<float>(qn[3])});
       for (int j = 0; j < m.horizon; ++j) {
         const auto& p = m.position[static_cast<size_t>(j)];
         const auto& q = m.orientation[static_cast<size_t>(j)];

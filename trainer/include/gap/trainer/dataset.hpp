@@ -8,6 +8,8 @@
 ///   manifest.json                      format "gap-dataset", version 1
 ///   utime.i64          [N]             obs_utime of each sample (us)
 ///   state.f32          [N][7]          s_t = p(3), continuous theta(3), gripper
+///   ee_quat.f32        [N][4]          current tool orientation, unit quaternion wxyz
+///                                      (optional: absent in datasets built before it)
 ///   action.f32         [N][L][8]       chunk: position(3), quaternion wxyz(4), gripper
 ///   expert_phase.i32   [N]             expert phase index, -1 where unknown
 ///   rho.f32            [N]             transition probability (0 until `gap-train phases`)
@@ -16,6 +18,7 @@
 ///
 /// Samples of one episode are contiguous; the manifest's episode table gives start and length.
 
+#include <array>
 #include <cstddef>
 #include <cstdint>
 #include <memory>
@@ -63,6 +66,9 @@ struct EpisodeData {
   EpisodeInfo info;                      ///< start, length and split are filled by the writer
   std::vector<int64_t> utime;            ///< [T]
   std::vector<State7> state;             ///< [T]
+  /// [T] current tool orientation (unit, wxyz, the hemisphere the action quaternions were
+  /// flipped to). Empty: not recorded (then every episode of the dataset must leave it empty).
+  std::vector<std::array<float, 4>> ee_quat;
   std::vector<float> action;             ///< [T * L * 8]
   std::vector<int32_t> expert_phase;     ///< [T]
   std::vector<std::vector<uint8_t>> images;  ///< per camera, [T * H * W * 3]
@@ -117,6 +123,8 @@ class Dataset {
 
   const int64_t* utime() const noexcept;        ///< [N]
   const float* state() const noexcept;          ///< [N][7]
+  /// [N][4] current tool orientation (wxyz), or nullptr for a dataset built without it.
+  const float* ee_quat() const noexcept;
   const float* action() const noexcept;         ///< [N][L][8]
   const int32_t* expert_phase() const noexcept; ///< [N]
   const float* rho() const noexcept;            ///< [N]
