@@ -227,6 +227,47 @@ TEST_CASE("loader: deterministic batches, independent of threads and of the rank
   for (size_t k = 0; k < back.size(); ++k) CHECK(back[k] == Approx(ds.action()[ep.start * cfg.horizon * 8 + static_cast<int64_t>(k)]).margin(1e-5));
 }
 
+TEST_CASE("model: dense() and the encoder layer compute what torch::linear and libtorch's layer compute") {
+  at::set_num_threads(1);
+  torch::manual_seed(3);
+  // dense(): the oneDNN path (>= 16 rows), the torch::linear path, 2-D and 3-D, values and gradients.
+  for (const int64_t rows : {4, 40}) {
+    const torch::Tensor x = torch::randn({rows, 3, 24}).requires_grad_();
+    const torch::Tensor w = (torch::randn({10, 24}) * 0.2).requires_grad_();
+    const torch::Tensor b = torch::randn({10}).requires_grad_();
+    const torch::Tensor y = dense(x, w, b);
+    const torch::Tensor ref = torch::matmul(x, w.t()) + b;
+    CHECK(y.sizes() == ref.sizes());
+    CHECK(torch::allclose(y, ref, 1e-5, 1e-5));
+    const torch::Tensor g = torch::randn_like(ref);
+    const auto gy = torch::autograd::grad({y}, {x, w, b}, {g});
+    const auto gr = torch::autograd::grad({ref}, {x, w, b}, {g});
+    for (size_t i = 0; i < 3; ++i) CHECK(torch::allclose(gy[i], gr[i], 1e-4, 1e-4));
+    CHECK(torch::allclose(dense(x[0], w, b), torch::linear(x[0], w, b), 1e-5, 1e-5));
+  }
+  // TemporalTransformer: model.cpp's layer forward against libtorch's own, in train and eval
+  // mode, without dropout (the two draw their dropout masks in another order); with dropout,
+  // train mode is random and eval mode is not.
+  ModelConfig c = tiny_config(Method::kGap, Fusion::kConcat);
+  c.layers = 2;
+  c.dropout = 0.0;
+  TemporalTransformer tt(c);
+  const torch::Tensor x = torch::randn({6, 5, c.d_model});
+  torch::Tensor ref = x;
+  for (const auto& kv : tt->named_children()) ref = kv.value()->as<torch::nn::TransformerEncoderLayer>()->forward(ref);
+  for (const bool train : {true, false}) {
+    tt->train(train);
+    CHECK(torch::allclose(tt->forward(x), ref, 1e-5, 1e-5));
+  }
+  c.dropout = 0.5;
+  TemporalTransformer td(c);
+  td->train(true);
+  const torch::Tensor a = td->forward(x), b = td->forward(x);
+  CHECK_FALSE(torch::allclose(a, b));
+  td->train(false);
+  CHECK(torch::equal(td->forward(x), td->forward(x)));
+}
+
 TEST_CASE("GAP hook: proprioception-chunk gradients scale per sample, vision and head untouched") {
   at::set_num_threads(1);
   for (Fusion f : {Fusion::kConcat, Fusion::kSum, Fusion::kFilm}) {
