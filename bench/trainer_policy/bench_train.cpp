@@ -147,8 +147,8 @@ int main(int argc, char** argv) {
                  "the reference) and/or onednn (reference_train.py --dense onednn: the C++ kernels)")
       ->check(CLI::IsMember({"onednn", "blas"}))->delimiter(',')->capture_default_str();
   app.add_option("--profile-dir", profile_dir,
-                 "write autograd-profiler chrome traces of the first repeat's steps (cpp-PRESET.trace, "
-                 "py-PRESET.trace; compare with bench/trainer_policy/compare_profiles.py)");
+                 "write autograd-profiler chrome traces of the first repeat's steps (SIDE-PRESET.trace, SIDE = cpp, "
+                 "python, python_onednn; compare two with bench/trainer_policy/compare_profiles.py)");
   CLI11_PARSE(app, argc, argv);
   at::set_num_threads(threads);
   json out;
