@@ -36,6 +36,8 @@ class CheckpointPolicy final : public PolicyBackend {
       obs_.states[i] = history[i]->state;
       for (size_t c = 0; c < cameras_.size(); ++c) obs_.images[c][i] = history[i]->images.at(c);
     }
+    if (h > 0)
+      for (size_t k = 0; k < 4; ++k) obs_.orientation[k] = static_cast<float>(history[h - 1]->ee_orientation[k]);
     gap::trainer_policy::ActionChunk chunk;
     try {
       chunk = policy_.act(obs_);

@@ -24,6 +24,7 @@ struct SyntheticSpec {
   int size = 16;         ///< image side [px]
   int horizon = 9;
   uint64_t seed = 1;
+  double yaw_rate = 0.0;  ///< [rad per step] the tool turns about the vertical (orientation targets)
 };
 
 /// Writes the dataset into `dir` (replaced) and returns `dir`.
@@ -55,11 +56,14 @@ inline std::string make_synthetic_dataset(const std::string& dir, const Syntheti
       ep.utime.push_back(static_cast<int64_t>(t) * 100000);
       const auto& p = pos[static_cast<size_t>(t)];
       const float g = t < T - 3 ? 1.f : 0.f;
-      ep.state.push_back({p[0], p[1], p[2], 0.f, 0.f, 0.f, g});
+      const auto yaw = [&](int k) { return static_cast<float>(s.yaw_rate * static_cast<double>(k)); };
+      ep.state.push_back({p[0], p[1], p[2], 0.f, 0.f, yaw(t), g});
+      ep.ee_quat.push_back({std::cos(0.5f * yaw(t)), 0.f, 0.f, std::sin(0.5f * yaw(t))});
       for (int l = 0; l < L; ++l) {
-        const auto& q = pos[static_cast<size_t>(std::min(T - 1, t + 1 + l))];
+        const int k = std::min(T - 1, t + 1 + l);
+        const auto& q = pos[static_cast<size_t>(k)];
         const float ga = t + 1 + l < T - 3 ? 1.f : 0.f;
-        const float row[8] = {q[0], q[1], q[2], 1.f, 0.f, 0.f, 0.f, ga};
+        const float row[8] = {q[0], q[1], q[2], std::cos(0.5f * yaw(k)), 0.f, 0.f, std::sin(0.5f * yaw(k)), ga};
         ep.action.insert(ep.action.end(), row, row + 8);
       }
       ep.expert_phase.push_back(t <= mid ? 0 : 1);

@@ -222,8 +222,9 @@ TEST_CASE("loader: deterministic batches, independent of threads and of the rank
   // History at an episode start repeats the first state; targets round-trip.
   const auto& ep = ds.episodes()[0];
   std::vector<float> target(static_cast<size_t>(cfg.horizon * 8)), back(target.size());
-  to_target(ds.action() + ep.start * cfg.horizon * 8, ds.state() + ep.start * 7, cfg, target.data());
-  to_action(target.data(), ds.state() + ep.start * 7, cfg, back.data());
+  to_target(ds.action() + ep.start * cfg.horizon * 8, ds.state() + ep.start * 7, ds.ee_quat() + ep.start * 4, cfg,
+            target.data());
+  to_action(target.data(), ds.state() + ep.start * 7, ds.ee_quat() + ep.start * 4, cfg, back.data());
   for (size_t k = 0; k < back.size(); ++k) CHECK(back[k] == Approx(ds.action()[ep.start * cfg.horizon * 8 + static_cast<int64_t>(k)]).margin(1e-5));
 }
 
@@ -488,7 +489,7 @@ TEST_CASE("checkpoint save/load gives identical outputs") {
   in.state = tb.state;
   const torch::Tensor pred = tr.net()->forward(in).pred.contiguous();
   std::vector<float> expect(72);
-  to_action(pred.data_ptr<float>(), ds.state() + i0 * 7, c, expect.data());
+  to_action(pred.data_ptr<float>(), ds.state() + i0 * 7, nullptr, c, expect.data());
   CHECK(a1.actions == expect);
   for (int l2 = 0; l2 < 9; ++l2) {
     float n2 = 0;
@@ -496,6 +497,95 @@ TEST_CASE("checkpoint save/load gives identical outputs") {
     CHECK(n2 == Approx(1.0f).margin(1e-5));
   }
   CHECK_THROWS(Policy::load(scratch("ckpt") + "/missing.pt"));
+}
+
+TEST_CASE("action frame relative_pose: targets relative to the current pose round-trip, train, and compose at act()") {
+  at::set_num_threads(1);
+  SyntheticSpec spec;
+  spec.yaw_rate = 0.05;
+  const std::string dir = make_synthetic_dataset(scratch("relpose-" + std::to_string(getpid())) + "/data", spec);
+  gap::trainer::Dataset ds = gap::trainer::Dataset::open(dir);
+  REQUIRE(ds.ee_quat() != nullptr);
+  ModelConfig cfg = tiny_config(Method::kConcat, Fusion::kConcat);
+  cfg.action_frame = ActionFrame::kRelativePose;
+  fit_data_config(ds, split_indices(ds, "train"), cfg);
+  const int L = cfg.horizon;
+  std::vector<float> target(static_cast<size_t>(L * 8)), back(target.size()), raw(target.size());
+  for (int64_t i = 0; i < ds.num_samples(); i += 7) {
+    const float* chunk = ds.action() + i * L * 8;
+    to_target(chunk, ds.state() + i * 7, ds.ee_quat() + i * 4, cfg, target.data());
+    to_action(target.data(), ds.state() + i * 7, ds.ee_quat() + i * 4, cfg, back.data());
+    for (int l = 0; l < L; ++l) {
+      float dot = 0.f;
+      for (int d = 0; d < 4; ++d) dot += back[static_cast<size_t>(l * 8 + 3 + d)] * chunk[l * 8 + 3 + d];
+      CHECK(std::fabs(dot) == Approx(1.0).margin(1e-5));  // the same rotation
+      for (int d = 0; d < 3; ++d) CHECK(back[static_cast<size_t>(l * 8 + d)] == Approx(chunk[l * 8 + d]).margin(1e-5));
+    }
+  }
+  // Un-normalised, the relative rotation of step 0 is the yaw of one step: w = cos(0.025).
+  ModelConfig plain = cfg;
+  plain.action_mean.assign(8, 0.f);
+  plain.action_std.assign(8, 1.f);
+  to_target(ds.action() + 3 * L * 8, ds.state() + 3 * 7, ds.ee_quat() + 3 * 4, plain, raw.data());
+  CHECK(raw[3] == Approx(std::cos(0.025)).margin(1e-5));
+  CHECK(raw[6] == Approx(std::sin(0.025)).margin(1e-5));
+  // A dataset without the current orientation cannot train this frame.
+  {
+    const std::string old_dir = scratch("relpose-old-" + std::to_string(getpid()));
+    gap::trainer::DatasetWriter w(old_dir, {{"front", "CAMERA_FRONT", 4, 4}}, 1, 0.0, 1);
+    gap::trainer::EpisodeData e;
+    e.utime = {0};
+    e.state = {{0, 0, 0, 0, 0, 0, 1}};
+    e.action = {0, 0, 0, 1, 0, 0, 0, 1};
+    e.expert_phase = {0};
+    e.images = {std::vector<uint8_t>(48, 0)};
+    w.add_episode(e);
+    w.finish("");
+    gap::trainer::Dataset old = gap::trainer::Dataset::open(old_dir);
+    ModelConfig c2 = tiny_config(Method::kConcat, Fusion::kConcat);
+    c2.action_frame = ActionFrame::kRelativePose;
+    CHECK_THROWS_WITH(fit_data_config(old, {0}, c2), Catch::Contains("ee_quat"));
+    fs::remove_all(old_dir);
+  }
+  // Trained and loaded, act() composes the predicted relative rotation with the
+  // observation's orientation: q_target * conj(q_current) does not depend on q_current.
+  TrainOptions o = small_run(scratch("relpose-ckpt") + "/ckpt.pt", Method::kConcat);
+  o.data = dir;
+  o.model.action_frame = ActionFrame::kRelativePose;
+  o.epochs = 1;
+  train_policy(o);
+  Policy p = Policy::load(o.out, "cpu", 1);
+  CHECK(p.config().action_frame == ActionFrame::kRelativePose);
+  Observation obs;
+  obs.width = obs.height = 16;
+  obs.images.resize(2);
+  const int64_t i0 = ds.episodes()[0].start + 6;
+  for (int64_t i = i0 - 4; i <= i0; ++i) {
+    std::array<float, 7> st{};
+    std::copy(ds.state() + i * 7, ds.state() + i * 7 + 7, st.begin());
+    obs.states.push_back(st);
+    for (size_t c = 0; c < 2; ++c)
+      obs.images[c].emplace_back(ds.images(c) + i * 16 * 16 * 3, ds.images(c) + (i + 1) * 16 * 16 * 3);
+  }
+  auto relative = [](const float* q, const std::array<float, 4>& cur) {
+    // q * conj(cur)
+    const float b[4] = {cur[0], -cur[1], -cur[2], -cur[3]};
+    return std::array<float, 4>{q[0] * b[0] - q[1] * b[1] - q[2] * b[2] - q[3] * b[3],
+                                q[0] * b[1] + q[1] * b[0] + q[2] * b[3] - q[3] * b[2],
+                                q[0] * b[2] - q[1] * b[3] + q[2] * b[0] + q[3] * b[1],
+                                q[0] * b[3] + q[1] * b[2] - q[2] * b[1] + q[3] * b[0]};
+  };
+  obs.orientation = {std::cos(0.1f), 0.f, 0.f, std::sin(0.1f)};
+  const ActionChunk a = p.act(obs);
+  const auto ra = relative(a.actions.data() + 3, obs.orientation);
+  obs.orientation = {std::cos(0.7f), std::sin(0.7f), 0.f, 0.f};
+  const ActionChunk b = p.act(obs);
+  const auto rb = relative(b.actions.data() + 3, obs.orientation);
+  float dot = 0.f;
+  for (size_t d = 0; d < 4; ++d) dot += ra[d] * rb[d];
+  CHECK(std::fabs(dot) == Approx(1.0).margin(1e-5));
+  CHECK(a.actions[3] != b.actions[3]);  // the absolute targets did change with the orientation
+  fs::remove_all(fs::path(dir).parent_path());
 }
 
 TEST_CASE("resume equals uninterrupted training bit for bit") {

@@ -128,7 +128,7 @@ struct TrainConfig {
     s.add("policy.threads", &c.threads, 0, 1024, "intra-op threads, 0: cores / local ranks (--threads)");
     s.add("policy.loader_threads", &c.loader_threads, 0, 64, "background batch workers (--loader-threads)");
     s.add("policy.augment_shift", &c.augment_shift, 0, 64, "random shift [px], 0: off (--augment-shift)");
-    s.add("policy.action_frame", &c.action_frame, {"relative", "absolute"}, "--action-frame");
+    s.add("policy.action_frame", &c.action_frame, {"relative", "relative_pose", "absolute"}, "--action-frame");
     s.add("policy.mask_prob", &c.mask_prob, -1.0, 1.0, "method mask: drop probability, < 0: default 0.3 (--mask-prob)");
     s.add("policy.aux_weight", &c.aux_weight, -1.0, 1000.0, "method aux: loss weight, < 0: default 0.1 (--aux-weight)");
     s.add("policy.max_steps_per_epoch", &c.max_steps_per_epoch, 0, 1000000000, "0: all (--max-steps-per-epoch)");

@@ -79,7 +79,8 @@ const std::vector<std::pair<const char*, GapApply>> kApplies = {
 const std::vector<std::pair<const char*, GapReduce>> kReduces = {
     {"sample", GapReduce::kSample}, {"batch", GapReduce::kBatch}};
 const std::vector<std::pair<const char*, ActionFrame>> kFrames = {
-    {"relative", ActionFrame::kRelative}, {"absolute", ActionFrame::kAbsolute}};
+    {"relative", ActionFrame::kRelative}, {"absolute", ActionFrame::kAbsolute},
+    {"relative_pose", ActionFrame::kRelativePose}};
 }  // namespace
 
 Method parse_method(const std::string& s) { return parse_enum(s, kMethods, "method"); }

@@ -51,27 +51,48 @@ void normalize_state(const float* s, const ModelConfig& c, float* out) noexcept 
 }
 
 namespace {
+// Quaternions (w, x, y, z): a * b, and a * conj(b).
+void quat_mul(const float* a, const float* b, float* o) noexcept {
+  o[0] = a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3];
+  o[1] = a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2];
+  o[2] = a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1];
+  o[3] = a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0];
+}
+void quat_mul_conj(const float* a, const float* b, float* o) noexcept {
+  const float bc[4] = {b[0], -b[1], -b[2], -b[3]};
+  quat_mul(a, bc, o);
+}
+constexpr float kIdentity[4] = {1.f, 0.f, 0.f, 0.f};
+
 // Raw chunk -> un-normalised target in the model's frame.
-void frame_target(const float* chunk, const float* s, const ModelConfig& c, int L, float* out) noexcept {
+void frame_target(const float* chunk, const float* s, const float* q, const ModelConfig& c, int L,
+                  float* out) noexcept {
+  const bool rel_pose = c.action_frame == ActionFrame::kRelativePose;
+  const float* q_cur = q != nullptr ? q : kIdentity;
   for (int l = 0; l < L; ++l) {
     const float* a = chunk + l * kA;
     float* o = out + l * kA;
-    for (int d = 0; d < 3; ++d) o[d] = c.action_frame == ActionFrame::kRelative ? a[d] - s[d] : a[d];
+    for (int d = 0; d < 3; ++d) o[d] = c.action_frame == ActionFrame::kAbsolute ? a[d] : a[d] - s[d];
+    float r[4] = {a[3], a[4], a[5], a[6]};
+    // Relative pose: the rotation from the current orientation to the target, in the base
+    // frame; near identity, so the sign reference is the identity.
+    if (rel_pose) quat_mul_conj(a + 3, q_cur, r);
+    const float* ref = rel_pose ? kIdentity : c.quat_ref.data();
     float dot = 0.f, n2 = 0.f;
     for (int d = 0; d < 4; ++d) {
-      dot += a[3 + d] * c.quat_ref[static_cast<size_t>(d)];
-      n2 += a[3 + d] * a[3 + d];
+      dot += r[d] * ref[d];
+      n2 += r[d] * r[d];
     }
     const float sign = dot < 0.f ? -1.f : 1.f;
     const float inv = n2 > 0.f ? sign / std::sqrt(n2) : sign;
-    for (int d = 0; d < 4; ++d) o[3 + d] = a[3 + d] * inv;
+    for (int d = 0; d < 4; ++d) o[3 + d] = r[d] * inv;
     o[7] = a[7];
   }
 }
 }  // namespace
 
-void to_target(const float* chunk, const float* s, const ModelConfig& c, float* out) noexcept {
-  frame_target(chunk, s, c, c.horizon, out);
+void to_target(const float* chunk, const float* s, const float* q, const ModelConfig& c, float* out) noexcept {
+  frame_target(chunk, s, q, c, c.horizon, out);
   for (int l = 0; l < c.horizon; ++l)
     for (int d = 0; d < kA; ++d) {
       float& v = out[l * kA + d];
@@ -79,19 +100,28 @@ void to_target(const float* chunk, const float* s, const ModelConfig& c, float* 
     }
 }
 
-void to_action(const float* target, const float* s, const ModelConfig& c, float* out) noexcept {
+void to_action(const float* target, const float* s, const float* q, const ModelConfig& c, float* out) noexcept {
   for (int l = 0; l < c.horizon; ++l) {
     const float* t = target + l * kA;
     float* o = out + l * kA;
     for (int d = 0; d < kA; ++d) o[d] = t[d] * c.action_std[static_cast<size_t>(d)] + c.action_mean[static_cast<size_t>(d)];
-    if (c.action_frame == ActionFrame::kRelative)
+    if (c.action_frame != ActionFrame::kAbsolute)
       for (int d = 0; d < 3; ++d) o[d] += s[d];
     float n2 = 0.f;
     for (int d = 0; d < 4; ++d) n2 += o[3 + d] * o[3 + d];
-    if (n2 > 0.f)
+    if (n2 > 0.f) {
       for (int d = 0; d < 4; ++d) o[3 + d] /= std::sqrt(n2);
-    else
+    } else {
       o[3] = 1.f;
+      o[4] = o[5] = o[6] = 0.f;
+    }
+    if (c.action_frame == ActionFrame::kRelativePose) {
+      const float r[4] = {o[3], o[4], o[5], o[6]};
+      quat_mul(r, q != nullptr ? q : kIdentity, o + 3);
+      float m2 = 0.f;
+      for (int d = 0; d < 4; ++d) m2 += o[3 + d] * o[3 + d];
+      for (int d = 0; d < 4; ++d) o[3 + d] /= std::sqrt(m2);
+    }
     o[7] = std::clamp(o[7], 0.f, 1.f);
   }
 }
@@ -108,6 +138,9 @@ void fit_data_config(const trainer::Dataset& ds, const std::vector<int64_t>& tra
     if (cam.height != c.data_height || cam.width != c.data_width)
       throw std::runtime_error("policy: cameras of different resolutions are not supported");
   const int L = c.horizon;
+  if (c.action_frame == ActionFrame::kRelativePose && ds.ee_quat() == nullptr)
+    throw std::runtime_error("policy: --action-frame relative_pose needs the current orientation per sample "
+                             "(ee_quat.f32); rebuild the dataset with this version of gap-train dataset");
   // Reference quaternion: the first training target, so that the common orientation of a
   // task keeps one sign.
   const float* a0 = ds.action() + train[0] * L * kA;
@@ -125,7 +158,8 @@ void fit_data_config(const trainer::Dataset& ds, const std::vector<int64_t>& tra
       s1[static_cast<size_t>(d)] += s[d];
       s2[static_cast<size_t>(d)] += static_cast<double>(s[d]) * s[d];
     }
-    frame_target(ds.action() + i * L * kA, s, c, L, tmp.data());
+    frame_target(ds.action() + i * L * kA, s, ds.ee_quat() != nullptr ? ds.ee_quat() + i * 4 : nullptr, c, L,
+                 tmp.data());
     for (int l = 0; l < L; ++l)
       for (int d = 0; d < kA; ++d) {
         const double v = tmp[static_cast<size_t>(l * kA + d)];
@@ -289,7 +323,8 @@ struct BatchLoader::Impl {
           spec.mask && uniform01(draw(spec.seed, static_cast<uint64_t>(e), static_cast<uint64_t>(pos), 2)) < m.mask_prob ? 0.f : 1.f;
       const int64_t s0 = episode_start[static_cast<size_t>(i)];
       const float* st = ds.state() + i * kS;
-      to_target(ds.action() + i * L * kA, st, m, out.action.data() + static_cast<size_t>(k * L * kA));
+      to_target(ds.action() + i * L * kA, st, ds.ee_quat() != nullptr ? ds.ee_quat() + i * 4 : nullptr, m,
+                out.action.data() + static_cast<size_t>(k * L * kA));
       for (int t = 0; t < H; ++t) {
         const int64_t j = std::max(s0, i - (H - 1) + t);  // repeat the first frame at the start
         normalize_state(ds.state() + j * kS, m, out.state.data() + static_cast<size_t>((k * H + t) * kS));

@@ -84,7 +84,7 @@ ActionChunk Policy::act(const Observation& obs) {
   ActionChunk out;
   out.horizon = c.horizon;
   out.actions.resize(static_cast<size_t>(c.horizon * 8));
-  to_action(pred.data_ptr<float>(), obs.states.back().data(), c, out.actions.data());
+  to_action(pred.data_ptr<float>(), obs.states.back().data(), obs.orientation.data(), c, out.actions.data());
   return out;
 }
 

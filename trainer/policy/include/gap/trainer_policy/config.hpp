@@ -26,8 +26,10 @@ enum class GapFormula { kEq5, kLinear };
 enum class GapApply { kGrad, kLr, kBoth };
 /// Per-sample coefficients or their batch mean (Algorithm 1).
 enum class GapReduce { kSample, kBatch };
-/// Action targets relative to the current end-effector position, or absolute.
-enum class ActionFrame { kRelative, kAbsolute };
+/// Action targets: `kRelative` position relative to the current end-effector position
+/// (orientation absolute); `kRelativePose` position and orientation relative to the current
+/// pose (q_target = q_rel * q_current, base frame; needs the dataset's ee_quat); `kAbsolute`.
+enum class ActionFrame { kRelative, kAbsolute, kRelativePose };
 
 /// Everything needed to rebuild the network and to map raw observations to its inputs and
 /// its outputs back to actions; stored in every checkpoint.

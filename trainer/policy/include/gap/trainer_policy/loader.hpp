@@ -54,10 +54,12 @@ std::vector<int64_t> split_indices(const trainer::Dataset& ds, const std::string
 /// dataset resolution. @throws std::runtime_error if `train` is empty.
 void fit_data_config(const trainer::Dataset& ds, const std::vector<int64_t>& train, ModelConfig& c);
 
-/// Maps one raw action chunk [L][8] (absolute targets) observed at state `s` (7) to the
-/// normalised network target [L][8]; `to_action` is its inverse (quaternion re-normalised).
-void to_target(const float* chunk, const float* s, const ModelConfig& c, float* out) noexcept;
-void to_action(const float* target, const float* s, const ModelConfig& c, float* out) noexcept;
+/// Maps one raw action chunk [L][8] (absolute targets) observed at state `s` (7) and tool
+/// orientation `q` (w, x, y, z; read only by ActionFrame::kRelativePose, may be null
+/// otherwise) to the normalised network target [L][8]; `to_action` is its inverse
+/// (quaternion re-normalised).
+void to_target(const float* chunk, const float* s, const float* q, const ModelConfig& c, float* out) noexcept;
+void to_action(const float* target, const float* s, const float* q, const ModelConfig& c, float* out) noexcept;
 /// Normalises one state (7 values) with the config's statistics.
 void normalize_state(const float* s, const ModelConfig& c, float* out) noexcept;
 

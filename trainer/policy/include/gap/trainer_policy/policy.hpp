@@ -41,6 +41,9 @@ struct Observation {
   /// state, at any resolution (resized to the network's input).
   std::vector<std::vector<std::vector<uint8_t>>> images;
   int width = 0, height = 0;  ///< [px] of the frames in `images`
+  /// Current tool orientation (w, x, y, z) at the newest state: the reference of a policy
+  /// trained with action frame relative_pose (others ignore it).
+  std::array<float, 4> orientation{1.f, 0.f, 0.f, 0.f};
 };
 
 /// One action chunk: L rows of position(3), quaternion wxyz(4), gripper(1), absolute.
