@@ -14,9 +14,9 @@ ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 BIN=$(cd "${BUILD_DIR:-$ROOT/build}/bin" && pwd)
 QUICK=0
 TASK=pick_place
-EPISODES=30
-EPOCHS=30
-EVAL_EPISODES=10
+EPISODES=50
+EPOCHS=50
+EVAL_EPISODES=20
 OUT=
 while [[ $# -gt 0 ]]; do
   case $1 in

@@ -120,6 +120,22 @@ TrainOptions small_run(const std::string& out, Method m, Fusion f = Fusion::kCon
   return o;
 }
 
+// The five-observation history ending at sample i0, straight from the dataset (two cameras,
+// 16x16 frames, as the synthetic dataset writes them).
+Observation observation_at(const gap::trainer::Dataset& ds, int64_t i0) {
+  Observation obs;
+  obs.width = obs.height = 16;
+  obs.images.resize(2);
+  for (int64_t i = i0 - 4; i <= i0; ++i) {
+    std::array<float, 7> st{};
+    std::copy(ds.state() + i * 7, ds.state() + i * 7 + 7, st.begin());
+    obs.states.push_back(st);
+    for (size_t c = 0; c < 2; ++c)
+      obs.images[c].emplace_back(ds.images(c) + i * 16 * 16 * 3, ds.images(c) + (i + 1) * 16 * 16 * 3);
+  }
+  return obs;
+}
+
 // Parameters stored in a checkpoint, in module order.
 std::vector<torch::Tensor> checkpoint_params(const std::string& path) {
   const ModelConfig c = model_config_from_json(read_checkpoint_config(path));
@@ -452,17 +468,8 @@ TEST_CASE("checkpoint save/load gives identical outputs") {
   CHECK(loaded_pm->head_w == pm.head_w);
   // An observation straight from the dataset (frames at the dataset's resolution).
   gap::trainer::Dataset ds = gap::trainer::Dataset::open(dataset_dir());
-  Observation obs;
-  obs.width = obs.height = 16;
-  obs.images.resize(2);
   const int64_t i0 = ds.episodes()[1].start + 6;
-  for (int64_t i = i0 - 4; i <= i0; ++i) {
-    std::array<float, 7> s{};
-    std::copy(ds.state() + i * 7, ds.state() + i * 7 + 7, s.begin());
-    obs.states.push_back(s);
-    for (size_t c = 0; c < 2; ++c)
-      obs.images[c].emplace_back(ds.images(c) + i * 16 * 16 * 3, ds.images(c) + (i + 1) * 16 * 16 * 3);
-  }
+  const Observation obs = observation_at(ds, i0);
   const ActionChunk a1 = p1.act(obs), a2 = p2.act(obs), a1b = p1.act(obs);
   REQUIRE(a1.actions.size() == static_cast<size_t>(9 * 8));
   CHECK(a1.actions == a2.actions);
@@ -556,17 +563,8 @@ TEST_CASE("action frame relative_pose: targets relative to the current pose roun
   train_policy(o);
   Policy p = Policy::load(o.out, "cpu", 1);
   CHECK(p.config().action_frame == ActionFrame::kRelativePose);
-  Observation obs;
-  obs.width = obs.height = 16;
-  obs.images.resize(2);
   const int64_t i0 = ds.episodes()[0].start + 6;
-  for (int64_t i = i0 - 4; i <= i0; ++i) {
-    std::array<float, 7> st{};
-    std::copy(ds.state() + i * 7, ds.state() + i * 7 + 7, st.begin());
-    obs.states.push_back(st);
-    for (size_t c = 0; c < 2; ++c)
-      obs.images[c].emplace_back(ds.images(c) + i * 16 * 16 * 3, ds.images(c) + (i + 1) * 16 * 16 * 3);
-  }
+  Observation obs = observation_at(ds, i0);
   auto relative = [](const float* q, const std::array<float, 4>& cur) {
     // q * conj(cur)
     const float b[4] = {cur[0], -cur[1], -cur[2], -cur[3]};
