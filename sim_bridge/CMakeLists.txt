@@ -8,6 +8,7 @@ gap_add_library(sim_bridge
     src/sim_node.cpp
     src/camera.cpp
     src/expert.cpp
+    src/bus_log.cpp
   PUBLIC_LIBS gap::common mujoco::mujoco)
 target_compile_definitions(gap_sim_bridge PRIVATE GAP_SIM_MODELS_DIR="${CMAKE_CURRENT_SOURCE_DIR}/models")
 

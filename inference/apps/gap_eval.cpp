@@ -119,6 +119,10 @@ int main(int argc, char** argv) {
   app.add_option("--perturb", perturb, "table-color | object-color | lighting")
       ->check(CLI::IsMember({"", "table-color", "object-color", "lighting"}));
   app.add_option("--out", out, "Output directory")->capture_default_str();
+  std::string record;
+  app.add_option("--record", record,
+                 "Lockstep: write one LCM log per rollout into this directory (every message, sim time; "
+                 "gap-train dataset --all reads them back)");
   double time_limit = 0.0;
   app.add_option("--time-limit", time_limit, "Rollout time limit [s of sim time]; 0: the task's own")
       ->check(CLI::Range(0.0, 3600.0))
@@ -210,7 +214,9 @@ int main(int argc, char** argv) {
     plan.placement = placement;
     plan.perturbation = perturb;
     plan.time_limit_s = time_limit;
+    plan.record_dir = record;
     if (live) {
+      if (!record.empty()) throw gap::ConfigError("--live", "record", "--record is for lockstep runs (record a live stack with gap-record)");
       if (*inter) throw gap::ConfigError("--live", "intervention", "the intervention experiment runs in lockstep only");
       if (gap::sim::find_task(task) == nullptr) throw gap::ConfigError("--task", "task", "unknown task '" + task + "'");
       gap::install_stop_signal_handlers();

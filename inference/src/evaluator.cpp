@@ -3,9 +3,13 @@
 #include <gap/action_chunk_t.hpp>
 #include <gap/episode_t.hpp>
 
+#include <cstdio>
+#include <filesystem>
+
 #include "gap/common/channels.hpp"
 #include "gap/common/config.hpp"
 #include "gap/controller/servo_node.hpp"
+#include "gap/sim_bridge/bus_log.hpp"
 #include "gap/sim_bridge/expert.hpp"
 #include "gap/sim_bridge/tasks.hpp"
 
@@ -150,6 +154,7 @@ struct Evaluator::Impl {
   gap::LcmNode node{"memq://"};
   std::unique_ptr<gap::sim::SimNode> sim;
   gap::Publisher<gap::episode_t> episode_pub{node, gap::channels::kEpisode};
+  std::unique_ptr<gap::sim::BusLogWriter> log;  // with EvalPlan::record_dir
 };
 
 Evaluator::Evaluator(const gap::RobotModel& robot, const gap::sim::SimConfig& sim,
@@ -174,6 +179,10 @@ std::vector<RolloutResult> Evaluator::run(const std::string& label, const ActorF
   if (!placement) throw gap::ConfigError("gap-eval", "placement", "must be id or ood");
   if (!perturbation) throw gap::ConfigError("gap-eval", "perturbation", "unknown perturbation '" + plan.perturbation + "'");
   std::vector<RolloutResult> results;
+  if (!plan.record_dir.empty()) {
+    std::filesystem::create_directories(plan.record_dir);
+    if (!m.log) m.log = std::make_unique<gap::sim::BusLogWriter>(m.node);
+  }
   for (int s = 0; s < plan.seeds; ++s) {
     for (int e = 0; e < plan.episodes; ++e) {
       RolloutResult r;
@@ -191,6 +200,13 @@ std::vector<RolloutResult> Evaluator::run(const std::string& label, const ActorF
       req.perturbation = *perturbation;
       m.sim->reset(req);
       m.node.handle_pending();  // drop anything left from the previous rollout
+      const bool record = m.log && !plan.record_dir.empty();
+      if (record) {
+        char name[256];
+        std::snprintf(name, sizeof(name), "%s_%s_s%d_e%d.lcmlog", label.c_str(), plan.placement.c_str(), s, e);
+        m.log->open((std::filesystem::path(plan.record_dir) / name).string());
+        m.log->set_time(m.sim->world().time_us());
+      }
       // Fresh servo and actor per rollout: nothing leaks from one rollout into the next.
       auto servo = std::make_unique<gap::controller::ServoNode>(m.node, m.robot, m.servo_cfg);
       auto actor = make_actor(m.node);
@@ -208,6 +224,7 @@ std::vector<RolloutResult> Evaluator::run(const std::string& label, const ActorF
       const double limit = plan.time_limit_s > 0 ? plan.time_limit_s : world.task().time_limit_s;
       const int64_t start_us = world.time_us();
       while (true) {
+        if (record) m.log->set_time(world.time_us());
         m.sim->lockstep_tick();
         actor->after_tick();
         if (world.success()) {
@@ -224,7 +241,9 @@ std::vector<RolloutResult> Evaluator::run(const std::string& label, const ActorF
       ev.duration_s = r.duration_s;
       ev.steps = static_cast<int32_t>(r.steps);
       m.episode_pub.publish(&ev);
+      if (record) m.log->set_time(world.time_us());
       m.node.handle_pending();
+      if (record) m.log->close();
       actor.reset();
       servo.reset();
       results.push_back(r);

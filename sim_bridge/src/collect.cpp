@@ -1,5 +1,7 @@
 #include "gap/sim_bridge/collect.hpp"
 
+#include "gap/sim_bridge/bus_log.hpp"
+
 #include <gap/episode_t.hpp>
 #include <lcm/lcm-cpp.hpp>
 #include <nlohmann/json.hpp>
@@ -40,44 +42,6 @@ void CollectConfig::bind(gap::ConfigSchema& s) {
   s.add("collect.settle_s", &settle_s, 0.0, 10.0, "sim time recorded after success before EPISODE stop");
 }
 
-namespace {
-
-/// Writes every message on the shared memq node into an LCM log, stamped with sim time.
-class LogWriter {
- public:
-  explicit LogWriter(gap::LcmNode& node) : node_(node) {
-    sub_ = node_.lcm().subscribe(".*", &LogWriter::on_raw, this);
-    sub_->setQueueCapacity(100000);
-  }
-  ~LogWriter() { node_.lcm().unsubscribe(sub_); }
-  void open(const std::string& path) {
-    file_ = std::make_unique<lcm::LogFile>(path, "w");
-    if (!file_->good()) throw std::runtime_error("cannot write log " + path);
-    events_ = 0;
-  }
-  void close() { file_.reset(); }
-  void set_time(int64_t utime) { utime_ = utime; }
-  int64_t events() const { return events_; }
-
- private:
-  void on_raw(const lcm::ReceiveBuffer* rbuf, const std::string& channel) {
-    if (!file_) return;
-    lcm::LogEvent ev;
-    ev.eventnum = events_++;
-    ev.timestamp = utime_;
-    ev.channel = channel;
-    ev.datalen = static_cast<int32_t>(rbuf->data_size);
-    ev.data = rbuf->data;
-    file_->writeEvent(&ev);
-  }
-  gap::LcmNode& node_;
-  lcm::Subscription* sub_ = nullptr;
-  std::unique_ptr<lcm::LogFile> file_;
-  int64_t utime_ = 0;
-  int64_t events_ = 0;
-};
-
-}  // namespace
 
 struct Collector::Impl {
   Impl(const gap::RobotModel& r, const SimConfig& s, const gap::controller::ServoConfig& v, const ExpertConfig& e,
@@ -90,7 +54,7 @@ struct Collector::Impl {
   CollectConfig cfg;
   gap::LcmNode node{"memq://"};
   std::unique_ptr<SimNode> sim;
-  std::unique_ptr<LogWriter> log;
+  std::unique_ptr<BusLogWriter> log;
   std::unique_ptr<gap::Publisher<gap::episode_t>> episode_pub;
   Placement placement = Placement::kInDistribution;
   Perturbation perturbation = Perturbation::kNone;
@@ -112,7 +76,7 @@ Collector::Collector(const gap::RobotModel& robot, const SimConfig& sim, const g
   m.sim = std::make_unique<SimNode>(m.node, m.robot, m.sim_cfg, std::move(gl));
   m.episode_pub = std::make_unique<gap::Publisher<gap::episode_t>>(m.node, gap::channels::kEpisode);
   std::filesystem::create_directories(collect.out_dir);
-  if (collect.write_logs) m.log = std::make_unique<LogWriter>(m.node);
+  if (collect.write_logs) m.log = std::make_unique<BusLogWriter>(m.node);
 }
 
 Collector::~Collector() = default;

@@ -56,6 +56,9 @@ struct EvalPlan {
   std::string placement = "id";     ///< "id" | "ood"
   std::string perturbation;         ///< "", "table-color", "object-color", "lighting"
   double time_limit_s = 0.0;        ///< 0: the task's own limit
+  /// Non-empty: one LCM log per rollout in this directory (every message on the bus, stamped
+  /// with sim time; EPISODE start/stop inside), named <label>_<placement>_s<seed>_e<episode>.lcmlog.
+  std::string record_dir;
 };
 
 class Evaluator {
