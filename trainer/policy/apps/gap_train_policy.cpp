@@ -46,12 +46,19 @@ int main(int argc, char** argv) {
   app.add_option("--stop-after", o.stop_after_epochs, "stop after this many epochs (checkpoint kept; --resume continues)");
   app.add_option("--phase-model", o.phase_model, "phase model file to store in the checkpoint");
   app.add_flag("--no-progress", no_progress, "no progress bar");
+  int image_size = 0;
+  app.add_option("--image-size", image_size, "network input side [px] (0: the preset's; cpu-small 32, paper 96)")
+      ->check(CLI::Range(0, 512));
   CLI11_PARSE(app, argc, argv);
   try {
     o.model = preset_config(preset);
     o.model.method = parse_method(method);
     o.model.fusion = parse_fusion(fusion);
     o.model.action_frame = parse_action_frame(frame);
+    if (image_size > 0) {
+      if (image_size < 8) throw std::invalid_argument("--image-size must be 0 or at least 8");
+      o.model.image_height = o.model.image_width = image_size;
+    }
     if (mask_prob >= 0) o.model.mask_prob = mask_prob;
     if (aux_weight >= 0) o.model.aux_weight = aux_weight;
     o.gap.formula = parse_gap_formula(formula);
