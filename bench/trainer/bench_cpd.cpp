@@ -14,6 +14,7 @@
 
 #include <time.h>
 
+#include "cpd_trajectories.hpp"
 #include "gap/trainer/cpd.hpp"
 
 using namespace gap::trainer;
@@ -23,20 +24,7 @@ namespace {
 // Piecewise motion: a random direction every 20-80 steps, with per-step noise.
 std::vector<Step7> trajectory(int n, uint32_t seed) {
   std::mt19937 rng(seed);
-  std::normal_distribution<double> g(0.0, 1.0);
-  std::uniform_int_distribution<int> seglen(20, 80);
-  std::vector<Step7> s;
-  while (static_cast<int>(s.size()) < n) {
-    Step7 dir;
-    for (auto& v : dir) v = 0.01 * g(rng);
-    const int len = seglen(rng);
-    for (int i = 0; i < len && static_cast<int>(s.size()) < n; ++i) {
-      Step7 v = dir;
-      for (auto& c : v) c += 0.002 * g(rng);
-      s.push_back(v);
-    }
-  }
-  return s;
+  return testing::piecewise_steps(rng, n, 0.002);
 }
 
 // One direction throughout, with noise: one segment. Far starts are still pruned, as by PELT:
@@ -53,20 +41,10 @@ std::vector<Step7> straight(int n, uint32_t seed) {
   return s;
 }
 
-// Against the bound: long steps along x alternate with short steps along y (and the same for
-// rotation). The segment motion points along x, so c(a, b) ~ -(b - a) / 2 per term, while the
-// best direction (the bound's) is the diagonal, -(b - a) / sqrt(2): the bound stays loose by
-// ~0.2 per step, far starts are not pruned and the DP evaluates nearly every candidate.
+// Against the bound (cpd_trajectories.hpp): the DP evaluates nearly every candidate.
 std::vector<Step7> zigzag(int n, uint32_t seed) {
   std::mt19937 rng(seed);
-  std::normal_distribution<double> g(0.0, 0.0005);
-  std::vector<Step7> s(static_cast<size_t>(n));
-  for (size_t i = 0; i < s.size(); ++i) {
-    Step7 v = i % 2 == 0 ? Step7{0.02, 0, 0, 0.02, 0, 0, 0.01} : Step7{0, 0.004, 0, 0, 0.004, 0, 0.01};
-    for (auto& c : v) c += g(rng);
-    s[i] = v;
-  }
-  return s;
+  return testing::zigzag_steps(rng, n);
 }
 
 double thread_cpu_ms() {

@@ -5,6 +5,7 @@
 #include <limits>
 #include <random>
 
+#include "cpd_trajectories.hpp"
 #include "gap/trainer/cpd.hpp"
 #include "gap/trainer/proprio.hpp"
 
@@ -47,35 +48,11 @@ std::vector<Step7> piecewise(const std::vector<Step7>& dirs, const std::vector<i
   return s;
 }
 
-// Like gap-bench cpd's trajectory: a random direction every 20-80 steps, with noise.
+// Like gap-bench cpd's trajectory, and the zigzag that keeps the pruning bound loose.
 std::vector<Step7> bench_like(std::mt19937& rng, int n, double noise) {
-  std::normal_distribution<double> g(0.0, 1.0);
-  std::uniform_int_distribution<int> seglen(20, 80);
-  std::vector<Step7> s;
-  while (static_cast<int>(s.size()) < n) {
-    Step7 dir;
-    for (auto& v : dir) v = 0.01 * g(rng);
-    const int len = seglen(rng);
-    for (int i = 0; i < len && static_cast<int>(s.size()) < n; ++i) {
-      Step7 v = dir;
-      for (auto& c : v) c += noise * g(rng);
-      s.push_back(v);
-    }
-  }
-  return s;
+  return gap::trainer::testing::piecewise_steps(rng, n, noise);
 }
-
-// Long x steps alternating with short y steps: the pruning bound stays loose (see gap-bench cpd).
-std::vector<Step7> zigzag(std::mt19937& rng, int n) {
-  std::normal_distribution<double> g(0.0, 0.0005);
-  std::vector<Step7> s(static_cast<size_t>(n));
-  for (size_t i = 0; i < s.size(); ++i) {
-    Step7 v = i % 2 == 0 ? Step7{0.02, 0, 0, 0.02, 0, 0, 0.01} : Step7{0, 0.004, 0, 0, 0.004, 0, 0.01};
-    for (auto& c : v) c += g(rng);
-    s[i] = v;
-  }
-  return s;
-}
+std::vector<Step7> zigzag(std::mt19937& rng, int n) { return gap::trainer::testing::zigzag_steps(rng, n); }
 
 CpdParams random_params(std::mt19937& rng, int trial) {
   std::uniform_int_distribution<int> mseg(1, 10);
