@@ -1,6 +1,7 @@
 # controller: gap-servo, the 1 kHz servo loop (docs/controller.md). Links gap::common only.
 gap_add_library(controller
   SOURCES
+    src/cartesian_guard.cpp
     src/chunk_buffer.cpp
     src/diff_ik.cpp
     src/servo_config.cpp

@@ -102,8 +102,23 @@ gap::action_chunk_t moving_chunk(int64_t obs, int64_t seq, double phase) {
   return c;
 }
 
-/// ServoCore alone: compute time per tick and allocations, following moving EE chunks.
-nlohmann::json bench_core(const gap::RobotModel& robot, int ticks, bool ensemble) {
+/// "Go there" chunks to a random pose anywhere in the workspace box with a random
+/// orientation (also flipped): every one asks for a teleport the limits must absorb.
+gap::action_chunk_t teleport_chunk(int64_t seq, std::mt19937* rng) {
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  const Eigen::Vector3d p(0.1 + 0.6 * u(*rng), -0.45 + 0.9 * u(*rng), 0.01 + 0.64 * u(*rng));
+  const Eigen::Quaterniond q = Eigen::Quaterniond::UnitRandom();
+  gap::action_chunk_t c = moving_chunk(0, seq, 0.0);
+  for (int i = 0; i < c.horizon; ++i) {
+    c.position[static_cast<size_t>(i)] = {p.x(), p.y(), p.z()};
+    c.orientation[static_cast<size_t>(i)] = {q.w(), q.x(), q.y(), q.z()};
+  }
+  return c;
+}
+
+/// ServoCore alone: compute time per tick and allocations, following moving EE chunks (or,
+/// `hostile`, teleport requests every 100 ms, where CartesianGuard works on most ticks).
+nlohmann::json bench_core(const gap::RobotModel& robot, int ticks, bool ensemble, bool hostile = false) {
   gap::controller::ServoConfig cfg;
   cfg.ensemble = ensemble;
   gap::controller::ServoCore core(robot, cfg);
@@ -118,7 +133,11 @@ nlohmann::json bench_core(const gap::RobotModel& robot, int ticks, bool ensemble
   st.gripper = 1.0;
   st.ee_orientation[0] = 1.0;
   std::vector<gap::action_chunk_t> chunks;
-  for (int k = 0; k <= ticks / 100; ++k) chunks.push_back(moving_chunk(0, k + 1, 0.1 * k));
+  std::mt19937 rng(7);
+  for (int k = 0; k <= ticks / 100; ++k)
+    chunks.push_back(hostile ? teleport_chunk(k + 1, &rng) : moving_chunk(0, k + 1, 0.1 * k));
+  gap::Kinematics kin(robot);
+  double worst_lin = 0.0, worst_ang = 0.0;
   std::vector<double> tick_us(static_cast<size_t>(ticks)), tick_cpu_us(static_cast<size_t>(ticks)), chunk_us;
   chunk_us.reserve(chunks.size());
   core.tick(st, &cmd);
@@ -141,9 +160,22 @@ nlohmann::json bench_core(const gap::RobotModel& robot, int ticks, bool ensemble
     const int64_t t1 = now_ns();
     tick_us[static_cast<size_t>(k)] = static_cast<double>(t1 - t0) * 1e-3;
     tick_cpu_us[static_cast<size_t>(k)] = static_cast<double>(cpu_ns() - c0) * 1e-3;
+    if (hostile) {  // the commanded tool twist J(q) dq against the Cartesian limits
+      gap::JointVector q(st.num_joints), dq(st.num_joints);
+      for (int i = 0; i < st.num_joints; ++i) {
+        q[i] = cmd.q[static_cast<size_t>(i)];
+        dq[i] = cmd.dq[static_cast<size_t>(i)];
+      }
+      gap::Jacobian jac;
+      kin.jacobian(q, &jac, nullptr);
+      const Eigen::Matrix<double, 6, 1> tw = jac * dq;
+      worst_lin = std::max(worst_lin, tw.head<3>().norm() / robot.cartesian().max_linear_velocity);
+      worst_ang = std::max(worst_ang, tw.tail<3>().norm() / robot.cartesian().max_angular_velocity);
+    }
   }
   const uint64_t allocs = count->total();
   count.reset();
+  const auto& guard = core.cartesian_guard().counters();
   return {{"ticks", ticks},
           {"tick_us", to_json(summarize(tick_us))},
           {"tick_us_p99_per_block", block_p99(tick_us, 10)},
@@ -152,7 +184,12 @@ nlohmann::json bench_core(const gap::RobotModel& robot, int ticks, bool ensemble
           {"allocations", allocs},
           {"allocations_per_tick", static_cast<double>(allocs) / ticks},
           {"state_tracking_at_end", core.state() == gap::servo_status_t::STATE_TRACKING + 0},
-          {"commands_clamped", core.counters().commands_clamped}};
+          {"commands_clamped", core.counters().commands_clamped},
+          {"cartesian_guard_replaced_fraction",
+           guard.steps > 0 ? static_cast<double>(guard.interventions) / static_cast<double>(guard.steps) : 0.0},
+          {"cartesian_guard_recoveries", guard.recoveries},
+          {"tool_speed_max_over_limit", hostile ? nlohmann::json({{"linear", worst_lin}, {"angular", worst_ang}})
+                                                : nlohmann::json(nullptr)}};
 }
 
 /// ServoNode over memq: ARM_STATE publish -> handler (decode, tick, encode, publish) per tick.
@@ -304,6 +341,9 @@ int main(int argc, char** argv) {
   out["benchmark"] = "servo";
   out["core"] = bench_core(robot, ticks, false);
   out["core_ensemble"] = bench_core(robot, ticks / 4, true);
+  out["core_hostile"] = bench_core(robot, ticks, false, true);
+  out["hostile_over_tracking_tick_p99"] =
+      out["core_hostile"]["tick_cpu_us"]["p99"].get<double>() / out["core"]["tick_cpu_us"]["p99"].get<double>();
   out["node_memq"] = bench_node(robot, ticks / 2);
   if (tasks.empty())
     for (const auto& t : gap::sim::task_specs()) tasks.push_back(t.name);

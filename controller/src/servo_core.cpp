@@ -41,6 +41,16 @@ DiffIkConfig ik_config(const ServoConfig& c) {
   return k;
 }
 
+CartesianBounds cartesian_bounds(const RobotModel& robot, const ServoConfig& config) {
+  const CartesianLimits& c = robot.cartesian();
+  CartesianBounds b;
+  b.linear_velocity = c.max_linear_velocity * config.cartesian_scale;
+  b.angular_velocity = c.max_angular_velocity * config.cartesian_scale;
+  b.linear_acceleration = c.max_linear_acceleration * config.cartesian_scale;
+  b.angular_acceleration = c.max_angular_acceleration * config.cartesian_scale;
+  return b;
+}
+
 const RobotModel& checked(const RobotModel& robot) {
   if (robot.num_joints() < 1 || robot.num_joints() > kMaxJoints)
     throw std::invalid_argument("servo: robot '" + robot.name() + "' has " +
@@ -80,7 +90,8 @@ ServoCore::ServoCore(const RobotModel& robot, const ServoConfig& config)
       command_mode_(config.command()),
       limits_(JointTrajectory::limits_from(robot, config.velocity_scale, config.acceleration_scale)),
       chunks_(robot, limits_, buffer_config(config)),
-      ik_(robot, limits_, ik_config(config)) {
+      ik_(robot, limits_, ik_config(config)),
+      cart_guard_(ik_.kinematics(), cartesian_bounds(robot, config)) {
   traj_.configure(n_, limits_);
   for (int i = 0; i < n_; ++i) {
     hard_lower_[static_cast<size_t>(i)] = robot.joint(i).limits.lower;
@@ -233,10 +244,10 @@ uint32_t ServoCore::track_ee(const ReferenceSample& ref, double dt, JointVector*
   const Twist e = pose_error(ref.position, ref.rotation, tip.translation(), tip.linear());
   Eigen::Vector3d v = ref.linear_velocity + shaped(config_.ik_position_gain, Eigen::Vector3d(e.head<3>()), 0.5 * a_lin_max_);
   Eigen::Vector3d w = ref.angular_velocity + shaped(config_.ik_orientation_gain, Eigen::Vector3d(e.tail<3>()), 0.5 * a_ang_max_);
-  // Plan slightly inside the Cartesian limits (kCartesianMargin) and lower still while the
-  // command overshoots (cart_gain_): the joints follow the target with a lag.
-  if (clamp_norm(&v, v_lin_max_ * kCartesianMargin * cart_gain_)) flags |= kLimitVelocity;
-  if (clamp_norm(&w, v_ang_max_ * kCartesianMargin * cart_gain_)) flags |= kLimitVelocity;
+  // Plan slightly inside the Cartesian limits (kCartesianMargin): the joints follow the
+  // target with a lag, and CartesianGuard enforces the limits on the command itself.
+  if (clamp_norm(&v, v_lin_max_ * kCartesianMargin)) flags |= kLimitVelocity;
+  if (clamp_norm(&w, v_ang_max_ * kCartesianMargin)) flags |= kLimitVelocity;
   // Cartesian acceleration: the desired twist is a state of its own that moves at most
   // a_max dt per tick. (Rate-limiting against the command's actual twist instead would
   // leave the jerk-limited joint trajectory no headroom and starve it.)
@@ -396,7 +407,6 @@ void ServoCore::tick(const gap::arm_state_t& state, gap::arm_command_t* cmd) noe
         if (state_ != gap::servo_status_t::STATE_TRACKING) {
           twist_.head<3>() = anchor.linear_velocity;
           twist_.tail<3>() = anchor.angular_velocity;
-          cart_gain_ = 1.0;
         }
         state_ = gap::servo_status_t::STATE_TRACKING;
       }
@@ -442,8 +452,8 @@ void ServoCore::tick(const gap::arm_state_t& state, gap::arm_command_t* cmd) noe
       ik_.jacobian(traj_.position(), &jac, nullptr);
       const Twist tw = jac * dq_des;
       const double lin = tw.head<3>().norm(), ang = tw.tail<3>().norm();
-      const double lin_max = v_lin_max_ * kCartesianMargin * cart_gain_;
-      const double ang_max = v_ang_max_ * kCartesianMargin * cart_gain_;
+      const double lin_max = v_lin_max_ * kCartesianMargin;
+      const double ang_max = v_ang_max_ * kCartesianMargin;
       if (lin > lin_max) scale = std::min(scale, lin_max / lin);
       if (ang > ang_max) scale = std::min(scale, ang_max / ang);
     }
@@ -451,19 +461,14 @@ void ServoCore::tick(const gap::arm_state_t& state, gap::arm_command_t* cmd) noe
       dq_des *= scale;
       flags |= kLimitVelocity;
     }
-    flags |= traj_.step(dq_des, dt);
+    // The per-joint step, unless the joints' tool contributions would add up beyond the
+    // Cartesian limits on the way (CartesianGuard replaces it by an admissible one).
+    JointVector a_next;
+    flags |= traj_.propose(dq_des, dt, &a_next);
+    JointVector a_safe;
+    flags |= cart_guard_.filter(traj_, dq_des, a_next, dt, &a_safe);
+    traj_.advance(a_safe, dt);
     dq_target_ = dq_des;
-    // The jerk-limited joints follow dq_des with a lag, and joints with different limits lag
-    // differently, so the tool can briefly run faster than the target says. Measure the
-    // command's own tool speed and tighten the Cartesian target while it is too fast.
-    if (state_ == gap::servo_status_t::STATE_TRACKING) {
-      Jacobian jac;
-      ik_.jacobian(traj_.position(), &jac, nullptr);
-      const Twist out = jac * traj_.velocity();
-      const double r = std::max(out.head<3>().norm() / v_lin_max_, out.tail<3>().norm() / v_ang_max_);
-      if (r > 1.0) cart_gain_ = std::max(0.2, cart_gain_ / r);
-      else cart_gain_ = std::min(1.0, cart_gain_ + 0.002);
-    }
   }
   if (state_ == gap::servo_status_t::STATE_DECELERATING && traj_.at_rest())
     state_ = gap::servo_status_t::STATE_HOLDING;

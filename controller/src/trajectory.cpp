@@ -105,55 +105,104 @@ bool JointTrajectory::at_rest(double v_tol, double a_tol) const noexcept {
   return true;
 }
 
-uint32_t JointTrajectory::step(const JointVector& dq_target, double dt) noexcept {
+namespace {
+
+// State after one step of dt from (q, v, a) ending at acceleration a_next (constant jerk).
+inline void integrate(double q, double v, double a, double a_next, double dt, double* qn,
+                      double* vn) noexcept {
+  *qn = q + disp(v, a, (a_next - a) / dt, dt);
+  *vn = v + 0.5 * (a + a_next) * dt;
+}
+
+}  // namespace
+
+bool JointTrajectory::stoppable(int i, double a_next, double dt) const noexcept {
+  const AxisLimits& l = lim_[static_cast<size_t>(i)];
+  const double q = q_[i], v = v_[i], a = a_[i];
+  double qn = 0.0, vn = 0.0;
+  integrate(q, v, a, a_next, dt, &qn, &vn);
+  // The next state must still be able to stop inside the soft range (or, when already
+  // outside it, must not reach further out than the current state). The one-tick slack
+  // covers the difference between the continuous braking profile and its discrete execution.
+  auto peak_hi = [&](double qq, double vv, double aa) {
+    return qq + braking_distance(vv, aa, l.acceleration, l.jerk) + std::max(vv, 0.0) * dt;
+  };
+  auto peak_lo = [&](double qq, double vv, double aa) {
+    return qq - braking_distance(-vv, -aa, l.acceleration, l.jerk) + std::min(vv, 0.0) * dt;
+  };
+  return peak_hi(qn, vn, a_next) <= std::max(l.upper, peak_hi(q, v, a)) &&
+         peak_lo(qn, vn, a_next) >= std::min(l.lower, peak_lo(q, v, a));
+}
+
+double JointTrajectory::keep_velocity(int i, double a_next, double dt) const noexcept {
+  const AxisLimits& l = lim_[static_cast<size_t>(i)];
+  const double v = v_[i], a = a_[i];
+  // Keep |v'| <= vmax where the jerk limit allows (a tracker can overshoot by ~J dt^2).
+  const double ap_vmax = 2.0 * (l.velocity - v) / dt - a;
+  const double ap_vmin = 2.0 * (-l.velocity - v) / dt - a;
+  // Approaching the limit no faster than the tracker would toward the limit itself, so the
+  // acceleration can still come back to zero in time (the tracker is monotone in its target).
+  const double hi = track_velocity(v, a, l.velocity, l.acceleration, l.jerk, dt);
+  const double lo = track_velocity(v, a, -l.velocity, l.acceleration, l.jerk, dt);
+  double ap = std::min(std::max(a_next, lo), hi);
+  ap = std::max(std::min(ap, ap_vmax), std::max(ap_vmin, a - l.jerk * dt));
+  return std::min(ap, a + l.jerk * dt);
+}
+
+double JointTrajectory::braking_acceleration(int i, double dt) const noexcept {
+  const AxisLimits& l = lim_[static_cast<size_t>(i)];
+  return track_velocity(v_[i], a_[i], 0.0, l.acceleration, l.jerk, dt);
+}
+
+uint32_t JointTrajectory::propose(const JointVector& dq_target, double dt,
+                                  JointVector* a_next) const noexcept {
   uint32_t flags = kLimitNone;
-  if (!(dt > 0.0)) return flags;
+  a_next->resize(n_);
+  if (!(dt > 0.0)) {
+    *a_next = a_;
+    return flags;
+  }
   for (int i = 0; i < n_; ++i) {
     const AxisLimits& l = lim_[static_cast<size_t>(i)];
-    const double q = q_[i], v = v_[i], a = a_[i];
+    const double v = v_[i], a = a_[i];
     double vt = i < dq_target.size() ? dq_target[i] : 0.0;
     if (!std::isfinite(vt)) vt = 0.0;
     if (std::fabs(vt) > l.velocity) {
       vt = std::copysign(l.velocity, vt);
       flags |= kLimitVelocity;
     }
-    double ap = track_velocity(v, a, vt, l.acceleration, l.jerk, dt);
-    // Keep |v'| <= vmax where the jerk limit allows (the tracker can overshoot by ~J dt^2).
-    const double ap_vmax = 2.0 * (l.velocity - v) / dt - a;
-    const double ap_vmin = 2.0 * (-l.velocity - v) / dt - a;
-    ap = std::max(std::min(ap, ap_vmax), std::max(ap_vmin, a - l.jerk * dt));
-    ap = std::min(ap, a + l.jerk * dt);
-
-    auto next = [&](double acc, double* qn, double* vn) {
-      const double j = (acc - a) / dt;
-      *qn = q + disp(v, a, j, dt);
-      *vn = v + 0.5 * (a + acc) * dt;
-    };
-    double qn = 0.0, vn = 0.0;
-    next(ap, &qn, &vn);
-    // Position limits: the next state must still be able to stop inside the soft range
-    // (or, when already outside it, must not reach further out than the current state).
-    auto peak_hi = [&](double qq, double vv, double aa) {
-      return qq + braking_distance(vv, aa, l.acceleration, l.jerk) + std::max(vv, 0.0) * dt;
-    };
-    auto peak_lo = [&](double qq, double vv, double aa) {
-      return qq - braking_distance(-vv, -aa, l.acceleration, l.jerk) + std::min(vv, 0.0) * dt;
-    };
-    // The one-tick slack covers the difference between the continuous braking profile and
-    // its discrete execution.
-    const bool bad_hi = peak_hi(qn, vn, ap) > std::max(l.upper, peak_hi(q, v, a));
-    const bool bad_lo = peak_lo(qn, vn, ap) < std::min(l.lower, peak_lo(q, v, a));
-    if (bad_hi || bad_lo) {
-      ap = track_velocity(v, a, 0.0, l.acceleration, l.jerk, dt);
-      next(ap, &qn, &vn);
+    double ap = keep_velocity(i, track_velocity(v, a, vt, l.acceleration, l.jerk, dt), dt);
+    if (!stoppable(i, ap, dt)) {
+      ap = braking_acceleration(i, dt);
       flags |= kLimitPosition;
     }
     if (std::fabs(ap) >= l.acceleration * (1.0 - 1e-9)) flags |= kLimitAcceleration;
     if (std::fabs(ap - a) >= l.jerk * dt * (1.0 - 1e-9)) flags |= kLimitJerk;
+    (*a_next)[i] = ap;
+  }
+  return flags;
+}
+
+void JointTrajectory::advance(const JointVector& a_next, double dt) noexcept {
+  if (!(dt > 0.0)) return;
+  for (int i = 0; i < n_; ++i) {
+    const AxisLimits& l = lim_[static_cast<size_t>(i)];
+    // Whatever the caller chose, the step stays within the acceleration and jerk limits.
+    double ap = i < a_next.size() && std::isfinite(a_next[i]) ? a_next[i] : a_[i];
+    ap = clampd(ap, a_[i] - l.jerk * dt, a_[i] + l.jerk * dt);
+    ap = clampd(ap, -l.acceleration, l.acceleration);
+    double qn = 0.0, vn = 0.0;
+    integrate(q_[i], v_[i], a_[i], ap, dt, &qn, &vn);
     q_[i] = qn;
     v_[i] = vn;
     a_[i] = ap;
   }
+}
+
+uint32_t JointTrajectory::step(const JointVector& dq_target, double dt) noexcept {
+  JointVector a_next;
+  const uint32_t flags = propose(dq_target, dt, &a_next);
+  advance(a_next, dt);
   return flags;
 }
 

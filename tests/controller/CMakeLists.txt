@@ -26,3 +26,8 @@ gap_add_test(test_servo_node
 gap_add_test(test_servo_config
   SOURCES test_servo_config.cpp
   LIBS gap::controller)
+# Own binary: links the allocation counter (replaced global allocation functions).
+gap_add_test(test_cartesian_guard
+  SOURCES test_cartesian_guard.cpp
+  LIBS gap::controller gap_alloc_counter
+  LABELS property)

@@ -139,4 +139,37 @@ struct LimitChecker {
   double soft_excess = -1e9, worst_v = 0, worst_a = 0, worst_j = 0, worst_pos_jump = 0;
 };
 
+/// The commanded tool's twist J(q) dq and its rate (finite difference between consecutive
+/// commands), as worst ratios to the robot's Cartesian limits (1.0 = at the limit).
+struct CartesianChecker {
+  explicit CartesianChecker(const gap::RobotModel& m) : kin(m), n(m.num_joints()), cart(m.cartesian()) {}
+  void reset() { have = false; }
+  void add(const gap::arm_command_t& c, double dt) {
+    gap::JointVector q(n), dq(n);
+    for (int i = 0; i < n; ++i) {
+      q[i] = c.q[static_cast<size_t>(i)];
+      dq[i] = c.dq[static_cast<size_t>(i)];
+    }
+    gap::Jacobian jac;
+    Eigen::Isometry3d tip;
+    kin.jacobian(q, &jac, &tip);
+    const Eigen::Matrix<double, 6, 1> tw = jac * dq;
+    lin_v = std::max(lin_v, tw.head<3>().norm() / cart.max_linear_velocity);
+    ang_v = std::max(ang_v, tw.tail<3>().norm() / cart.max_angular_velocity);
+    if (have) {
+      const Eigen::Matrix<double, 6, 1> acc = (tw - prev) / dt;
+      lin_a = std::max(lin_a, acc.head<3>().norm() / cart.max_linear_acceleration);
+      ang_a = std::max(ang_a, acc.tail<3>().norm() / cart.max_angular_acceleration);
+    }
+    prev = tw;
+    have = true;
+  }
+  gap::Kinematics kin;
+  int n;
+  gap::CartesianLimits cart;
+  Eigen::Matrix<double, 6, 1> prev = Eigen::Matrix<double, 6, 1>::Zero();
+  bool have = false;
+  double lin_v = 0, ang_v = 0, lin_a = 0, ang_a = 0;
+};
+
 }  // namespace gap_test

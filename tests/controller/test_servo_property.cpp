@@ -59,8 +59,9 @@ TEST_CASE("property: hostile chunk streams never break a limit or jump at a seam
   const auto& model = gap_test::gap6();
   auto cfg = gap_test::default_config();
   cfg.estop_mode = "brake";  // "hold" stops at once by design; brake is the limit-respecting one
-  const double v_lin = model.cartesian().max_linear_velocity;
-  double worst_v = 0, worst_a = 0, worst_j = 0, worst_jump = 0, worst_cart = 0, worst_soft = -1;
+  double worst_v = 0, worst_a = 0, worst_j = 0, worst_jump = 0, worst_soft = -1;
+  double worst_lin_v = 0, worst_ang_v = 0, worst_lin_a = 0, worst_ang_a = 0;
+  uint64_t guard_steps = 0, guard_interventions = 0, guard_recoveries = 0, guard_conflicts = 0;
   uint64_t accepted = 0, rejected = 0, clamped = 0;
   const uint32_t seeds = 300;
   for (uint32_t seed = 1; seed <= seeds; ++seed) {
@@ -73,8 +74,8 @@ TEST_CASE("property: hostile chunk streams never break a limit or jump at a seam
     gap_test::FakeArm arm(model, q0);
     arm.state.utime = 1000000;
     gap_test::LimitChecker check(model);
+    gap_test::CartesianChecker cart(model);
     core.tick(arm.state, &cmd);
-    Eigen::Vector3d prev_tool = gap_test::fk(model, cmd.q).translation();
     for (int k = 0; k < 2500; ++k) {
       // Chunks at ~10 Hz with jitter, sometimes bursts; rare e-stops with release.
       if (k % 100 == static_cast<int>(seed % 100) || s.i(0, 400) == 0) {
@@ -95,9 +96,7 @@ TEST_CASE("property: hostile chunk streams never break a limit or jump at a seam
       core.tick(arm.state, &cmd);
       REQUIRE(cmd.mode == gap::arm_command_t::MODE_POSITION + 0);
       check.add(cmd, 1e-3);
-      const Eigen::Vector3d tool = gap_test::fk(model, cmd.q).translation();
-      worst_cart = std::max(worst_cart, (tool - prev_tool).norm() / 1e-3 / v_lin);
-      prev_tool = tool;
+      cart.add(cmd, 1e-3);
     }
     INFO("seed " << seed);
     REQUIRE(check.nonfinite == 0);
@@ -108,6 +107,18 @@ TEST_CASE("property: hostile chunk streams never break a limit or jump at a seam
     REQUIRE(check.worst_j <= 1.0 + 1e-9);
     REQUIRE(check.worst_pos_jump <= 5e-8);
     REQUIRE(core.counters().guard_interventions == 0);
+    // The commanded tool: J(q) dq within the Cartesian speed limits at every tick.
+    REQUIRE(cart.lin_v <= 1.0 + 1e-9);
+    REQUIRE(cart.ang_v <= 1.0 + 1e-9);
+    worst_lin_v = std::max(worst_lin_v, cart.lin_v);
+    worst_ang_v = std::max(worst_ang_v, cart.ang_v);
+    worst_lin_a = std::max(worst_lin_a, cart.lin_a);
+    worst_ang_a = std::max(worst_ang_a, cart.ang_a);
+    const auto& g = core.cartesian_guard().counters();
+    guard_steps += g.steps;
+    guard_interventions += g.interventions;
+    guard_recoveries += g.recoveries;
+    guard_conflicts += g.conflicts;
     worst_v = std::max(worst_v, check.worst_v);
     worst_a = std::max(worst_a, check.worst_a);
     worst_j = std::max(worst_j, check.worst_j);
@@ -120,15 +131,20 @@ TEST_CASE("property: hostile chunk streams never break a limit or jump at a seam
   // Worst ratios to the limits over all seeds (1.0 = at the limit), for the record.
   std::printf("property: %u seeds, chunks accepted %llu rejected %llu targets clamped %llu; worst "
               "v %.4f a %.4f j %.4f, position-velocity mismatch %.2e rad, soft-limit excess %.2e rad, "
-              "tool speed %.3f of the Cartesian limit\n",
+              "tool speed linear %.4f angular %.4f, tool acceleration linear %.4f angular %.4f of the "
+              "Cartesian limits; guard: %llu of %llu steps replaced, %llu recoveries, %llu conflicts\n",
               seeds, static_cast<unsigned long long>(accepted), static_cast<unsigned long long>(rejected),
               static_cast<unsigned long long>(clamped), worst_v, worst_a, worst_j, worst_jump, worst_soft,
-              worst_cart);
+              worst_lin_v, worst_ang_v, worst_lin_a, worst_ang_a,
+              static_cast<unsigned long long>(guard_interventions), static_cast<unsigned long long>(guard_steps),
+              static_cast<unsigned long long>(guard_recoveries), static_cast<unsigned long long>(guard_conflicts));
   CHECK(accepted > 0);
   CHECK(rejected > 0);
-  // The Cartesian speed limit bounds the desired twist and the joint velocity target; the
-  // jerk-limited joint trajectory follows that target with a lag, so during violent
-  // re-orientation requests (random quaternions every 100 ms) the tool can transiently run
-  // faster than the limit. Measured worst case: 1.35x (docs/controller.md); this bounds it.
-  CHECK(worst_cart <= 1.45);
+  // The tool acceleration (J a + dJ/dt v) stays within the limits, except for a handful of
+  // ticks while a wrist joint brakes for its position limit (worst 1.15 when measured):
+  // position limits come first, and a wrist joint's brake alone is a tool rotation at up to
+  // its own acceleration. This bounds that.
+  CHECK(worst_lin_a <= 1.0 + 1e-6);
+  CHECK(worst_ang_a <= 1.25);
+  CHECK(guard_conflicts <= 5);
 }

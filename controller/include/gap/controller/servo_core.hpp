@@ -24,6 +24,7 @@
 #include "gap/common/kinematics.hpp"
 #include "gap/common/log.hpp"
 #include "gap/common/robot_model.hpp"
+#include "gap/controller/cartesian_guard.hpp"
 #include "gap/controller/chunk_buffer.hpp"
 #include "gap/controller/diff_ik.hpp"
 #include "gap/controller/servo_config.hpp"
@@ -73,6 +74,7 @@ class ServoCore {
   const ChunkBuffer& chunks() const noexcept { return chunks_; }
   const JointTrajectory& trajectory() const noexcept { return traj_; }
   const DiffIk& ik() const noexcept { return ik_; }
+  const CartesianGuard& cartesian_guard() const noexcept { return cart_guard_; }
   int num_joints() const noexcept { return n_; }
   double gripper_command() const noexcept { return gripper_cmd_; }
   double tracking_error_m() const noexcept { return track_err_m_; }
@@ -109,6 +111,7 @@ class ServoCore {
   JointTrajectory traj_;
   ChunkBuffer chunks_;
   DiffIk ik_;
+  CartesianGuard cart_guard_;  // after ik_: uses its kinematics
 
   int8_t state_ = gap::servo_status_t::STATE_WAITING;
   int32_t faults_ = 0;
@@ -120,7 +123,6 @@ class ServoCore {
   int64_t now_us_ = INT64_MIN;
   Twist twist_ = Twist::Zero();  // desired tool twist (rate-limited state)
   JointVector dq_target_;        // last joint velocity target given to the trajectory
-  double cart_gain_ = 1.0;       // Cartesian speed target factor, lowered while the command overshoots
   double gripper_cmd_ = 1.0;
   double gripper_ref_ = 1.0;
   JointVector last_q_, last_dq_;  // last command written (fallback for invalid states)

@@ -33,6 +33,7 @@ enum LimitFlag : uint32_t {
   kLimitAcceleration = 1u << 1,  ///< acceleration saturated
   kLimitJerk = 1u << 2,          ///< jerk saturated
   kLimitPosition = 1u << 3,      ///< braking for a position limit
+  kLimitCartesian = 1u << 4,     ///< CartesianGuard replaced the per-joint step
 };
 
 /// Forward distance [rad] still covered when braking from velocity v and acceleration a to
@@ -64,6 +65,19 @@ class JointTrajectory {
   /// Advance by dt [s] (> 0) toward the joint velocity target dq_target (entries non-finite
   /// are treated as 0). Returns the LimitFlag bits that shaped the step.
   uint32_t step(const JointVector& dq_target, double dt) noexcept;
+  /// The acceleration each joint would reach after one step toward dq_target (what step()
+  /// does, without doing it): a caller with constraints across joints (CartesianGuard) may
+  /// replace it before advance().
+  uint32_t propose(const JointVector& dq_target, double dt, JointVector* a_next) const noexcept;
+  /// Advance by dt to the accelerations a_next (clamped to the jerk and acceleration limits).
+  void advance(const JointVector& a_next, double dt) noexcept;
+  /// True if joint i, stepped to acceleration a_next, can still stop inside its soft range.
+  bool stoppable(int i, double a_next, double dt) const noexcept;
+  /// a_next for joint i, lowered where the jerk limit allows so that |velocity| stays within
+  /// its limit after the step.
+  double keep_velocity(int i, double a_next, double dt) const noexcept;
+  /// The acceleration that brakes joint i toward rest as fast as its limits allow.
+  double braking_acceleration(int i, double dt) const noexcept;
   /// Freeze at the current position with zero velocity and acceleration (e-stop hold).
   void freeze() noexcept;
   /// True if every joint's |velocity| <= v_tol and |acceleration| <= a_tol.

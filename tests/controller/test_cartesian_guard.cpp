@@ -1,0 +1,192 @@
+// CartesianGuard on the bare joint trajectory (no IK, no chunks): random joint velocity
+// targets whose tool twist is within the Cartesian limits, from random states. Without the
+// guard, per-joint jerk-limited tracking makes the tool run faster than the limit on the way
+// (joints with different limits arrive at different times); with it, never. Also: the guard
+// leaves a step that is far from the limits alone, and it allocates nothing.
+#include <catch2/catch.hpp>
+
+#include <random>
+
+#include "alloc_counter.hpp"
+#include "gap/controller/cartesian_guard.hpp"
+#include "servo_test_util.hpp"
+
+using gap::controller::CartesianBounds;
+using gap::controller::CartesianGuard;
+using gap::controller::JointTrajectory;
+
+namespace {
+
+using Twist = Eigen::Matrix<double, 6, 1>;
+
+CartesianBounds bounds_of(const gap::RobotModel& m) {
+  CartesianBounds b;
+  b.linear_velocity = m.cartesian().max_linear_velocity;
+  b.angular_velocity = m.cartesian().max_angular_velocity;
+  b.linear_acceleration = m.cartesian().max_linear_acceleration;
+  b.angular_acceleration = m.cartesian().max_angular_acceleration;
+  return b;
+}
+
+// A joint velocity with a random direction, scaled so that its tool twist is `fraction` of
+// the tighter Cartesian speed limit and every joint is within its own limit.
+gap::JointVector inside(const gap::Kinematics& kin, const JointTrajectory& traj, const gap::JointVector& q,
+                        const CartesianBounds& b, double fraction, std::mt19937* rng) {
+  std::normal_distribution<double> g(0.0, 1.0);
+  gap::JointVector v(traj.num_joints());
+  for (int i = 0; i < traj.num_joints(); ++i) v[i] = g(*rng);
+  gap::Jacobian jac;
+  kin.jacobian(q, &jac, nullptr);
+  const Twist tw = jac * v;
+  double s = fraction * std::min(b.linear_velocity / tw.head<3>().norm(), b.angular_velocity / tw.tail<3>().norm());
+  for (int i = 0; i < traj.num_joints(); ++i) s = std::min(s, 0.99 * traj.limits(i).velocity / std::fabs(v[i]));
+  return v * s;
+}
+
+struct Worst {
+  double lin_v = 0, ang_v = 0, lin_a = 0;
+  uint64_t replaced = 0, steps = 0;
+};
+
+// Run `ticks` steps toward targets that change every 100 ticks; guarded or not.
+Worst run(uint32_t seed, bool guarded, int ticks = 1500) {
+  const auto& model = gap_test::gap6();
+  const gap::Kinematics kin(model);
+  const CartesianBounds b = bounds_of(model);
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<double> u(-1.2, 1.2);
+  JointTrajectory traj;
+  traj.configure(6, JointTrajectory::limits_from(model, 1.0, 1.0));
+  gap::JointVector q0(6);
+  for (int i = 0; i < 6; ++i) q0[i] = u(rng);
+  traj.reset(q0);
+  CartesianGuard guard(kin, b);
+  Worst w;
+  gap::JointVector target(6), proposal(6), a_next(6);
+  Twist prev = Twist::Zero();
+  for (int k = 0; k < ticks; ++k) {
+    if (k % 100 == 0) target = inside(kin, traj, traj.position(), b, 0.95, &rng);
+    traj.propose(target, 1e-3, &proposal);
+    if (guarded) guard.filter(traj, target, proposal, 1e-3, &a_next);
+    else a_next = proposal;
+    traj.advance(a_next, 1e-3);
+    gap::Jacobian jac;
+    kin.jacobian(traj.position(), &jac, nullptr);
+    const Twist tw = jac * traj.velocity();
+    w.lin_v = std::max(w.lin_v, tw.head<3>().norm() / b.linear_velocity);
+    w.ang_v = std::max(w.ang_v, tw.tail<3>().norm() / b.angular_velocity);
+    if (k > 0) w.lin_a = std::max(w.lin_a, (tw - prev).head<3>().norm() / 1e-3 / b.linear_acceleration);
+    prev = tw;
+  }
+  w.replaced = guard.counters().interventions;
+  w.steps = guard.counters().steps;
+  return w;
+}
+
+}  // namespace
+
+TEST_CASE("CartesianGuard: targets within the limits, the tool never beyond them on the way", "[guard][property]") {
+  double unguarded = 0, guarded_lin = 0, guarded_ang = 0, guarded_acc = 0;
+  int exceeded_unguarded = 0;
+  const uint32_t seeds = 100;
+  for (uint32_t seed = 1; seed <= seeds; ++seed) {
+    const Worst free_run = run(seed, false);
+    const Worst w = run(seed, true);
+    INFO("seed " << seed);
+    REQUIRE(w.lin_v <= 1.0 + 1e-9);
+    REQUIRE(w.ang_v <= 1.0 + 1e-9);
+    REQUIRE(w.lin_a <= 1.0 + 1e-6);
+    unguarded = std::max(unguarded, std::max(free_run.lin_v, free_run.ang_v));
+    if (std::max(free_run.lin_v, free_run.ang_v) > 1.0) ++exceeded_unguarded;
+    guarded_lin = std::max(guarded_lin, w.lin_v);
+    guarded_ang = std::max(guarded_ang, w.ang_v);
+    guarded_acc = std::max(guarded_acc, w.lin_a);
+  }
+  std::printf("guard: %u seeds; without it the tool exceeds the speed limit in %d (worst %.3f); with it "
+              "worst linear %.4f angular %.4f speed, linear acceleration %.4f of the limits\n",
+              seeds, exceeded_unguarded, unguarded, guarded_lin, guarded_ang, guarded_acc);
+  // The failure mode is real: the test would catch a guard that does nothing.
+  CHECK(exceeded_unguarded > 0);
+  CHECK(unguarded > 1.02);
+}
+
+TEST_CASE("CartesianGuard: a step far from the limits is left alone", "[guard]") {
+  const auto& model = gap_test::gap6();
+  const gap::Kinematics kin(model);
+  JointTrajectory traj;
+  traj.configure(6, JointTrajectory::limits_from(model, 1.0, 1.0));
+  gap::JointVector q(6);
+  q << 0.0, -0.5, 1.0, 0.0, 0.8, 0.0;
+  traj.reset(q);
+  CartesianGuard guard(kin, bounds_of(model));
+  gap::JointVector target = gap::JointVector::Constant(6, 0.05), proposal(6), a_next(6);
+  for (int k = 0; k < 300; ++k) {
+    traj.propose(target, 1e-3, &proposal);
+    REQUIRE(guard.filter(traj, target, proposal, 1e-3, &a_next) == 0u);
+    REQUIRE(a_next == proposal);
+    traj.advance(a_next, 1e-3);
+  }
+  CHECK(guard.counters().interventions == 0);
+  CHECK(traj.velocity().isApprox(target, 1e-9));
+}
+
+TEST_CASE("CartesianGuard: the stop from a fast motion stays within the limits", "[guard]") {
+  // Decelerating to rest joint by joint lets joints with higher limits stop first; when their
+  // tool contributions cancelled the others', the tool speeds up on the way to rest.
+  int tested = 0;
+  for (uint32_t seed = 1; seed <= 50; ++seed) {
+    const auto& model = gap_test::gap6();
+    const gap::Kinematics kin(model);
+    const CartesianBounds b = bounds_of(model);
+    std::mt19937 rng(seed);
+    JointTrajectory traj;
+    traj.configure(6, JointTrajectory::limits_from(model, 1.0, 1.0));
+    gap::JointVector q(6);
+    std::uniform_real_distribution<double> u(-1.0, 1.0);
+    for (int i = 0; i < 6; ++i) q[i] = u(rng);
+    traj.reset(q);
+    CartesianGuard guard(kin, b);
+    gap::JointVector cruise = inside(kin, traj, q, b, 0.95, &rng), proposal(6), a_next(6);
+    gap::JointVector zero = gap::JointVector::Zero(6);
+    double worst = 0.0;
+    for (int k = 0; k < 1500; ++k) {
+      const gap::JointVector& target = k < 500 ? cruise : zero;
+      traj.propose(target, 1e-3, &proposal);
+      guard.filter(traj, target, proposal, 1e-3, &a_next);
+      traj.advance(a_next, 1e-3);
+      gap::Jacobian jac;
+      kin.jacobian(traj.position(), &jac, nullptr);
+      const Twist tw = jac * traj.velocity();
+      worst = std::max(worst, std::max(tw.head<3>().norm() / b.linear_velocity, tw.tail<3>().norm() / b.angular_velocity));
+    }
+    INFO("seed " << seed);
+    REQUIRE(worst <= 1.0 + 1e-9);
+    CHECK(traj.at_rest(1e-6, 1e-3));  // it does stop (no stall at the boundary)
+    ++tested;
+  }
+  CHECK(tested == 50);
+}
+
+TEST_CASE("CartesianGuard: no allocation, also when it works on every step", "[guard][alloc]") {
+  const auto& model = gap_test::gap6();
+  const gap::Kinematics kin(model);
+  const CartesianBounds b = bounds_of(model);
+  std::mt19937 rng(3);
+  JointTrajectory traj;
+  traj.configure(6, JointTrajectory::limits_from(model, 1.0, 1.0));
+  traj.reset(gap::JointVector::Constant(6, 0.3));
+  CartesianGuard guard(kin, b);
+  std::vector<gap::JointVector> targets;
+  for (int k = 0; k < 20; ++k) targets.push_back(inside(kin, traj, traj.position(), b, 3.0, &rng));  // beyond
+  gap::JointVector proposal(6), a_next(6);
+  gap::testing::AllocationCounter count;
+  for (int k = 0; k < 2000; ++k) {
+    const gap::JointVector& target = targets[static_cast<size_t>(k / 100)];
+    traj.propose(target, 1e-3, &proposal);
+    guard.filter(traj, target, proposal, 1e-3, &a_next);
+    traj.advance(a_next, 1e-3);
+  }
+  const uint64_t allocations = count.total();
+  CHECK(allocations == 0);
+  CHECK(guard.counters().interventions > 100);
+}
