@@ -116,6 +116,10 @@ gap::action_chunk_t teleport_chunk(int64_t seq, std::mt19937* rng) {
   return c;
 }
 
+// [ticks] after a joint braked for a position limit, the tool rates are recorded apart: the
+// brake leaves accelerations above the tool limits that take up to A / J (~20 ms) to decay.
+constexpr int kBrakeWindow = 20;
+
 /// ServoCore alone: compute time per tick and allocations, following moving EE chunks (or,
 /// `hostile`, teleport requests every 100 ms, where CartesianGuard works on most ticks).
 nlohmann::json bench_core(const gap::RobotModel& robot, int ticks, bool ensemble, bool hostile = false) {
@@ -137,7 +141,9 @@ nlohmann::json bench_core(const gap::RobotModel& robot, int ticks, bool ensemble
   for (int k = 0; k <= ticks / 100; ++k)
     chunks.push_back(hostile ? teleport_chunk(k + 1, &rng) : moving_chunk(0, k + 1, 0.1 * k));
   gap::Kinematics kin(robot);
-  double worst_lin = 0.0, worst_ang = 0.0;
+  double worst_lin = 0.0, worst_ang = 0.0, peak_acc[2][2] = {{0.0, 0.0}, {0.0, 0.0}}, peak_jerk[2][2] = {{0.0, 0.0}, {0.0, 0.0}};
+  int since_brake = 1000;
+  Eigen::Matrix<double, 6, 1> prev_tw = Eigen::Matrix<double, 6, 1>::Zero(), prev_acc = prev_tw;
   std::vector<double> tick_us(static_cast<size_t>(ticks)), tick_cpu_us(static_cast<size_t>(ticks)), chunk_us;
   chunk_us.reserve(chunks.size());
   core.tick(st, &cmd);
@@ -171,6 +177,22 @@ nlohmann::json bench_core(const gap::RobotModel& robot, int ticks, bool ensemble
       const Eigen::Matrix<double, 6, 1> tw = jac * dq;
       worst_lin = std::max(worst_lin, tw.head<3>().norm() / robot.cartesian().max_linear_velocity);
       worst_ang = std::max(worst_ang, tw.tail<3>().norm() / robot.cartesian().max_angular_velocity);
+      // Tool acceleration and jerk by finite differences of the twist (ms ticks).
+      // Recorded apart within kBrakeWindow of a position-limit brake: joint limits come first.
+      since_brake = (core.limit_flags() & gap::controller::kLimitPosition) ? 0 : since_brake + 1;
+      const int b = since_brake < kBrakeWindow ? 1 : 0;
+      const Eigen::Matrix<double, 6, 1> acc = (tw - prev_tw) / 1e-3;
+      if (k >= 1) {
+        peak_acc[b][0] = std::max(peak_acc[b][0], acc.head<3>().norm());
+        peak_acc[b][1] = std::max(peak_acc[b][1], acc.tail<3>().norm());
+      }
+      if (k >= 2) {
+        const Eigen::Matrix<double, 6, 1> jerk = (acc - prev_acc) / 1e-3;
+        peak_jerk[b][0] = std::max(peak_jerk[b][0], jerk.head<3>().norm());
+        peak_jerk[b][1] = std::max(peak_jerk[b][1], jerk.tail<3>().norm());
+      }
+      prev_tw = tw;
+      prev_acc = acc;
     }
   }
   const uint64_t allocs = count->total();
@@ -189,7 +211,15 @@ nlohmann::json bench_core(const gap::RobotModel& robot, int ticks, bool ensemble
            guard.steps > 0 ? static_cast<double>(guard.interventions) / static_cast<double>(guard.steps) : 0.0},
           {"cartesian_guard_recoveries", guard.recoveries},
           {"tool_speed_max_over_limit", hostile ? nlohmann::json({{"linear", worst_lin}, {"angular", worst_ang}})
-                                                : nlohmann::json(nullptr)}};
+                                                : nlohmann::json(nullptr)},
+          {"tool_acceleration_max",
+           hostile ? nlohmann::json({{"linear_m_s2", peak_acc[0][0]}, {"angular_rad_s2", peak_acc[0][1]},
+                                     {"while_position_braking", {{"linear_m_s2", peak_acc[1][0]}, {"angular_rad_s2", peak_acc[1][1]}}}})
+                   : nlohmann::json(nullptr)},
+          {"tool_jerk_max",
+           hostile ? nlohmann::json({{"linear_m_s3", peak_jerk[0][0]}, {"angular_rad_s3", peak_jerk[0][1]},
+                                     {"while_position_braking", {{"linear_m_s3", peak_jerk[1][0]}, {"angular_rad_s3", peak_jerk[1][1]}}}})
+                   : nlohmann::json(nullptr)}};
 }
 
 /// ServoNode over memq: ARM_STATE publish -> handler (decode, tick, encode, publish) per tick.

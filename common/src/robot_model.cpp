@@ -172,6 +172,11 @@ RobotModel RobotModel::load(const std::string& path) {
   check_positive(c.max_angular_velocity, path + ": cartesian.max_angular_velocity");
   check_positive(c.max_linear_acceleration, path + ": cartesian.max_linear_acceleration");
   check_positive(c.max_angular_acceleration, path + ": cartesian.max_angular_acceleration");
+  c.max_linear_jerk = read_number(t, "cartesian.max_linear_jerk", c.max_linear_jerk, path);
+  c.max_angular_jerk = read_number(t, "cartesian.max_angular_jerk", c.max_angular_jerk, path);
+  // Optional: unset (or inf) means no Cartesian jerk limit.
+  if (!(c.max_linear_jerk > 0.0)) throw RobotModelError(path + ": cartesian.max_linear_jerk must be a positive number");
+  if (!(c.max_angular_jerk > 0.0)) throw RobotModelError(path + ": cartesian.max_angular_jerk must be a positive number");
   const auto wmin = read_numbers(t, "cartesian.workspace_min", path);
   const auto wmax = read_numbers(t, "cartesian.workspace_max", path);
   if (!wmin.empty() || !wmax.empty()) {

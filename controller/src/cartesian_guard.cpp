@@ -8,25 +8,10 @@ namespace gap::controller {
 namespace {
 
 constexpr int kBisections = 12;
-// [s] how far ahead the drift of the tool twist is accounted for.
+// [s] how far ahead the drift of the tool twist (dJ/dt v) is accounted for.
 constexpr double kDriftHorizon = 0.02;
-
-// Joint velocity after one step to a_next, and the stop point of the synchronised
-// continuation from there (see the header).
-inline void next_and_stop(const JointTrajectory& traj, const JointVector& a_next, double dt,
-                          JointVector* v_next, JointVector* stop) noexcept {
-  const int n = traj.num_joints();
-  const JointVector& v = traj.velocity();
-  const JointVector& a = traj.acceleration();
-  double t = 0.0;
-  for (int i = 0; i < n; ++i) t = std::max(t, std::fabs(a_next[i]) / traj.limits(i).jerk);
-  v_next->resize(n);
-  stop->resize(n);
-  for (int i = 0; i < n; ++i) {
-    (*v_next)[i] = v[i] + 0.5 * (a[i] + a_next[i]) * dt;
-    (*stop)[i] = (*v_next)[i] + 0.5 * a_next[i] * t;
-  }
-}
+// [s] step of the finite difference that gives dJ/dt v.
+constexpr double kDriftStep = 1e-3;
 
 // Acceleration box of one step: the jerk and acceleration limits around the current a.
 inline void box(const JointTrajectory& traj, int i, double dt, double* lo, double* hi) noexcept {
@@ -42,31 +27,58 @@ CartesianGuard::CartesianGuard(const Kinematics& kinematics, const CartesianBoun
                                double margin) noexcept
     : kin_(kinematics), bounds_(bounds), margin_(std::min(std::max(margin, 1e-3), 1.0)) {}
 
-CartesianGuard::Excess CartesianGuard::excess(const JointTrajectory& traj, const Jacobian& jac,
-                                              const Twist6& drift, const JointVector& a_next,
-                                              double dt) const noexcept {
+double CartesianGuard::continuation_time(const JointTrajectory& traj, const Jacobian& jac,
+                                         const JointVector& a) const noexcept {
+  double t = 0.0;
+  for (int i = 0; i < traj.num_joints(); ++i) t = std::max(t, std::fabs(a[i]) / traj.limits(i).jerk);
+  // Also slow enough for the tool's jerk limits (J a / T is the continuation's tool jerk).
+  const Twist6 ta = jac * a;
+  t = std::max(t, ta.head<3>().norm() / (margin_ * bounds_.linear_jerk));
+  t = std::max(t, ta.tail<3>().norm() / (margin_ * bounds_.angular_jerk));
+  return t;
+}
+
+void CartesianGuard::next_and_stop(const JointTrajectory& traj, const Jacobian& jac,
+                                   const JointVector& a_next, double dt, JointVector* v_next,
+                                   JointVector* stop, double* t) const noexcept {
+  const int n = traj.num_joints();
+  const JointVector& v = traj.velocity();
+  const JointVector& a = traj.acceleration();
+  *t = continuation_time(traj, jac, a_next);
+  v_next->resize(n);
+  stop->resize(n);
+  for (int i = 0; i < n; ++i) {
+    (*v_next)[i] = v[i] + 0.5 * (a[i] + a_next[i]) * dt;
+    (*stop)[i] = (*v_next)[i] + 0.5 * a_next[i] * *t;
+  }
+}
+
+CartesianGuard::Excess CartesianGuard::excess(const JointTrajectory& traj, const Step& s,
+                                              const JointVector& a_next) const noexcept {
   JointVector v_next, stop;
-  next_and_stop(traj, a_next, dt, &v_next, &stop);
+  double t = 0.0;
+  next_and_stop(traj, s.jac, a_next, s.dt, &v_next, &stop, &t);
   Excess e;
   for (int i = 0; i < traj.num_joints(); ++i) {
     const double vmax = traj.limits(i).velocity;
     e.speed = std::max(e.speed, std::max(std::fabs(v_next[i]), std::fabs(stop[i])) / vmax);
   }
-  const double vl = margin_ * bounds_.linear_velocity, va = margin_ * bounds_.angular_velocity;
-  const double al = margin_ * bounds_.linear_acceleration, aa = margin_ * bounds_.angular_acceleration;
+  const double m = margin_;
   // The tool twist also turns while the joint velocity is constant (drift = dJ/dt v): the
   // speed checks look kDriftHorizon past the continuation, so the guard starts slowing
   // down before the drift carries the twist over the limit.
-  double t = 0.0;
-  for (int i = 0; i < traj.num_joints(); ++i) t = std::max(t, std::fabs(a_next[i]) / traj.limits(i).jerk);
-  const Twist6 tv = jac * v_next + drift * kDriftHorizon;
-  const Twist6 ts = jac * stop + drift * (t + kDriftHorizon);
-  const Twist6 ta = jac * a_next + drift;
-  e.speed = std::max(e.speed, std::max(tv.head<3>().norm(), ts.head<3>().norm()) / vl);
-  e.speed = std::max(e.speed, std::max(tv.tail<3>().norm(), ts.tail<3>().norm()) / va);
-  e.accel = std::max(ta.head<3>().norm() / al, ta.tail<3>().norm() / aa);
+  const Twist6 tv = s.jac * v_next + s.drift * kDriftHorizon;
+  const Twist6 ts = s.jac * stop + s.drift * (t + kDriftHorizon);
+  const Twist6 ta = s.jac * a_next + s.drift;  // the tool acceleration after the step
+  const Twist6 tj = (ta - s.tool_accel) / s.dt;
+  e.speed = std::max(e.speed, std::max(tv.head<3>().norm(), ts.head<3>().norm()) / (m * bounds_.linear_velocity));
+  e.speed = std::max(e.speed, std::max(tv.tail<3>().norm(), ts.tail<3>().norm()) / (m * bounds_.angular_velocity));
+  e.accel = std::max(ta.head<3>().norm() / (m * bounds_.linear_acceleration),
+                     ta.tail<3>().norm() / (m * bounds_.angular_acceleration));
+  e.jerk = std::max(tj.head<3>().norm() / (m * bounds_.linear_jerk), tj.tail<3>().norm() / (m * bounds_.angular_jerk));
   if (!std::isfinite(e.speed)) e.speed = 1e300;
   if (!std::isfinite(e.accel)) e.accel = 1e300;
+  if (!std::isfinite(e.jerk)) e.jerk = 1e300;
   return e;
 }
 
@@ -79,22 +91,25 @@ uint32_t CartesianGuard::filter(const JointTrajectory& traj, const JointVector& 
   const JointVector& q = traj.position();
   const JointVector& v = traj.velocity();
   const JointVector& a = traj.acceleration();
-  // The limits hold for the next state: its Jacobian (the step moves q by ~v dt).
+  Step s;
+  s.dt = dt;
+  // The tool acceleration now: J a + dJ/dt v (dJ/dt v by a finite difference along v).
+  Jacobian jac_now, jac_ahead;
+  kin_.jacobian(q, &jac_now, nullptr);
+  kin_.jacobian(JointVector(q + v * kDriftStep), &jac_ahead, nullptr);
+  s.tool_accel = jac_now * a + (jac_ahead - jac_now) * v / kDriftStep;
+  // The limits hold for the next state: its Jacobian (the step moves q by ~v dt) and drift.
   const JointVector q_next = q + v * dt + a * (0.5 * dt * dt);
-  Jacobian jac, jac_ahead;
-  kin_.jacobian(q_next, &jac, nullptr);
-  // dJ/dt v by a finite difference along the motion (1 ms ahead).
-  constexpr double h = 1e-3;
   const JointVector v_ahead = v + a * dt;
-  kin_.jacobian(JointVector(q_next + v_ahead * h), &jac_ahead, nullptr);
-  const Twist6 drift = (jac_ahead - jac) * v_ahead / h;
-  auto excess = [&](const JointVector& cand) { return this->excess(traj, jac, drift, cand, dt); };
+  kin_.jacobian(q_next, &s.jac, nullptr);
+  kin_.jacobian(JointVector(q_next + v_ahead * kDriftStep), &jac_ahead, nullptr);
+  s.drift = (jac_ahead - s.jac) * v_ahead / kDriftStep;
+  auto excess = [&](const JointVector& cand) { return this->excess(traj, s, cand); };
   const Excess e_prop = excess(proposal);
-  if (e_prop.speed <= 1.0 && e_prop.accel <= 1.0) return 0;
+  if (e_prop.speed <= 1.0 && e_prop.accel <= 1.0 && e_prop.jerk <= 1.0) return 0;
 
   // The synchronised continuation: every acceleration reaches zero at the same time T.
-  double t = 0.0;
-  for (int i = 0; i < n; ++i) t = std::max(t, std::fabs(a[i]) / traj.limits(i).jerk);
+  const double t = continuation_time(traj, s.jac, a);
   JointVector a_sync = t > dt ? JointVector(a * (1.0 - dt / t)) : JointVector(JointVector::Zero(n));
 
   // A straight move of the velocity toward the target, as steep as the step's box allows:
@@ -119,7 +134,8 @@ uint32_t CartesianGuard::filter(const JointTrajectory& traj, const JointVector& 
   // the velocity limits): of two admissible candidates, the one closer to the target wins.
   auto distance = [&](const JointVector& cand) {
     JointVector v_next, stop;
-    next_and_stop(traj, cand, dt, &v_next, &stop);
+    double tc = 0.0;
+    next_and_stop(traj, s.jac, cand, dt, &v_next, &stop, &tc);
     double d = 0.0;
     for (int i = 0; i < n; ++i) {
       const double e = (stop[i] - (v[i] + err[i])) / traj.limits(i).velocity;
@@ -149,14 +165,15 @@ uint32_t CartesianGuard::filter(const JointTrajectory& traj, const JointVector& 
   const JointVector a_toward = pin(steepest(err));
   const JointVector a_prop = pin(proposal);
   const Excess e_sync = excess(a_sync);
-  // The tool acceleration is never made worse than the continuation's own (it may start
-  // above the limit when the drift alone exceeds it).
-  const double accel_cap = std::max(1.0, e_sync.accel);
+  // The tool acceleration and jerk are never made worse than the continuation's own (they
+  // may start above the limits when the drift alone exceeds them).
+  const double accel_cap = std::max(1.0, e_sync.accel), jerk_cap = std::max(1.0, e_sync.jerk);
+  auto rates_ok = [&](const Excess& e) { return e.accel <= accel_cap && e.jerk <= jerk_cap; };
   auto ok = [&](const JointVector& c) {
     const Excess e = excess(c);
-    return e.speed <= 1.0 && e.accel <= accel_cap;
+    return e.speed <= 1.0 && rates_ok(e);
   };
-  auto accel_ok = [&](const JointVector& c) { return excess(c).accel <= accel_cap; };
+  auto only_rates_ok = [&](const JointVector& c) { return rates_ok(excess(c)); };
   // Largest s in [0, 1] with from + s (to - from) passing `pred`, given `from` passes.
   auto bisect = [&](const JointVector& from, const JointVector& to, const auto& pred) {
     if (pred(to)) return to;
@@ -176,10 +193,11 @@ uint32_t CartesianGuard::filter(const JointTrajectory& traj, const JointVector& 
     // Outside the invariant already (J(q) turned the twist faster than the margin and the
     // drift term foresaw, or the state came from elsewhere): slow the whole joint velocity
     // down along itself, which shrinks every tool twist component, as steeply as the joint
-    // limits and the tool acceleration limit allow, until the invariant holds again. (One
-    // step of it barely changes the speed; judged step by step, coasting would look as good.)
+    // limits and the tool's acceleration and jerk limits allow, until the invariant holds
+    // again. (One step of it barely changes the speed; judged step by step, coasting would
+    // look as good.)
     ++counters_.recoveries;
-    *a_next = bisect(a_sync, pin(steepest(JointVector(-v))), accel_ok);
+    *a_next = bisect(a_sync, pin(steepest(JointVector(-v))), only_rates_ok);
   }
   // Joint limits come first: a joint keeps its velocity limit, and one that must brake for a
   // position limit brakes.
@@ -193,11 +211,12 @@ uint32_t CartesianGuard::filter(const JointTrajectory& traj, const JointVector& 
     if (!traj.stoppable(i, (*a_next)[i], dt)) {
       (*a_next)[i] = traj.braking_acceleration(i, dt);
       overridden = true;
+      any_pinned = true;
     }
   }
   if (overridden && excess(*a_next).speed > 1.0) ++counters_.conflicts;
   ++counters_.interventions;
-  return kLimitCartesian;
+  return kLimitCartesian | (any_pinned ? +kLimitPosition : 0u);
 }
 
 }  // namespace gap::controller

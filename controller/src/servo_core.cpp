@@ -48,6 +48,8 @@ CartesianBounds cartesian_bounds(const RobotModel& robot, const ServoConfig& con
   b.angular_velocity = c.max_angular_velocity * config.cartesian_scale;
   b.linear_acceleration = c.max_linear_acceleration * config.cartesian_scale;
   b.angular_acceleration = c.max_angular_acceleration * config.cartesian_scale;
+  b.linear_jerk = c.max_linear_jerk * config.cartesian_scale;
+  b.angular_jerk = c.max_angular_jerk * config.cartesian_scale;
   return b;
 }
 
@@ -477,6 +479,7 @@ void ServoCore::tick(const gap::arm_state_t& state, gap::arm_command_t* cmd) noe
     gripper_cmd_ = clampd(gripper_cmd_ + dg, 0.0, 1.0);
   }
   if (flags != 0) ++counters_.commands_clamped;
+  limit_flags_ = flags;
 
   // Tracking error: commanded tool pose vs the measured one.
   const Eigen::Isometry3d cmd_tip = ik_.kinematics().forward(traj_.position());

@@ -4,6 +4,7 @@
 
 #include <unistd.h>
 
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <random>
@@ -24,6 +25,8 @@ TEST_CASE("gap6 description loads with limits from URDF and robot.toml", "[kinem
   CHECK(model.joint(0).limits.acceleration == Approx(8.0));
   CHECK(model.joint(5).limits.jerk == Approx(400.0));
   CHECK(model.cartesian().workspace_min.z() == Approx(0.01));
+  CHECK(model.cartesian().max_linear_jerk == Approx(400.0));
+  CHECK(model.cartesian().max_angular_jerk == Approx(1600.0));
   CHECK(model.gripper().max_opening_m == Approx(0.08));
   CHECK(model.home().size() == 6);
 }
@@ -99,6 +102,13 @@ TEST_CASE("broken robot descriptions give clear errors", "[kinematics]") {
   const std::string head = "[robot]\nurdf = \"gap6.urdf\"\nbase_link = \"base_link\"\ntip_link = \"tcp\"\n";
   const std::string limits = "[limits]\nacceleration = [1,1,1,1,1,1]\njerk = [1,1,1,1,1,1]\n";
   CHECK_NOTHROW(gap::RobotModel::load(write(head + limits)));
+  // The tool jerk limits are optional: none (infinite) when absent; present, they must be > 0.
+  CHECK(std::isinf(gap::RobotModel::load(write(head + limits)).cartesian().max_linear_jerk));
+  CHECK(gap::RobotModel::load(write(head + limits + "[cartesian]\nmax_angular_jerk = 50.0\n")).cartesian().max_angular_jerk == Approx(50.0));
+  CHECK_THROWS_WITH(gap::RobotModel::load(write(head + limits + "[cartesian]\nmax_linear_jerk = 0.0\n")),
+                    Catch::Contains("cartesian.max_linear_jerk"));
+  CHECK_THROWS_WITH(gap::RobotModel::load(write(head + limits + "[cartesian]\nmax_angular_jerk = nan\n")),
+                    Catch::Contains("cartesian.max_angular_jerk"));
   CHECK_THROWS_WITH(gap::RobotModel::load(write(head + "[limits]\nacceleration = [1,1]\njerk = [1,1,1,1,1,1]\n")),
                     Catch::Contains("limits.acceleration"));
   CHECK_THROWS_WITH(gap::RobotModel::load(write(head + "[limits]\nacceleration = [1,1,1,1,1,-1]\njerk = [1,1,1,1,1,1]\n")),

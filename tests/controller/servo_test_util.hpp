@@ -139,12 +139,15 @@ struct LimitChecker {
   double soft_excess = -1e9, worst_v = 0, worst_a = 0, worst_j = 0, worst_pos_jump = 0;
 };
 
-/// The commanded tool's twist J(q) dq and its rate (finite difference between consecutive
-/// commands), as worst ratios to the robot's Cartesian limits (1.0 = at the limit).
+/// The commanded tool's twist J(q) dq, its rate and the rate of that (finite differences
+/// between consecutive commands), as worst ratios to the robot's Cartesian limits (1.0 = at
+/// the limit; jerk 0 where the robot sets no Cartesian jerk limit).
 struct CartesianChecker {
   explicit CartesianChecker(const gap::RobotModel& m) : kin(m), n(m.num_joints()), cart(m.cartesian()) {}
-  void reset() { have = false; }
-  void add(const gap::arm_command_t& c, double dt) {
+  void reset() { have = 0; }
+  /// `braking`: a joint braked for a position limit in this tick or one of the two before
+  /// (they enter the finite differences); its rates are recorded apart (*_braking).
+  void add(const gap::arm_command_t& c, double dt, bool braking = false) {
     gap::JointVector q(n), dq(n);
     for (int i = 0; i < n; ++i) {
       q[i] = c.q[static_cast<size_t>(i)];
@@ -156,20 +159,31 @@ struct CartesianChecker {
     const Eigen::Matrix<double, 6, 1> tw = jac * dq;
     lin_v = std::max(lin_v, tw.head<3>().norm() / cart.max_linear_velocity);
     ang_v = std::max(ang_v, tw.tail<3>().norm() / cart.max_angular_velocity);
-    if (have) {
+    if (have >= 1) {
       const Eigen::Matrix<double, 6, 1> acc = (tw - prev) / dt;
-      lin_a = std::max(lin_a, acc.head<3>().norm() / cart.max_linear_acceleration);
-      ang_a = std::max(ang_a, acc.tail<3>().norm() / cart.max_angular_acceleration);
+      double& la = braking ? lin_a_braking : lin_a;
+      double& aa = braking ? ang_a_braking : ang_a;
+      la = std::max(la, acc.head<3>().norm() / cart.max_linear_acceleration);
+      aa = std::max(aa, acc.tail<3>().norm() / cart.max_angular_acceleration);
+      if (have >= 2) {
+        const Eigen::Matrix<double, 6, 1> jerk = (acc - prev_acc) / dt;
+        double& lj = braking ? lin_j_braking : lin_j;
+        double& aj = braking ? ang_j_braking : ang_j;
+        lj = std::max(lj, jerk.head<3>().norm() / cart.max_linear_jerk);
+        aj = std::max(aj, jerk.tail<3>().norm() / cart.max_angular_jerk);
+      }
+      prev_acc = acc;
     }
     prev = tw;
-    have = true;
+    have = std::min(have + 1, 2);
   }
   gap::Kinematics kin;
   int n;
   gap::CartesianLimits cart;
-  Eigen::Matrix<double, 6, 1> prev = Eigen::Matrix<double, 6, 1>::Zero();
-  bool have = false;
-  double lin_v = 0, ang_v = 0, lin_a = 0, ang_a = 0;
+  Eigen::Matrix<double, 6, 1> prev = Eigen::Matrix<double, 6, 1>::Zero(), prev_acc = prev;
+  int have = 0;
+  double lin_v = 0, ang_v = 0, lin_a = 0, ang_a = 0, lin_j = 0, ang_j = 0;
+  double lin_a_braking = 0, ang_a_braking = 0, lin_j_braking = 0, ang_j_braking = 0;
 };
 
 }  // namespace gap_test

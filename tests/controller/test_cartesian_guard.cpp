@@ -1,10 +1,14 @@
 // CartesianGuard on the bare joint trajectory (no IK, no chunks): random joint velocity
 // targets whose tool twist is within the Cartesian limits, from random states. Without the
 // guard, per-joint jerk-limited tracking makes the tool run faster than the limit on the way
-// (joints with different limits arrive at different times); with it, never. Also: the guard
+// (joints with different limits arrive at different times); with it, never, and the tool's
+// acceleration and jerk stay within theirs (tool jerk limits tighter than gap6's own, which
+// its joints cannot reach). Also: the guard
 // leaves a step that is far from the limits alone, and it allocates nothing.
 #include <catch2/catch.hpp>
 
+#include <algorithm>
+#include <limits>
 #include <random>
 
 #include "alloc_counter.hpp"
@@ -25,6 +29,8 @@ CartesianBounds bounds_of(const gap::RobotModel& m) {
   b.angular_velocity = m.cartesian().max_angular_velocity;
   b.linear_acceleration = m.cartesian().max_linear_acceleration;
   b.angular_acceleration = m.cartesian().max_angular_acceleration;
+  b.linear_jerk = m.cartesian().max_linear_jerk;
+  b.angular_jerk = m.cartesian().max_angular_jerk;
   return b;
 }
 
@@ -44,15 +50,18 @@ gap::JointVector inside(const gap::Kinematics& kin, const JointTrajectory& traj,
 }
 
 struct Worst {
-  double lin_v = 0, ang_v = 0, lin_a = 0;
+  double lin_v = 0, ang_v = 0, lin_a = 0, ang_a = 0, lin_j = 0, ang_j = 0;
   uint64_t replaced = 0, steps = 0;
 };
 
-// Run `ticks` steps toward targets that change every 100 ticks; guarded or not.
-Worst run(uint32_t seed, bool guarded, int ticks = 1500) {
+// Run `ticks` steps toward targets that change every 100 ticks; guarded or not. `jerk`:
+// the tool's jerk limits [m/s^3, rad/s^3] (gap6's own are above what its joints produce).
+Worst run(uint32_t seed, bool guarded, double lin_jerk = 200.0, double ang_jerk = 800.0, int ticks = 1500) {
   const auto& model = gap_test::gap6();
   const gap::Kinematics kin(model);
-  const CartesianBounds b = bounds_of(model);
+  CartesianBounds b = bounds_of(model);
+  b.linear_jerk = lin_jerk;
+  b.angular_jerk = ang_jerk;
   std::mt19937 rng(seed);
   std::uniform_real_distribution<double> u(-1.2, 1.2);
   JointTrajectory traj;
@@ -63,7 +72,7 @@ Worst run(uint32_t seed, bool guarded, int ticks = 1500) {
   CartesianGuard guard(kin, b);
   Worst w;
   gap::JointVector target(6), proposal(6), a_next(6);
-  Twist prev = Twist::Zero();
+  Twist prev = Twist::Zero(), prev_acc = Twist::Zero();
   for (int k = 0; k < ticks; ++k) {
     if (k % 100 == 0) target = inside(kin, traj, traj.position(), b, 0.95, &rng);
     traj.propose(target, 1e-3, &proposal);
@@ -75,7 +84,17 @@ Worst run(uint32_t seed, bool guarded, int ticks = 1500) {
     const Twist tw = jac * traj.velocity();
     w.lin_v = std::max(w.lin_v, tw.head<3>().norm() / b.linear_velocity);
     w.ang_v = std::max(w.ang_v, tw.tail<3>().norm() / b.angular_velocity);
-    if (k > 0) w.lin_a = std::max(w.lin_a, (tw - prev).head<3>().norm() / 1e-3 / b.linear_acceleration);
+    if (k > 0) {  // the tool's acceleration and jerk by finite differences of its twist
+      const Twist acc = (tw - prev) / 1e-3;
+      w.lin_a = std::max(w.lin_a, acc.head<3>().norm() / b.linear_acceleration);
+      w.ang_a = std::max(w.ang_a, acc.tail<3>().norm() / b.angular_acceleration);
+      if (k > 1) {
+        const Twist jerk = (acc - prev_acc) / 1e-3;
+        w.lin_j = std::max(w.lin_j, jerk.head<3>().norm() / b.linear_jerk);
+        w.ang_j = std::max(w.ang_j, jerk.tail<3>().norm() / b.angular_jerk);
+      }
+      prev_acc = acc;
+    }
     prev = tw;
   }
   w.replaced = guard.counters().interventions;
@@ -86,7 +105,7 @@ Worst run(uint32_t seed, bool guarded, int ticks = 1500) {
 }  // namespace
 
 TEST_CASE("CartesianGuard: targets within the limits, the tool never beyond them on the way", "[guard][property]") {
-  double unguarded = 0, guarded_lin = 0, guarded_ang = 0, guarded_acc = 0;
+  double unguarded = 0, unguarded_jerk = 0, guarded_lin = 0, guarded_ang = 0, guarded_acc = 0, guarded_jerk = 0;
   int exceeded_unguarded = 0;
   const uint32_t seeds = 100;
   for (uint32_t seed = 1; seed <= seeds; ++seed) {
@@ -96,18 +115,24 @@ TEST_CASE("CartesianGuard: targets within the limits, the tool never beyond them
     REQUIRE(w.lin_v <= 1.0 + 1e-9);
     REQUIRE(w.ang_v <= 1.0 + 1e-9);
     REQUIRE(w.lin_a <= 1.0 + 1e-6);
+    REQUIRE(w.ang_a <= 1.0 + 1e-6);
+    REQUIRE(w.lin_j <= 1.0 + 1e-6);
+    REQUIRE(w.ang_j <= 1.0 + 1e-6);
     unguarded = std::max(unguarded, std::max(free_run.lin_v, free_run.ang_v));
     if (std::max(free_run.lin_v, free_run.ang_v) > 1.0) ++exceeded_unguarded;
+    unguarded_jerk = std::max({unguarded_jerk, free_run.lin_j, free_run.ang_j});
     guarded_lin = std::max(guarded_lin, w.lin_v);
     guarded_ang = std::max(guarded_ang, w.ang_v);
-    guarded_acc = std::max(guarded_acc, w.lin_a);
+    guarded_acc = std::max({guarded_acc, w.lin_a, w.ang_a});
+    guarded_jerk = std::max({guarded_jerk, w.lin_j, w.ang_j});
   }
-  std::printf("guard: %u seeds; without it the tool exceeds the speed limit in %d (worst %.3f); with it "
-              "worst linear %.4f angular %.4f speed, linear acceleration %.4f of the limits\n",
-              seeds, exceeded_unguarded, unguarded, guarded_lin, guarded_ang, guarded_acc);
+  std::printf("guard: %u seeds; without it the tool exceeds the speed limit in %d (worst %.3f; jerk %.2f of the limit); with it "
+              "worst linear %.4f angular %.4f speed, acceleration %.4f, jerk %.4f of the limits\n",
+              seeds, exceeded_unguarded, unguarded, unguarded_jerk, guarded_lin, guarded_ang, guarded_acc, guarded_jerk);
   // The failure mode is real: the test would catch a guard that does nothing.
   CHECK(exceeded_unguarded > 0);
   CHECK(unguarded > 1.02);
+  CHECK(unguarded_jerk > 1.2);  // the tool jerk limit used here binds
 }
 
 TEST_CASE("CartesianGuard: a step far from the limits is left alone", "[guard]") {
@@ -118,7 +143,11 @@ TEST_CASE("CartesianGuard: a step far from the limits is left alone", "[guard]")
   gap::JointVector q(6);
   q << 0.0, -0.5, 1.0, 0.0, 0.8, 0.0;
   traj.reset(q);
-  CartesianGuard guard(kin, bounds_of(model));
+  // Without a tool jerk limit: from rest, every joint starts at its full jerk, which together
+  // exceeds gap6's tool jerk limit (the guard then shapes even a slow start).
+  CartesianBounds b = bounds_of(model);
+  b.linear_jerk = b.angular_jerk = std::numeric_limits<double>::infinity();
+  CartesianGuard guard(kin, b);
   gap::JointVector target = gap::JointVector::Constant(6, 0.05), proposal(6), a_next(6);
   for (int k = 0; k < 300; ++k) {
     traj.propose(target, 1e-3, &proposal);

@@ -4,6 +4,7 @@
 // never a discontinuity at a seam.
 #include <catch2/catch.hpp>
 
+#include <algorithm>
 #include <random>
 
 #include "gap/controller/servo_core.hpp"
@@ -60,7 +61,8 @@ TEST_CASE("property: hostile chunk streams never break a limit or jump at a seam
   auto cfg = gap_test::default_config();
   cfg.estop_mode = "brake";  // "hold" stops at once by design; brake is the limit-respecting one
   double worst_v = 0, worst_a = 0, worst_j = 0, worst_jump = 0, worst_soft = -1;
-  double worst_lin_v = 0, worst_ang_v = 0, worst_lin_a = 0, worst_ang_a = 0;
+  double worst_lin_v = 0, worst_ang_v = 0, worst_lin_a = 0, worst_ang_a = 0, worst_lin_j = 0, worst_ang_j = 0;
+  double braking_a = 0, braking_j = 0;  // the same while a joint brakes for a position limit
   uint64_t guard_steps = 0, guard_interventions = 0, guard_recoveries = 0, guard_conflicts = 0;
   uint64_t accepted = 0, rejected = 0, clamped = 0;
   const uint32_t seeds = 300;
@@ -75,6 +77,7 @@ TEST_CASE("property: hostile chunk streams never break a limit or jump at a seam
     arm.state.utime = 1000000;
     gap_test::LimitChecker check(model);
     gap_test::CartesianChecker cart(model);
+    int since_brake = 1000;
     core.tick(arm.state, &cmd);
     for (int k = 0; k < 2500; ++k) {
       // Chunks at ~10 Hz with jitter, sometimes bursts; rare e-stops with release.
@@ -96,7 +99,8 @@ TEST_CASE("property: hostile chunk streams never break a limit or jump at a seam
       core.tick(arm.state, &cmd);
       REQUIRE(cmd.mode == gap::arm_command_t::MODE_POSITION + 0);
       check.add(cmd, 1e-3);
-      cart.add(cmd, 1e-3);
+      since_brake = (core.limit_flags() & gap::controller::kLimitPosition) ? 0 : since_brake + 1;
+      cart.add(cmd, 1e-3, since_brake < 3);
     }
     INFO("seed " << seed);
     REQUIRE(check.nonfinite == 0);
@@ -110,10 +114,20 @@ TEST_CASE("property: hostile chunk streams never break a limit or jump at a seam
     // The commanded tool: J(q) dq within the Cartesian speed limits at every tick.
     REQUIRE(cart.lin_v <= 1.0 + 1e-9);
     REQUIRE(cart.ang_v <= 1.0 + 1e-9);
+    // Its rate and the rate of that within the tool's acceleration and jerk limits, except
+    // while a joint brakes for a position limit (recorded apart below).
+    REQUIRE(cart.lin_a <= 1.0 + 1e-6);
+    REQUIRE(cart.ang_a <= 1.0 + 1e-6);
+    REQUIRE(cart.lin_j <= 1.0 + 1e-6);
+    REQUIRE(cart.ang_j <= 1.0 + 1e-6);
     worst_lin_v = std::max(worst_lin_v, cart.lin_v);
     worst_ang_v = std::max(worst_ang_v, cart.ang_v);
     worst_lin_a = std::max(worst_lin_a, cart.lin_a);
     worst_ang_a = std::max(worst_ang_a, cart.ang_a);
+    worst_lin_j = std::max(worst_lin_j, cart.lin_j);
+    worst_ang_j = std::max(worst_ang_j, cart.ang_j);
+    braking_a = std::max({braking_a, cart.lin_a_braking, cart.ang_a_braking});
+    braking_j = std::max({braking_j, cart.lin_j_braking, cart.ang_j_braking});
     const auto& g = core.cartesian_guard().counters();
     guard_steps += g.steps;
     guard_interventions += g.interventions;
@@ -131,20 +145,20 @@ TEST_CASE("property: hostile chunk streams never break a limit or jump at a seam
   // Worst ratios to the limits over all seeds (1.0 = at the limit), for the record.
   std::printf("property: %u seeds, chunks accepted %llu rejected %llu targets clamped %llu; worst "
               "v %.4f a %.4f j %.4f, position-velocity mismatch %.2e rad, soft-limit excess %.2e rad, "
-              "tool speed linear %.4f angular %.4f, tool acceleration linear %.4f angular %.4f of the "
-              "Cartesian limits; guard: %llu of %llu steps replaced, %llu recoveries, %llu conflicts\n",
+              "tool speed linear %.4f angular %.4f, tool acceleration linear %.4f angular %.4f, tool "
+              "jerk linear %.4f angular %.4f of the Cartesian limits (while a joint brakes for a position "
+              "limit: acceleration %.3f, jerk %.3f); guard: %llu of %llu steps replaced, %llu recoveries, %llu conflicts\n",
               seeds, static_cast<unsigned long long>(accepted), static_cast<unsigned long long>(rejected),
               static_cast<unsigned long long>(clamped), worst_v, worst_a, worst_j, worst_jump, worst_soft,
-              worst_lin_v, worst_ang_v, worst_lin_a, worst_ang_a,
+              worst_lin_v, worst_ang_v, worst_lin_a, worst_ang_a, worst_lin_j, worst_ang_j, braking_a, braking_j,
               static_cast<unsigned long long>(guard_interventions), static_cast<unsigned long long>(guard_steps),
               static_cast<unsigned long long>(guard_recoveries), static_cast<unsigned long long>(guard_conflicts));
   CHECK(accepted > 0);
   CHECK(rejected > 0);
-  // The tool acceleration (J a + dJ/dt v) stays within the limits, except for a handful of
-  // ticks while a wrist joint brakes for its position limit (worst 1.15 when measured):
-  // position limits come first, and a wrist joint's brake alone is a tool rotation at up to
-  // its own acceleration. This bounds that.
-  CHECK(worst_lin_a <= 1.0 + 1e-6);
-  CHECK(worst_ang_a <= 1.25);
+  // Position limits come first: a braking joint can take the tool beyond its acceleration
+  // or jerk limit (a wrist joint's brake alone is a tool rotation at up to its own
+  // acceleration). Measured worst: 1.15 of the acceleration limit; this bounds it.
+  CHECK(braking_a <= 1.25);
+  CHECK(braking_j <= 1.25);
   CHECK(guard_conflicts <= 5);
 }

@@ -7,6 +7,7 @@
 #include <Eigen/Geometry>
 
 #include <array>
+#include <limits>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -50,6 +51,9 @@ struct CartesianLimits {
   double max_angular_velocity = 2.0;      ///< [rad/s]
   double max_linear_acceleration = 4.0;   ///< [m/s^2]
   double max_angular_acceleration = 15.0; ///< [rad/s^2]
+  /// [m/s^3], [rad/s^3]; infinite (the default) when the description sets none.
+  double max_linear_jerk = std::numeric_limits<double>::infinity();
+  double max_angular_jerk = std::numeric_limits<double>::infinity();
   Eigen::Vector3d workspace_min{-1.0, -1.0, 0.0};  ///< [m] base frame
   Eigen::Vector3d workspace_max{1.0, 1.0, 1.0};
 };

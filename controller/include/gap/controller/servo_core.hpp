@@ -83,6 +83,8 @@ class ServoCore {
   /// Desired tool twist of the last tick (EE tracking) and the joint velocity target.
   const Twist& desired_twist() const noexcept { return twist_; }
   const JointVector& velocity_target() const noexcept { return dq_target_; }
+  /// LimitFlag bits that shaped the last stepped tick's command (0: none).
+  uint32_t limit_flags() const noexcept { return limit_flags_; }
   /// The newest ARM_STATE utime (the servo's clock), INT64_MIN before the first.
   int64_t now_us() const noexcept { return now_us_; }
 
@@ -123,6 +125,7 @@ class ServoCore {
   int64_t now_us_ = INT64_MIN;
   Twist twist_ = Twist::Zero();  // desired tool twist (rate-limited state)
   JointVector dq_target_;        // last joint velocity target given to the trajectory
+  uint32_t limit_flags_ = 0;
   double gripper_cmd_ = 1.0;
   double gripper_ref_ = 1.0;
   JointVector last_q_, last_dq_;  // last command written (fallback for invalid states)
