@@ -119,6 +119,9 @@ gap::action_chunk_t teleport_chunk(int64_t seq, std::mt19937* rng) {
 // [ticks] after a joint braked for a position limit, the tool rates are recorded apart: the
 // brake leaves accelerations above the tool limits that take up to A / J (~20 ms) to decay.
 constexpr int kBrakeWindow = 20;
+// [ticks] the same for the tool speed: a brake that pushed the twist out takes the guard's
+// synchronised slow-down this long to bring it back.
+constexpr int kBrakeSpeedWindow = 200;
 
 /// ServoCore alone: compute time per tick and allocations, following moving EE chunks (or,
 /// `hostile`, teleport requests every 100 ms, where CartesianGuard works on most ticks).
@@ -142,7 +145,8 @@ nlohmann::json bench_core(const gap::RobotModel& robot, int ticks, bool ensemble
     chunks.push_back(hostile ? teleport_chunk(k + 1, &rng) : moving_chunk(0, k + 1, 0.1 * k));
   gap::Kinematics kin(robot);
   double worst_lin = 0.0, worst_ang = 0.0, peak_acc[2][2] = {{0.0, 0.0}, {0.0, 0.0}}, peak_jerk[2][2] = {{0.0, 0.0}, {0.0, 0.0}};
-  int since_brake = 1000;
+  int since_brake = 1000, since_brake_speed = 1000;
+  double worst_lin_free = 0.0, worst_ang_free = 0.0;
   Eigen::Matrix<double, 6, 1> prev_tw = Eigen::Matrix<double, 6, 1>::Zero(), prev_acc = prev_tw;
   std::vector<double> tick_us(static_cast<size_t>(ticks)), tick_cpu_us(static_cast<size_t>(ticks)), chunk_us;
   chunk_us.reserve(chunks.size());
@@ -177,6 +181,11 @@ nlohmann::json bench_core(const gap::RobotModel& robot, int ticks, bool ensemble
       const Eigen::Matrix<double, 6, 1> tw = jac * dq;
       worst_lin = std::max(worst_lin, tw.head<3>().norm() / robot.cartesian().max_linear_velocity);
       worst_ang = std::max(worst_ang, tw.tail<3>().norm() / robot.cartesian().max_angular_velocity);
+      since_brake_speed = (core.limit_flags() & gap::controller::kLimitPosition) ? 0 : since_brake_speed + 1;
+      if (since_brake_speed >= kBrakeSpeedWindow) {
+        worst_lin_free = std::max(worst_lin_free, tw.head<3>().norm() / robot.cartesian().max_linear_velocity);
+        worst_ang_free = std::max(worst_ang_free, tw.tail<3>().norm() / robot.cartesian().max_angular_velocity);
+      }
       // Tool acceleration and jerk by finite differences of the twist (ms ticks).
       // Recorded apart within kBrakeWindow of a position-limit brake: joint limits come first.
       since_brake = (core.limit_flags() & gap::controller::kLimitPosition) ? 0 : since_brake + 1;
@@ -210,8 +219,10 @@ nlohmann::json bench_core(const gap::RobotModel& robot, int ticks, bool ensemble
           {"cartesian_guard_replaced_fraction",
            guard.steps > 0 ? static_cast<double>(guard.interventions) / static_cast<double>(guard.steps) : 0.0},
           {"cartesian_guard_recoveries", guard.recoveries},
-          {"tool_speed_max_over_limit", hostile ? nlohmann::json({{"linear", worst_lin}, {"angular", worst_ang}})
-                                                : nlohmann::json(nullptr)},
+          {"tool_speed_max_over_limit",
+           hostile ? nlohmann::json({{"linear", worst_lin}, {"angular", worst_ang},
+                                     {"not_within_200ms_of_a_position_brake", {{"linear", worst_lin_free}, {"angular", worst_ang_free}}}})
+                   : nlohmann::json(nullptr)},
           {"tool_acceleration_max",
            hostile ? nlohmann::json({{"linear_m_s2", peak_acc[0][0]}, {"angular_rad_s2", peak_acc[0][1]},
                                      {"while_position_braking", {{"linear_m_s2", peak_acc[1][0]}, {"angular_rad_s2", peak_acc[1][1]}}}})

@@ -162,6 +162,10 @@ uint32_t CartesianGuard::filter(const JointTrajectory& traj, const JointVector& 
     return c;
   };
   a_sync = pin(a_sync);
+  // A joint braking for its position limit changes the tool twist on its own; the others
+  // then head for rest with it (along the ray), rather than toward a target the arm cannot
+  // reach, so the twist shrinks instead of turning.
+  if (any_pinned) err = -v;
   const JointVector a_toward = pin(steepest(err));
   const JointVector a_prop = pin(proposal);
   const Excess e_sync = excess(a_sync);
