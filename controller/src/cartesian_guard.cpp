@@ -12,6 +12,9 @@ constexpr int kBisections = 12;
 constexpr double kDriftHorizon = 0.02;
 // [s] step of the finite difference that gives dJ/dt v.
 constexpr double kDriftStep = 1e-3;
+// A joint that could not stop before its position limit at this fraction of its
+// acceleration limit is "approaching" it.
+constexpr double kApproachFraction = 0.5;
 
 // Acceleration box of one step: the jerk and acceleration limits around the current a.
 inline void box(const JointTrajectory& traj, int i, double dt, double* lo, double* hi) noexcept {
@@ -106,7 +109,11 @@ uint32_t CartesianGuard::filter(const JointTrajectory& traj, const JointVector& 
   s.drift = (jac_ahead - s.jac) * v_ahead / kDriftStep;
   auto excess = [&](const JointVector& cand) { return this->excess(traj, s, cand); };
   const Excess e_prop = excess(proposal);
-  if (e_prop.speed <= 1.0 && e_prop.accel <= 1.0 && e_prop.jerk <= 1.0) return 0;
+  // A joint heading for its position limit fast enough to need its brake soon: the whole
+  // arm starts slowing along the ray now, so that the brake, when it comes, is gentle.
+  bool approaching = false;
+  for (int i = 0; i < n; ++i) approaching = approaching || traj.near_limit(i, kApproachFraction);
+  if (!approaching && e_prop.speed <= 1.0 && e_prop.accel <= 1.0 && e_prop.jerk <= 1.0) return 0;
 
   // The synchronised continuation: every acceleration reaches zero at the same time T.
   const double t = continuation_time(traj, s.jac, a);
@@ -165,7 +172,7 @@ uint32_t CartesianGuard::filter(const JointTrajectory& traj, const JointVector& 
   // A joint braking for its position limit changes the tool twist on its own; the others
   // then head for rest with it (along the ray), rather than toward a target the arm cannot
   // reach, so the twist shrinks instead of turning.
-  if (any_pinned) err = -v;
+  if (any_pinned || approaching) err = -v;
   const JointVector a_toward = pin(steepest(err));
   const JointVector a_prop = pin(proposal);
   const Excess e_sync = excess(a_sync);

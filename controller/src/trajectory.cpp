@@ -134,6 +134,15 @@ bool JointTrajectory::stoppable(int i, double a_next, double dt) const noexcept 
          peak_lo(qn, vn, a_next) >= std::min(l.lower, peak_lo(q, v, a));
 }
 
+bool JointTrajectory::near_limit(int i, double fraction) const noexcept {
+  const AxisLimits& l = lim_[static_cast<size_t>(i)];
+  const double q = q_[i], v = v_[i], a = a_[i];
+  const double amax = fraction * l.acceleration;
+  if (v > 0.0) return q + braking_distance(v, a, amax, l.jerk) > l.upper;
+  if (v < 0.0) return q - braking_distance(-v, -a, amax, l.jerk) < l.lower;
+  return false;
+}
+
 double JointTrajectory::keep_velocity(int i, double a_next, double dt) const noexcept {
   const AxisLimits& l = lim_[static_cast<size_t>(i)];
   const double v = v_[i], a = a_[i];

@@ -155,9 +155,10 @@ TEST_CASE("property: hostile chunk streams never break a limit or jump at a seam
               static_cast<unsigned long long>(guard_recoveries), static_cast<unsigned long long>(guard_conflicts));
   CHECK(accepted > 0);
   CHECK(rejected > 0);
-  // Position limits come first: a braking joint can take the tool beyond its acceleration
-  // or jerk limit (a wrist joint's brake alone is a tool rotation at up to its own
-  // acceleration). Measured worst: 1.15 of the acceleration limit; this bounds it.
+  // Position limits come first: a joint braking for one can take the tool beyond its
+  // acceleration or jerk limit. The guard slows the whole arm along its velocity as soon as a
+  // joint heads for a limit fast, so the brake is gentle: measured 0.95 of the acceleration
+  // limit here (gap-bench servo's harsher teleports: up to 1.23). This bounds it.
   CHECK(braking_a <= 1.25);
   CHECK(braking_j <= 1.25);
   CHECK(guard_conflicts <= 5);

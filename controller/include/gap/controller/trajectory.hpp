@@ -76,6 +76,9 @@ class JointTrajectory {
   /// a_next for joint i, lowered where the jerk limit allows so that |velocity| stays within
   /// its limit after the step.
   double keep_velocity(int i, double a_next, double dt) const noexcept;
+  /// True if joint i, moving toward a position limit, could not stop before it decelerating
+  /// at only `fraction` of its acceleration limit (it will need its brake soon).
+  bool near_limit(int i, double fraction) const noexcept;
   /// The acceleration that brakes joint i toward rest as fast as its limits allow.
   double braking_acceleration(int i, double dt) const noexcept;
   /// Freeze at the current position with zero velocity and acceleration (e-stop hold).
