@@ -96,17 +96,41 @@ uint32_t CartesianGuard::filter(const JointTrajectory& traj, const JointVector& 
   const JointVector& a = traj.acceleration();
   Step s;
   s.dt = dt;
-  // The tool acceleration now: J a + dJ/dt v (dJ/dt v by a finite difference along v).
-  Jacobian jac_now, jac_ahead;
-  kin_.jacobian(q, &jac_now, nullptr);
-  kin_.jacobian(JointVector(q + v * kDriftStep), &jac_ahead, nullptr);
-  s.tool_accel = jac_now * a + (jac_ahead - jac_now) * v / kDriftStep;
+  // The tool acceleration now: J a + dJ/dt v (dJ/dt v by a finite difference along v). When
+  // the trajectory continued from the last step, it is what that step computed for its next
+  // state (the same formula, so the jerk compares like with like; two Jacobians saved).
+  Jacobian jac_ahead;
+  if (cache_valid_ && cache_a_ == a && (cache_v_ - v).cwiseAbs().maxCoeff() <= 1e-12 &&
+      (cache_q_ - q).cwiseAbs().maxCoeff() <= 1e-6) {
+    s.tool_accel = cache_tool_accel_;
+  } else {
+    Jacobian jac_now;
+    kin_.jacobian(q, &jac_now, nullptr);
+    kin_.jacobian(JointVector(q + v * kDriftStep), &jac_ahead, nullptr);
+    s.tool_accel = jac_now * a + (jac_ahead - jac_now) * v / kDriftStep;
+  }
   // The limits hold for the next state: its Jacobian (the step moves q by ~v dt) and drift.
   const JointVector q_next = q + v * dt + a * (0.5 * dt * dt);
   const JointVector v_ahead = v + a * dt;
   kin_.jacobian(q_next, &s.jac, nullptr);
   kin_.jacobian(JointVector(q_next + v_ahead * kDriftStep), &jac_ahead, nullptr);
   s.drift = (jac_ahead - s.jac) * v_ahead / kDriftStep;
+  // Whatever this step chooses, remember the state it leads to.
+  struct Remember {
+    CartesianGuard* self;
+    const Step* step;
+    const JointVector* q_next;
+    const JointVector* v;
+    const JointVector* a;
+    const JointVector* chosen;
+    ~Remember() {
+      self->cache_valid_ = true;
+      self->cache_q_ = *q_next;
+      self->cache_v_ = *v + 0.5 * (*a + *chosen) * step->dt;
+      self->cache_a_ = *chosen;
+      self->cache_tool_accel_ = step->jac * *chosen + step->drift;
+    }
+  } remember{this, &s, &q_next, &v, &a, a_next};
   auto excess = [&](const JointVector& cand) { return this->excess(traj, s, cand); };
   const Excess e_prop = excess(proposal);
   // A joint heading for its position limit fast enough to need its brake soon: the whole

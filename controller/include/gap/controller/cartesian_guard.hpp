@@ -93,6 +93,10 @@ class CartesianGuard {
   void next_and_stop(const JointTrajectory& traj, const Jacobian& jac, const JointVector& a_next, double dt,
                      JointVector* v_next, JointVector* stop, double* t) const noexcept;
 
+  // The state the last step led to, and the tool acceleration there.
+  bool cache_valid_ = false;
+  JointVector cache_q_, cache_v_, cache_a_;
+  Twist6 cache_tool_accel_ = Twist6::Zero();
   const Kinematics& kin_;
   CartesianBounds bounds_;
   double margin_ = 0.98;
