@@ -143,7 +143,10 @@ struct LimitChecker {
 /// between consecutive commands), as worst ratios to the robot's Cartesian limits (1.0 = at
 /// the limit; jerk 0 where the robot sets no Cartesian jerk limit).
 struct CartesianChecker {
-  explicit CartesianChecker(const gap::RobotModel& m) : kin(m), n(m.num_joints()), cart(m.cartesian()) {}
+  explicit CartesianChecker(const gap::RobotModel& m) : CartesianChecker(m, m.cartesian()) {}
+  /// Against other limits than the robot's (same units).
+  CartesianChecker(const gap::RobotModel& m, const gap::CartesianLimits& limits)
+      : kin(m), n(m.num_joints()), cart(limits) {}
   void reset() { have = 0; }
   /// `braking`: a joint braked for a position limit in this tick or one of the two before
   /// (they enter the finite differences); its rates are recorded apart (*_braking).
@@ -153,6 +156,9 @@ struct CartesianChecker {
       q[i] = c.q[static_cast<size_t>(i)];
       dq[i] = c.dq[static_cast<size_t>(i)];
     }
+    add(q, dq, dt, braking);
+  }
+  void add(const gap::JointVector& q, const gap::JointVector& dq, double dt, bool braking = false) {
     gap::Jacobian jac;
     Eigen::Isometry3d tip;
     kin.jacobian(q, &jac, &tip);

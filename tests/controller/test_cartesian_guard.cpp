@@ -62,6 +62,10 @@ Worst run(uint32_t seed, bool guarded, double lin_jerk = 200.0, double ang_jerk 
   CartesianBounds b = bounds_of(model);
   b.linear_jerk = lin_jerk;
   b.angular_jerk = ang_jerk;
+  gap::CartesianLimits limits = model.cartesian();
+  limits.max_linear_jerk = lin_jerk;
+  limits.max_angular_jerk = ang_jerk;
+  gap_test::CartesianChecker check(model, limits);
   std::mt19937 rng(seed);
   std::uniform_real_distribution<double> u(-1.2, 1.2);
   JointTrajectory traj;
@@ -70,33 +74,22 @@ Worst run(uint32_t seed, bool guarded, double lin_jerk = 200.0, double ang_jerk 
   for (int i = 0; i < 6; ++i) q0[i] = u(rng);
   traj.reset(q0);
   CartesianGuard guard(kin, b);
-  Worst w;
   gap::JointVector target(6), proposal(6), a_next(6);
-  Twist prev = Twist::Zero(), prev_acc = Twist::Zero();
   for (int k = 0; k < ticks; ++k) {
     if (k % 100 == 0) target = inside(kin, traj, traj.position(), b, 0.95, &rng);
     traj.propose(target, 1e-3, &proposal);
     if (guarded) guard.filter(traj, target, proposal, 1e-3, &a_next);
     else a_next = proposal;
     traj.advance(a_next, 1e-3);
-    gap::Jacobian jac;
-    kin.jacobian(traj.position(), &jac, nullptr);
-    const Twist tw = jac * traj.velocity();
-    w.lin_v = std::max(w.lin_v, tw.head<3>().norm() / b.linear_velocity);
-    w.ang_v = std::max(w.ang_v, tw.tail<3>().norm() / b.angular_velocity);
-    if (k > 0) {  // the tool's acceleration and jerk by finite differences of its twist
-      const Twist acc = (tw - prev) / 1e-3;
-      w.lin_a = std::max(w.lin_a, acc.head<3>().norm() / b.linear_acceleration);
-      w.ang_a = std::max(w.ang_a, acc.tail<3>().norm() / b.angular_acceleration);
-      if (k > 1) {
-        const Twist jerk = (acc - prev_acc) / 1e-3;
-        w.lin_j = std::max(w.lin_j, jerk.head<3>().norm() / b.linear_jerk);
-        w.ang_j = std::max(w.ang_j, jerk.tail<3>().norm() / b.angular_jerk);
-      }
-      prev_acc = acc;
-    }
-    prev = tw;
+    check.add(traj.position(), traj.velocity(), 1e-3);
   }
+  Worst w;
+  w.lin_v = check.lin_v;
+  w.ang_v = check.ang_v;
+  w.lin_a = check.lin_a;
+  w.ang_a = check.ang_a;
+  w.lin_j = check.lin_j;
+  w.ang_j = check.ang_j;
   w.replaced = guard.counters().interventions;
   w.steps = guard.counters().steps;
   return w;
