@@ -479,6 +479,8 @@ void ServoCore::tick(const gap::arm_state_t& state, gap::arm_command_t* cmd) noe
     gripper_cmd_ = clampd(gripper_cmd_ + dg, 0.0, 1.0);
   }
   if (flags != 0) ++counters_.commands_clamped;
+  if (flags & kLimitCartesian) ++counters_.cartesian_limited;
+  if (flags & kLimitPosition) ++counters_.position_brakes;
   limit_flags_ = flags;
 
   // Tracking error: commanded tool pose vs the measured one.
@@ -509,6 +511,8 @@ void ServoCore::fill_status(gap::servo_status_t* s) const noexcept {
   s->chunks_dropped = static_cast<int64_t>(c.dropped);
   s->steps_dropped = static_cast<int64_t>(c.steps_dropped);
   s->commands_clamped = static_cast<int64_t>(counters_.commands_clamped + counters_.guard_interventions);
+  s->cartesian_limited = static_cast<int64_t>(counters_.cartesian_limited);
+  s->position_brakes = static_cast<int64_t>(counters_.position_brakes);
   s->tracking_error_m = track_err_m_;
   s->tracking_error_rad = track_err_rad_;
   s->ik_residual = ik_residual_;

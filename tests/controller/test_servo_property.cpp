@@ -62,7 +62,8 @@ TEST_CASE("property: hostile chunk streams never break a limit or jump at a seam
   cfg.estop_mode = "brake";  // "hold" stops at once by design; brake is the limit-respecting one
   double worst_v = 0, worst_a = 0, worst_j = 0, worst_jump = 0, worst_soft = -1;
   double worst_lin_v = 0, worst_ang_v = 0, worst_lin_a = 0, worst_ang_a = 0, worst_lin_j = 0, worst_ang_j = 0;
-  double braking_a = 0, braking_j = 0;  // the same while a joint brakes for a position limit
+  double braking_a = 0, braking_j = 0;
+  int64_t status_cartesian = 0, status_brakes = 0;  // the same while a joint brakes for a position limit
   uint64_t guard_steps = 0, guard_interventions = 0, guard_recoveries = 0, guard_conflicts = 0;
   uint64_t accepted = 0, rejected = 0, clamped = 0;
   const uint32_t seeds = 300;
@@ -128,6 +129,15 @@ TEST_CASE("property: hostile chunk streams never break a limit or jump at a seam
     worst_ang_j = std::max(worst_ang_j, cart.ang_j);
     braking_a = std::max({braking_a, cart.lin_a_braking, cart.ang_a_braking});
     braking_j = std::max({braking_j, cart.lin_j_braking, cart.ang_j_braking});
+    // SERVO_STATUS reports what shaped the commands.
+    gap::servo_status_t status{};
+    core.fill_status(&status);
+    REQUIRE(status.cartesian_limited == static_cast<int64_t>(core.counters().cartesian_limited));
+    REQUIRE(status.position_brakes == static_cast<int64_t>(core.counters().position_brakes));
+    REQUIRE(status.cartesian_limited <= status.commands_clamped);
+    REQUIRE(status.position_brakes <= status.commands_clamped);
+    status_cartesian += status.cartesian_limited;
+    status_brakes += status.position_brakes;
     const auto& g = core.cartesian_guard().counters();
     guard_steps += g.steps;
     guard_interventions += g.interventions;
@@ -159,6 +169,8 @@ TEST_CASE("property: hostile chunk streams never break a limit or jump at a seam
   // acceleration or jerk limit. The guard slows the whole arm along its velocity as soon as a
   // joint heads for a limit fast, so the brake is gentle: measured 0.95 of the acceleration
   // limit here (gap-bench servo's harsher teleports: up to 1.23). This bounds it.
+  CHECK(status_cartesian > 0);
+  CHECK(status_brakes > 0);
   CHECK(braking_a <= 1.25);
   CHECK(braking_j <= 1.25);
   CHECK(guard_conflicts <= 5);

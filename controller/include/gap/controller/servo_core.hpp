@@ -42,6 +42,8 @@ struct ServoCounters {
   uint64_t expiries = 0;             ///< TRACKING -> DECELERATING transitions
   uint64_t estops = 0;               ///< e-stop engagements
   uint64_t commands_clamped = 0;     ///< ticks whose command a limit shaped
+  uint64_t cartesian_limited = 0;    ///< of those, reshaped by CartesianGuard
+  uint64_t position_brakes = 0;      ///< of those, with a joint braking for its position limit
   uint64_t guard_interventions = 0;  ///< final-check corrections (should stay 0)
 };
 
