@@ -26,6 +26,17 @@ inline void box(const JointTrajectory& traj, int i, double dt, double* lo, doubl
 
 }  // namespace
 
+CartesianBounds cartesian_bounds(const CartesianLimits& c, double scale) noexcept {
+  CartesianBounds b;
+  b.linear_velocity = c.max_linear_velocity * scale;
+  b.angular_velocity = c.max_angular_velocity * scale;
+  b.linear_acceleration = c.max_linear_acceleration * scale;
+  b.angular_acceleration = c.max_angular_acceleration * scale;
+  b.linear_jerk = c.max_linear_jerk * scale;
+  b.angular_jerk = c.max_angular_jerk * scale;
+  return b;
+}
+
 CartesianGuard::CartesianGuard(const Kinematics& kinematics, const CartesianBounds& bounds,
                                double margin) noexcept
     : kin_(kinematics), bounds_(bounds), margin_(std::min(std::max(margin, 1e-3), 1.0)) {}

@@ -41,18 +41,6 @@ DiffIkConfig ik_config(const ServoConfig& c) {
   return k;
 }
 
-CartesianBounds cartesian_bounds(const RobotModel& robot, const ServoConfig& config) {
-  const CartesianLimits& c = robot.cartesian();
-  CartesianBounds b;
-  b.linear_velocity = c.max_linear_velocity * config.cartesian_scale;
-  b.angular_velocity = c.max_angular_velocity * config.cartesian_scale;
-  b.linear_acceleration = c.max_linear_acceleration * config.cartesian_scale;
-  b.angular_acceleration = c.max_angular_acceleration * config.cartesian_scale;
-  b.linear_jerk = c.max_linear_jerk * config.cartesian_scale;
-  b.angular_jerk = c.max_angular_jerk * config.cartesian_scale;
-  return b;
-}
-
 const RobotModel& checked(const RobotModel& robot) {
   if (robot.num_joints() < 1 || robot.num_joints() > kMaxJoints)
     throw std::invalid_argument("servo: robot '" + robot.name() + "' has " +
@@ -93,7 +81,7 @@ ServoCore::ServoCore(const RobotModel& robot, const ServoConfig& config)
       limits_(JointTrajectory::limits_from(robot, config.velocity_scale, config.acceleration_scale)),
       chunks_(robot, limits_, buffer_config(config)),
       ik_(robot, limits_, ik_config(config)),
-      cart_guard_(ik_.kinematics(), cartesian_bounds(robot, config)) {
+      cart_guard_(ik_.kinematics(), cartesian_bounds(robot.cartesian(), config.cartesian_scale)) {
   traj_.configure(n_, limits_);
   for (int i = 0; i < n_; ++i) {
     hard_lower_[static_cast<size_t>(i)] = robot.joint(i).limits.lower;

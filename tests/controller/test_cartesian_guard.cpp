@@ -23,16 +23,7 @@ namespace {
 
 using Twist = Eigen::Matrix<double, 6, 1>;
 
-CartesianBounds bounds_of(const gap::RobotModel& m) {
-  CartesianBounds b;
-  b.linear_velocity = m.cartesian().max_linear_velocity;
-  b.angular_velocity = m.cartesian().max_angular_velocity;
-  b.linear_acceleration = m.cartesian().max_linear_acceleration;
-  b.angular_acceleration = m.cartesian().max_angular_acceleration;
-  b.linear_jerk = m.cartesian().max_linear_jerk;
-  b.angular_jerk = m.cartesian().max_angular_jerk;
-  return b;
-}
+CartesianBounds bounds_of(const gap::RobotModel& m) { return gap::controller::cartesian_bounds(m.cartesian()); }
 
 // A joint velocity with a random direction, scaled so that its tool twist is `fraction` of
 // the tighter Cartesian speed limit and every joint is within its own limit.

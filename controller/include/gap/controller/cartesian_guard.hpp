@@ -31,6 +31,7 @@
 #include <limits>
 
 #include "gap/common/kinematics.hpp"
+#include "gap/common/robot_model.hpp"
 #include "gap/controller/trajectory.hpp"
 
 namespace gap::controller {
@@ -44,6 +45,9 @@ struct CartesianBounds {
   double linear_jerk = std::numeric_limits<double>::infinity();   ///< [m/s^3]
   double angular_jerk = std::numeric_limits<double>::infinity();  ///< [rad/s^3]
 };
+
+/// The robot description's Cartesian limits, scaled by `scale` (ServoConfig::cartesian_scale).
+CartesianBounds cartesian_bounds(const CartesianLimits& limits, double scale = 1.0) noexcept;
 
 /// What the guard did since construction.
 struct CartesianGuardCounters {
