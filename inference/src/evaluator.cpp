@@ -169,6 +169,18 @@ Evaluator::Evaluator(const gap::RobotModel& robot, const gap::sim::SimConfig& si
 
 Evaluator::~Evaluator() = default;
 
+RolloutResult planned_rollout(const EvalPlan& plan, const std::string& label, int seed, int episode) {
+  RolloutResult r;
+  r.policy = label;
+  r.task = plan.task;
+  r.placement = plan.placement;
+  r.perturbation = plan.perturbation;
+  r.seed = seed;
+  r.episode = episode;
+  r.placement_seed = plan.seed_base + 1000 * static_cast<int64_t>(seed) + episode;
+  return r;
+}
+
 std::vector<RolloutResult> Evaluator::run(const std::string& label, const ActorFactory& make_actor,
                                           const EvalPlan& plan,
                                           const std::function<void(const RolloutResult&)>& on_rollout) {
@@ -185,14 +197,7 @@ std::vector<RolloutResult> Evaluator::run(const std::string& label, const ActorF
   }
   for (int s = 0; s < plan.seeds; ++s) {
     for (int e = 0; e < plan.episodes; ++e) {
-      RolloutResult r;
-      r.policy = label;
-      r.task = plan.task;
-      r.placement = plan.placement;
-      r.perturbation = plan.perturbation;
-      r.seed = s;
-      r.episode = e;
-      r.placement_seed = plan.seed_base + 1000 * s + e;
+      RolloutResult r = planned_rollout(plan, label, s, e);
       gap::sim::ResetRequest req;
       req.task = plan.task;
       req.seed = static_cast<uint64_t>(r.placement_seed);

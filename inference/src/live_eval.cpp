@@ -313,14 +313,7 @@ std::vector<RolloutResult> run_live(const std::string& label, const std::string&
     gap::sim::LiveEpisodes live(node);
     for (int s = 0; s < plan.seeds && !gap::stop_requested(); ++s) {
       for (int e = 0; e < plan.episodes && !gap::stop_requested(); ++e) {
-        RolloutResult r;
-        r.policy = label;
-        r.task = plan.task;
-        r.placement = plan.placement;
-        r.perturbation = plan.perturbation;
-        r.seed = s;
-        r.episode = e;
-        r.placement_seed = plan.seed_base + 1000 * s + e;
+        RolloutResult r = planned_rollout(plan, label, s, e);
         gap::sim::LiveEpisodes::Request q;
         q.index = e;
         q.task = plan.task;

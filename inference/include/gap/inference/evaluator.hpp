@@ -61,6 +61,11 @@ struct EvalPlan {
   std::string record_dir;
 };
 
+/// Rollout `episode` of evaluation seed `seed` under `plan`, before it runs: policy label, task,
+/// placement, perturbation, seeds (placement seed seed_base + 1000 seed + episode). The lockstep
+/// and the live evaluator number their rollouts through this, so their results line up.
+RolloutResult planned_rollout(const EvalPlan& plan, const std::string& label, int seed, int episode);
+
 class Evaluator {
  public:
   /// @throws gap::sim::SimError, gap::ConfigError, gap::sim::CameraError
