@@ -1,30 +1,17 @@
 // Configuration errors stop a process with exit code 2 and a message naming the key.
 #include <catch2/catch.hpp>
 
-#include <sys/wait.h>
 #include <unistd.h>
 
-#include <array>
-#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <string>
 
+#include "run_process.hpp"
+
 namespace {
-struct Result {
-  int code = -1;
-  std::string output;
-};
-Result run(const std::string& args) {
-  const std::string cmd = std::string(GAP_BINARY_DIR) + "/tests/gap-test-config-app " + args + " 2>&1";
-  Result r;
-  FILE* p = popen(cmd.c_str(), "r");
-  REQUIRE(p != nullptr);
-  std::array<char, 512> buf{};
-  while (std::fgets(buf.data(), buf.size(), p) != nullptr) r.output += buf.data();
-  const int status = pclose(p);
-  r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  return r;
+gap::testing::ProcessResult run(const std::string& args) {
+  return gap::testing::run_process(std::string(GAP_BINARY_DIR) + "/tests/gap-test-config-app " + args);
 }
 std::string temp_file(const std::string& text) {
   const auto path = std::filesystem::temp_directory_path() / ("gap_exit_" + std::to_string(getpid()) + ".toml");

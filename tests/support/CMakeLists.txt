@@ -4,3 +4,7 @@
 add_library(gap_alloc_counter OBJECT alloc_counter.cpp)
 target_include_directories(gap_alloc_counter PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 gap_target_warnings(gap_alloc_counter)
+
+# gap_test_support: header-only helpers shared by the tests (run_process.hpp).
+add_library(gap_test_support INTERFACE)
+target_include_directories(gap_test_support INTERFACE ${CMAKE_CURRENT_SOURCE_DIR})

@@ -8,7 +8,7 @@ endif()
 # gap-train's configuration (config/train.toml). The process checks run bin/gap-train, which a
 # full build (./run test) has built; no build dependency on it, so that this test builds
 # without libtorch's training code (gap-train pulls in gap-train-policy).
-gap_add_test(test_trainer_config SOURCES test_config.cpp LIBS gap::trainer_data gap::common)
+gap_add_test(test_trainer_config SOURCES test_config.cpp LIBS gap::trainer_data gap::common gap_test_support)
 target_include_directories(test_trainer_config PRIVATE ${CMAKE_SOURCE_DIR}/trainer/apps
                                                        ${CMAKE_SOURCE_DIR}/trainer/policy/include)
 if(TARGET gap-train)

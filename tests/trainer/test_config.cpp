@@ -3,17 +3,15 @@
 // the file, and the [policy] section becomes gap-train-policy's flags.
 #include <catch2/catch.hpp>
 
-#include <sys/wait.h>
 #include <unistd.h>
 
-#include <array>
-#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <string>
 
 #include "gap/common/config.hpp"
 #include "gap/trainer_policy/config.hpp"
+#include "run_process.hpp"
 #include "train_config.hpp"
 
 using gap::trainer::app::TrainConfig;
@@ -115,20 +113,8 @@ TEST_CASE("gap-train policy: config flags first, the command line's own flags wi
 
 #ifdef GAP_HAVE_GAP_TRAIN
 namespace {
-struct Result {
-  int code = -1;
-  std::string output;
-};
-Result run(const std::string& args) {
-  const std::string cmd = std::string(GAP_BINARY_DIR) + "/bin/gap-train " + args + " 2>&1";
-  Result r;
-  FILE* p = popen(cmd.c_str(), "r");
-  REQUIRE(p != nullptr);
-  std::array<char, 512> buf{};
-  while (std::fgets(buf.data(), buf.size(), p) != nullptr) r.output += buf.data();
-  const int status = pclose(p);
-  r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  return r;
+gap::testing::ProcessResult run(const std::string& args) {
+  return gap::testing::run_process(std::string(GAP_BINARY_DIR) + "/bin/gap-train " + args);
 }
 }  // namespace
 
