@@ -40,14 +40,11 @@ gap::JointVector inside(const gap::Kinematics& kin, const JointTrajectory& traj,
   return v * s;
 }
 
-struct Worst {
-  double lin_v = 0, ang_v = 0, lin_a = 0, ang_a = 0, lin_j = 0, ang_j = 0;
-  uint64_t replaced = 0, steps = 0;
-};
-
 // Run `ticks` steps toward targets that change every 100 ticks; guarded or not. `jerk`:
 // the tool's jerk limits [m/s^3, rad/s^3] (gap6's own are above what its joints produce).
-Worst run(uint32_t seed, bool guarded, double lin_jerk = 200.0, double ang_jerk = 800.0, int ticks = 1500) {
+// Returns the worst ratios of the tool's speed, acceleration and jerk to those limits.
+gap_test::CartesianChecker run(uint32_t seed, bool guarded, double lin_jerk = 200.0, double ang_jerk = 800.0,
+                               int ticks = 1500) {
   const auto& model = gap_test::gap6();
   const gap::Kinematics kin(model);
   CartesianBounds b = bounds_of(model);
@@ -74,16 +71,7 @@ Worst run(uint32_t seed, bool guarded, double lin_jerk = 200.0, double ang_jerk 
     traj.advance(a_next, 1e-3);
     check.add(traj.position(), traj.velocity(), 1e-3);
   }
-  Worst w;
-  w.lin_v = check.lin_v;
-  w.ang_v = check.ang_v;
-  w.lin_a = check.lin_a;
-  w.ang_a = check.ang_a;
-  w.lin_j = check.lin_j;
-  w.ang_j = check.ang_j;
-  w.replaced = guard.counters().interventions;
-  w.steps = guard.counters().steps;
-  return w;
+  return check;
 }
 
 }  // namespace
@@ -93,8 +81,8 @@ TEST_CASE("CartesianGuard: targets within the limits, the tool never beyond them
   int exceeded_unguarded = 0;
   const uint32_t seeds = 100;
   for (uint32_t seed = 1; seed <= seeds; ++seed) {
-    const Worst free_run = run(seed, false);
-    const Worst w = run(seed, true);
+    const gap_test::CartesianChecker free_run = run(seed, false);
+    const gap_test::CartesianChecker w = run(seed, true);
     INFO("seed " << seed);
     REQUIRE(w.lin_v <= 1.0 + 1e-9);
     REQUIRE(w.ang_v <= 1.0 + 1e-9);
@@ -161,19 +149,16 @@ TEST_CASE("CartesianGuard: the stop from a fast motion stays within the limits",
     CartesianGuard guard(kin, b);
     gap::JointVector cruise = inside(kin, traj, q, b, 0.95, &rng), proposal(6), a_next(6);
     gap::JointVector zero = gap::JointVector::Zero(6);
-    double worst = 0.0;
+    gap_test::CartesianChecker check(model);
     for (int k = 0; k < 1500; ++k) {
       const gap::JointVector& target = k < 500 ? cruise : zero;
       traj.propose(target, 1e-3, &proposal);
       guard.filter(traj, target, proposal, 1e-3, &a_next);
       traj.advance(a_next, 1e-3);
-      gap::Jacobian jac;
-      kin.jacobian(traj.position(), &jac, nullptr);
-      const Twist tw = jac * traj.velocity();
-      worst = std::max(worst, std::max(tw.head<3>().norm() / b.linear_velocity, tw.tail<3>().norm() / b.angular_velocity));
+      check.add(traj.position(), traj.velocity(), 1e-3);
     }
     INFO("seed " << seed);
-    REQUIRE(worst <= 1.0 + 1e-9);
+    REQUIRE(std::max(check.lin_v, check.ang_v) <= 1.0 + 1e-9);
     CHECK(traj.at_rest(1e-6, 1e-3));  // it does stop (no stall at the boundary)
     ++tested;
   }
