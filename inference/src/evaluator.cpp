@@ -26,7 +26,7 @@ class ExpertActor final : public Actor {
   gap::sim::ExpertNode expert_;
 };
 
-/// Lets every rollout's InferNode use one loaded model.
+/// Lets every rollout's InferNode use one loaded model (forwards all of PolicyBackend).
 class BorrowedPolicy final : public PolicyBackend {
  public:
   explicit BorrowedPolicy(PolicyBackend* p) : p_(p) {}
@@ -42,11 +42,13 @@ class BorrowedPolicy final : public PolicyBackend {
   PolicyBackend* p_;
 };
 
+/// The same for the phase estimator (forwards all of PhaseEstimator, lag() included).
 class BorrowedPhase final : public PhaseEstimator {
  public:
   explicit BorrowedPhase(PhaseEstimator* p) : p_(p) {}
   std::string model_id() const override { return p_->model_id(); }
   double update(const gap::trainer::State7& s) override { return p_->update(s); }
+  int lag() const override { return p_->lag(); }  // PHASE stamps rho with the tick it belongs to
   void reset() override { p_->reset(); }
 
  private:
