@@ -50,6 +50,34 @@ double clamp_flag(double v, double lo, double hi, bool* clamped) noexcept {
 
 double dist_xy(const double* a, const double* b) noexcept { return std::hypot(a[0] - b[0], a[1] - b[1]); }
 
+// The release rule of every task's success (docs/sim_bridge.md, "Tasks"): the geometric goal
+// counts only once the gripper has let go of the object and the object has come to rest.
+// Opening above which the object counts as let go: below every open width the experts use
+// (1.0 at the release, push_wall's narrower 0.75 before the grasp), above every grip (the
+// widest held object, the puck, keeps the fingers at ~0.55).
+constexpr double kReleasedOpening = 0.7;
+// [m/s] Linear speed of the object's centre of mass below which it is at rest.
+constexpr double kRestSpeed = 0.02;
+
+/// The object (body `body`) is released and at rest: gripper opening > kReleasedOpening, its
+/// speed < kRestSpeed, and no active contact between it and any arm geom (bodies of the arm's
+/// tree, `arm_root`, fingers and palm included). Reads d->cvel and d->contact as the last
+/// mj_step1 / mj_forward left them; allocates nothing.
+bool released_and_at_rest(const mjModel* m, const mjData* d, int body, int arm_root, double opening) noexcept {
+  if (!(opening > kReleasedOpening)) return false;
+  mjtNum vel[6];  // [angular; linear] at the centre of mass, world orientation
+  mj_objectVelocity(m, d, mjOBJ_BODY, body, vel, 0);
+  if (!(vel[3] * vel[3] + vel[4] * vel[4] + vel[5] * vel[5] < kRestSpeed * kRestSpeed)) return false;
+  for (int i = 0; i < d->ncon; ++i) {
+    const mjContact& c = d->contact[i];
+    if (c.exclude != 0) continue;  // in the margin gap, not touching
+    const int b1 = m->geom_bodyid[c.geom1];
+    const int b2 = m->geom_bodyid[c.geom2];
+    if ((b1 == body && m->body_rootid[b2] == arm_root) || (b2 == body && m->body_rootid[b1] == arm_root)) return false;
+  }
+  return true;
+}
+
 // Colours for the visual perturbations: chosen by seed, all clearly unlike the defaults.
 constexpr float kTableColors[][3] = {{0.20f, 0.35f, 0.65f}, {0.75f, 0.75f, 0.78f}, {0.15f, 0.45f, 0.20f},
                                      {0.55f, 0.15f, 0.45f}, {0.10f, 0.10f, 0.10f}, {0.85f, 0.80f, 0.35f}};
@@ -68,6 +96,7 @@ struct SimWorld::Scene {
   std::array<int, kArmJoints> qadr{}, vadr{}, act{};
   std::array<int, 2> finger_qadr{}, finger_vadr{}, finger_act{};
   int tcp_site = -1;
+  int arm_root = -1;                    // body_rootid of the arm (the base link under world)
   std::vector<int> reported_body;       // body ids for SIM_TASK
   std::vector<int> placed_body;         // body ids of TaskSpec::placed
   std::vector<int> placed_qadr;         // free joint qpos address, -1 for fixtures
@@ -137,6 +166,7 @@ SimWorld::SimWorld(const RobotModel& robot, const std::string& models_dir, const
       scene->finger_act[f] = need(mj_name2id(m.get(), mjOBJ_ACTUATOR, fingers[f]), std::string("actuator ") + fingers[f]);
     }
     scene->tcp_site = need(mj_name2id(m.get(), mjOBJ_SITE, "tcp"), "site tcp");
+    scene->arm_root = m->body_rootid[m->site_bodyid[scene->tcp_site]];
     for (const auto& b : spec.reported_bodies) {
       scene->reported_body.push_back(need(mj_name2id(m.get(), mjOBJ_BODY, b.c_str()), "body " + b));
     }
@@ -492,15 +522,23 @@ void SimWorld::fill_sim_task(gap::sim_task_t* t) noexcept {
   }
 }
 
-bool SimWorld::success() const noexcept {
+bool SimWorld::success() const noexcept { return goal_reached() && object_released_at_rest(); }
+
+bool SimWorld::object_released_at_rest() const noexcept {
+  const Scene& s = *scenes_[static_cast<size_t>(task_index_)];
+  return released_and_at_rest(s.model.get(), s.data.get(), s.reported_body[0], s.arm_root, gripper_opening());
+}
+
+bool SimWorld::goal_reached() const noexcept {
   const Scene& s = *scenes_[static_cast<size_t>(task_index_)];
   const mjData* d = s.data.get();
   auto pos = [&](size_t i) { return d->xpos + 3 * s.reported_body[i]; };
   auto upright = [&](size_t i) {  // body z axis vs world z: xmat[8] = cos(tilt)
     return d->xmat[9 * s.reported_body[i] + 8] > std::cos(20.0 * M_PI / 180.0);
   };
+  // Reported body 0 is the manipulated object in every task.
   const std::string& name = task_->name;
-  if (name == "pick_place") {  // cylinder, target: resting inside the circle
+  if (name == "pick_place") {  // cylinder, target: inside the circle, on the table
     return dist_xy(pos(0), pos(1)) < 0.04 && pos(0)[2] < 0.04;
   }
   if (name == "assembly") {  // nut, peg: the ring around the peg, lowered onto its base
@@ -509,9 +547,9 @@ bool SimWorld::success() const noexcept {
   if (name == "push_wall") {  // puck, wall, target: on the table inside the target circle
     return dist_xy(pos(0), pos(2)) < 0.04 && pos(0)[2] < 0.03;
   }
-  if (name == "stack") {  // red_cube, green_cube: red resting on green, released
+  if (name == "stack") {  // red_cube, green_cube: red on green
     const double dz = pos(0)[2] - pos(1)[2];
-    return dist_xy(pos(0), pos(1)) < 0.02 && std::abs(dz - 0.045) < 0.008 && gripper_opening() > 0.7;
+    return dist_xy(pos(0), pos(1)) < 0.02 && std::abs(dz - 0.045) < 0.008;
   }
   if (name == "threading") {  // pin, hole: upright in the slot, pushed down to the table
     return dist_xy(pos(0), pos(1)) < 0.008 && pos(0)[2] < 0.045 && upright(0);

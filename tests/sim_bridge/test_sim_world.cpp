@@ -1,9 +1,13 @@
 // SimWorld without LCM: URDF/MJCF agreement, drive modes, limits, bad commands, tasks.
 #include <catch2/catch.hpp>
 
+#include <mujoco/mujoco.h>
+
 #include <cmath>
 #include <limits>
 #include <random>
+#include <string>
+#include <vector>
 
 #include "gap/common/kinematics.hpp"
 #include "sim_test_util.hpp"
@@ -432,4 +436,158 @@ TEST_CASE("visual perturbations change colours and are undone by the next reset"
   w.reset(r);
   CHECK(w.perturbation() == gap::sim::Perturbation::kObjectColor);
   CHECK_THROWS_AS(w.reset(request("no_such_task")), gap::sim::SimError);
+}
+
+namespace {
+// Arm configuration with the tcp at `p` and the tool pointing down at `yaw` (the experts'
+// tool orientation; the fingers then close along (sin yaw, -cos yaw, 0)): damped least
+// squares on gap::Kinematics (the URDF, equal to the MJCF) from the zero configuration.
+std::array<double, 6> tool_down_ik(const Eigen::Vector3d& p, double yaw) {
+  static const gap::RobotModel model = simtest::robot();
+  const gap::Kinematics kin(model);
+  const Eigen::Matrix3d goal =
+      Eigen::Quaterniond(0.0, std::cos(0.5 * yaw), std::sin(0.5 * yaw), 0.0).toRotationMatrix();
+  gap::JointVector q = gap::JointVector::Zero(6);
+  Eigen::Matrix<double, 6, 1> e = Eigen::Matrix<double, 6, 1>::Ones();
+  for (int it = 0; it < 200 && e.norm() > 1e-10; ++it) {
+    gap::Jacobian jac(6, 6);
+    Eigen::Isometry3d tip;
+    kin.jacobian(q, &jac, &tip);
+    e.head<3>() = p - tip.translation();
+    e.tail<3>() = gap::rotation_log(goal * tip.linear().transpose());
+    const Eigen::Matrix<double, 6, 6> j = jac;
+    const Eigen::Matrix<double, 6, 6> jjt = j * j.transpose() + 1e-6 * Eigen::Matrix<double, 6, 6>::Identity();
+    q += j.transpose() * jjt.ldlt().solve(e);
+  }
+  REQUIRE(e.norm() < 1e-8);
+  std::array<double, 6> out{};
+  for (size_t i = 0; i < 6; ++i) {
+    out[i] = q[static_cast<Eigen::Index>(i)];
+    const auto& l = model.joint(static_cast<int>(i)).limits;
+    REQUIRE(out[i] > l.lower);
+    REQUIRE(out[i] < l.upper);
+  }
+  return out;
+}
+
+double yaw_of(const std::array<double, 4>& q) { return 2.0 * std::atan2(q[3], q[0]); }
+
+// Hold the arm at q (position mode, a fresh command every tick) with the gripper target g.
+void hold_for(SimWorld& w, const std::array<double, 6>& q, double g, int ticks) {
+  auto c = simtest::command(arm_command_t::MODE_POSITION, q, g);
+  for (int k = 0; k < ticks; ++k) {
+    c.seq = k;
+    w.set_command(c);
+    w.step();
+  }
+}
+
+double object_speed(SimWorld& w) {
+  const mjModel* m = w.model();
+  const mjData* d = w.data();
+  const int b = mj_name2id(m, mjOBJ_BODY, w.task().reported_bodies[0].c_str());
+  mjtNum v[6];
+  mj_objectVelocity(m, d, mjOBJ_BODY, b, v, 0);
+  return std::sqrt(v[3] * v[3] + v[4] * v[4] + v[5] * v[5]);
+}
+}  // namespace
+
+TEST_CASE("success needs the object released and at rest: not while held, not while moving") {
+  SimWorld& w = shared_world();
+  struct Case {
+    std::string task;
+    std::array<double, 3> object;  // the object's success position
+    std::array<double, 4> quat;
+    Eigen::Vector3d tcp;           // grasp point (tool down)
+    double yaw;                    // tool yaw: the fingers close across the object
+  };
+  std::vector<Case> cases;
+  {
+    w.reset(request("pick_place", 3));
+    const auto t = pos_of(w, "target");
+    cases.push_back({"pick_place", {t[0], t[1], 0.03}, yaw_quat(0), {t[0], t[1], 0.02}, 0.0});
+  }
+  {
+    w.reset(request("assembly", 3));
+    const auto p = pos_of(w, "peg");  // the ring's walls rest on the base plate, z = 0.025
+    cases.push_back({"assembly", {p[0], p[1], 0.026}, yaw_quat(0), {p[0] - 0.056, p[1], 0.024}, 0.0});
+  }
+  {
+    w.reset(request("push_wall", 3));
+    const auto t = pos_of(w, "target");
+    cases.push_back({"push_wall", {t[0], t[1], 0.015}, yaw_quat(0), {t[0], t[1], 0.012}, 0.0});
+  }
+  {
+    w.reset(request("stack", 3));
+    const auto g = pos_of(w, "green_cube");
+    cases.push_back({"stack", {g[0], g[1], g[2] + 0.045}, yaw_quat(0), {g[0], g[1], g[2] + 0.04}, 0.0});
+  }
+  {
+    w.reset(request("threading", 3));
+    std::array<double, 3> h{};
+    std::array<double, 4> hq{};
+    w.body_pose("hole", &h, &hq);  // finger tips above the slot walls (0.04), on the pin's top
+    cases.push_back({"threading", {h[0], h[1], 0.035}, hq, {h[0], h[1], 0.06}, yaw_of(hq)});
+  }
+  for (const Case& c : cases) {
+    INFO(c.task);
+    w.reset(request(c.task, 3));
+    const std::string& object = w.task().reported_bodies[0];
+    const auto q = tool_down_ik(c.tcp, c.yaw);
+    w.set_arm_q(q, 1.0);
+    w.set_body_pose(object, c.object, c.quat);
+    hold_for(w, q, 1.0, 300);  // open fingers around the object, which settles
+    CHECK(w.goal_reached());
+    CHECK(w.success());
+
+    // Closed around it: the goal holds, success does not.
+    hold_for(w, q, 0.0, 400);
+    CHECK(w.gripper_opening() < 0.7);
+    CHECK(w.gripper_opening() > 0.1);  // stopped by the object
+    CHECK(w.goal_reached());
+    CHECK_FALSE(w.object_released_at_rest());
+    CHECK_FALSE(w.success());
+
+    // Opened and settled: success.
+    hold_for(w, q, 1.0, 500);
+    CHECK(w.gripper_opening() > 0.95);
+    CHECK(w.goal_reached());
+    CHECK(w.success());
+
+    // Dropped from 6 mm: inside the goal but falling, so not yet; at rest again, success.
+    const auto p = pos_of(w, object);
+    w.set_body_pose(object, {p[0], p[1], p[2] + 0.006}, c.quat);
+    hold_for(w, q, 1.0, 20);
+    CHECK(object_speed(w) > 0.1);
+    CHECK(w.goal_reached());
+    CHECK_FALSE(w.success());
+    hold_for(w, q, 1.0, 1000);
+    CHECK(object_speed(w) < 0.02);
+    CHECK(w.success());
+
+    // Sliding at 5 cm/s (set directly): not at rest.
+    mjData* d = w.data();
+    const mjModel* m = w.model();
+    const int b = mj_name2id(m, mjOBJ_BODY, object.c_str());
+    d->qvel[m->jnt_dofadr[m->body_jntadr[b]]] = 0.05;
+    mj_forward(m, d);
+    CHECK(w.goal_reached());
+    CHECK_FALSE(w.success());
+  }
+}
+
+TEST_CASE("success is false while a finger touches the object, even with the gripper open") {
+  SimWorld& w = shared_world();
+  w.reset(request("pick_place", 3));
+  const auto t = pos_of(w, "target");
+  const auto q = tool_down_ik({t[0], t[1], 0.02}, 0.0);
+  // Opening 0.75: the fingers' inner faces at y = +-0.03 from the tcp (yaw 0: along world y).
+  // The cylinder (r 0.02) 0.0105 off centre along y overlaps one finger by 0.5 mm, at rest.
+  w.set_arm_q(q, 0.75);
+  w.set_body_pose("cylinder", {t[0], t[1] + 0.0105, 0.03}, yaw_quat(0));
+  CHECK(w.gripper_opening() > 0.7);
+  CHECK(w.goal_reached());
+  CHECK_FALSE(w.success());
+  w.set_body_pose("cylinder", {t[0], t[1] + 0.005, 0.03}, yaw_quat(0));  // clear of both
+  CHECK(w.success());
 }

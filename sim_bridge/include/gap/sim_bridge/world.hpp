@@ -116,8 +116,15 @@ class SimWorld {
   /// Fill a SIM_TASK for the current tick (seq is left to the publisher).
   void fill_sim_task(gap::sim_task_t* task) noexcept;
 
-  /// The current task's success predicate on the current state.
+  /// The current task's success predicate on the current state: goal_reached() and
+  /// object_released_at_rest() (docs/sim_bridge.md, "Tasks").
   bool success() const noexcept;
+  /// The task's geometric goal alone (where the object is), held or not.
+  bool goal_reached() const noexcept;
+  /// The release rule every task's success shares: the task's object (SIM_TASK object 0) is
+  /// let go of (gripper opening > 0.7), at rest (centre-of-mass speed < 0.02 m/s) and touches
+  /// no arm geom (fingers, palm, links).
+  bool object_released_at_rest() const noexcept;
   /// Jump the sim clock forward without simulating (gap-sim does this at a reset, so that
   /// gap-servo sees a utime gap and re-initialises from the new state).
   void skip_time_us(int64_t dt_us) noexcept {
