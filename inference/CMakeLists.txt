@@ -1,6 +1,7 @@
 # inference: gap-infer (the 10 Hz policy process) and gap-eval (lockstep evaluation).
 #   gap::inference        torch-free: the node (history, staleness, publication), image conversion
-#   gap::inference_torch  the checkpoint-backed PolicyBackend / PhaseEstimator, linear probing (libtorch)
+#   gap::inference_torch  the checkpoint-backed PolicyBackend / PhaseEstimator, linear probing, modality
+#                         reliance (libtorch)
 gap_add_library(inference
   SOURCES src/infer_node.cpp src/image_convert.cpp src/eval_report.cpp
   PUBLIC_LIBS gap::common gap::trainer_data
@@ -16,7 +17,7 @@ gap_add_library(inference_eval
 # The checkpoint-backed backends need the policy library (trainer/policy).
 if(TARGET gap_trainer_policy)
   gap_add_library(inference_torch
-    SOURCES src/checkpoint_backend.cpp src/synthetic_checkpoint.cpp src/probe.cpp
+    SOURCES src/checkpoint_backend.cpp src/synthetic_checkpoint.cpp src/probe.cpp src/reliance.cpp
     PUBLIC_LIBS gap::inference
     PRIVATE_LIBS gap::trainer_policy nlohmann_json::nlohmann_json)
   gap_add_executable(gap-infer SOURCES apps/gap_infer.cpp LIBS gap::inference_torch)

@@ -16,6 +16,7 @@
 #include "gap/inference/evaluator.hpp"
 #include "gap/inference/live_eval.hpp"
 #include "gap/inference/probe.hpp"
+#include "gap/inference/reliance.hpp"
 
 namespace fs = std::filesystem;
 using namespace gap::inference;
@@ -97,13 +98,67 @@ void plot_intervention(const std::string& path, const std::vector<int>& starts, 
   cv::imwrite(path, img);
 }
 
+/// `gap-eval reliance`: its options, and running it (the work is in reliance.hpp).
+struct RelianceCommand {
+  CLI::App* cmd = nullptr;
+  RelianceOptions opt;
+  std::vector<std::string> pairs;  // "A:B"
+  std::string out = "reliance";
+};
+
+void add_reliance_command(CLI::App& app, RelianceCommand& r) {
+  r.cmd = app.add_subcommand(
+      "reliance",
+      "Modality reliance of a policy, offline on a dataset: for episode pairs (A, B), A's states with B's camera "
+      "frames (does the chunk follow the image or the state?), and A's frames with perturbed states (theta set to "
+      "tool-down; 1 cm position noise: how far does it move?), per phase. Writes DIR/reliance.json, DIR/reliance.md "
+      "and prints one line");
+  CLI::App* c = r.cmd;
+  c->add_option("--policy", r.opt.policy, "Checkpoint (gap-train policy)")->required();
+  c->add_option("--data", r.opt.data, "Dataset with the policy's cameras and horizon")->required();
+  c->add_option("--pairs", r.opt.pairs, "Ordered episode pairs (from the val split; all episodes if it has < 2)")
+      ->check(CLI::Range(1, 1000000))
+      ->capture_default_str();
+  c->add_option("--pair", r.pairs, "Explicit pair A:B of episode indices (repeatable; replaces --pairs; A:A allowed)");
+  c->add_option("--max-samples", r.opt.max_samples, "At most this many (pair, t) samples, drawn with --seed; 0: all")
+      ->check(CLI::Range(int64_t{0}, int64_t{1} << 40))
+      ->capture_default_str();
+  c->add_option("--seed", r.opt.seed, "Seed of the pairs, the subsample and the position noise")->capture_default_str();
+  c->add_option("--noise", r.opt.noise_m, "position_noise: std per axis [m]")->check(CLI::Range(0.0, 1.0))->capture_default_str();
+  c->add_option("--threads", r.opt.threads, "Torch threads")->check(CLI::Range(1, 256))->capture_default_str();
+  c->add_option("--device", r.opt.device, "cpu | cuda")->capture_default_str();
+  c->add_option("--out", r.out, "Output directory")->capture_default_str();
+  c->fallthrough();  // --log-level etc. after the subcommand too
+}
+
+int run_reliance_command(RelianceCommand& r, const gap::StandardOptions& options) {
+  gap::ConfigSchema none;  // no configuration keys; this applies --log-level
+  if (!gap::apply_standard_options(options, none)) return 0;
+  for (const auto& p : r.pairs) {
+    const size_t colon = p.find(':');
+    try {
+      size_t n1 = 0, n2 = 0;
+      const int a = std::stoi(p.substr(0, colon), &n1), b = std::stoi(p.substr(colon + 1), &n2);
+      if (colon == std::string::npos || n1 != colon || n2 != p.size() - colon - 1) throw std::invalid_argument(p);
+      r.opt.explicit_pairs.emplace_back(a, b);
+    } catch (const std::exception&) {
+      throw gap::ConfigError("--pair", "pair", "'" + p + "' is not A:B (two episode indices)");
+    }
+  }
+  const RelianceResult res = run_reliance(r.opt, [](const char* line) { GAP_LOG_INFO("%s", line); });
+  write_reliance(res, r.out);
+  std::printf("%s\n", reliance_summary(res, r.out).c_str());
+  return 0;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   CLI::App app{"gap-eval: evaluate policies in simulation, in lockstep (gap-sim + gap-servo + the policy in one\n"
                "process over memq://: deterministic, inference included). Writes DIR/results.json and a\n"
                "paper-style table DIR/results.md (success mean +- std over seeds). --live runs the real processes\n"
-               "instead (real time, not deterministic); `gap-eval probe` probes a policy's frozen visual features.",
+               "instead (real time, not deterministic); `gap-eval probe` probes a policy's frozen visual features,\n"
+               "`gap-eval reliance` measures how far its chunks follow the images versus the state.",
                "gap-eval"};
   gap::StandardOptions options;
   gap::add_standard_options(app, options);
@@ -176,11 +231,14 @@ int main(int argc, char** argv) {
                     "A second dataset (e.g. collected with --placement ood) to evaluate the trained probes on, all samples");
   probe->add_option("--out", probe_out, "Output directory")->capture_default_str();
   probe->fallthrough();  // --log-level etc. after the subcommand too
+  RelianceCommand reliance;
+  add_reliance_command(app, reliance);
   app.require_subcommand(0, 1);
   // --policy is not needed for the intervention subcommand.
   app.get_option("--policy")->required(false);
 
   return gap::run_main(app, argc, argv, [&]() -> int {
+    if (*reliance.cmd) return run_reliance_command(reliance, options);
     if (*probe) {
       probe_opt.proprio = !no_proprio;
       gap::ConfigSchema none;  // the probe has no configuration keys; this applies --log-level

@@ -7,6 +7,10 @@ if(TARGET gap_inference_torch)
   gap_add_test(test_inference_probe SOURCES test_probe.cpp
     LIBS gap::inference_torch gap::trainer_policy nlohmann_json::nlohmann_json TIMEOUT 600)
   add_dependencies(test_inference_probe gap-eval)
+  # gap-eval reliance: camera swaps and state perturbations on tiny trained checkpoints.
+  gap_add_test(test_inference_reliance SOURCES test_reliance.cpp
+    LIBS gap::inference_torch gap::trainer_policy nlohmann_json::nlohmann_json TIMEOUT 300)
+  add_dependencies(test_inference_reliance gap-eval)
   # gap-eval --live with the real processes under gap-launch.
   gap_add_test(test_inference_live SOURCES test_live_eval.cpp
     LIBS gap::inference_eval gap::inference_torch nlohmann_json::nlohmann_json TIMEOUT 900)
