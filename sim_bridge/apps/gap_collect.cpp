@@ -12,6 +12,7 @@ int main(int argc, char** argv) {
   gap::add_standard_options(app, options);
   std::string task, out, placement, perturbation;
   int64_t episodes = 0, seed = 0;
+  double dart = -1.0;
   bool no_cameras = false;
   bool live = false;
   std::string logger = "lcm-logger";
@@ -21,6 +22,9 @@ int main(int argc, char** argv) {
   app.add_option("--placement", placement, "id | ood")->check(CLI::IsMember({"id", "ood"}));
   app.add_option("--perturbation", perturbation, "table-color | object-color | lighting");
   app.add_option("--seed", seed, "Seed of the first episode (episode i: seed + i)");
+  app.add_option("--dart", dart,
+                 "Execution noise of the expert [m] (DART: clean labels on EXPERT_ACTION); default: the task's, 0: off")
+      ->check(CLI::Range(0.0, 0.1));
   app.add_flag("--no-cameras", no_cameras, "Do not render camera frames (faster; logs without images)");
   app.add_flag("--live", live,
                "Live mode: drive running gap-sim / gap-servo / gap-expert processes (launch/sim.toml) over "
@@ -44,6 +48,7 @@ int main(int argc, char** argv) {
     if (app.count("--placement") > 0) collect.placement = placement;
     if (app.count("--perturbation") > 0) collect.perturbation = perturbation;
     if (app.count("--seed") > 0) collect.seed = seed;
+    if (app.count("--dart") > 0) collect.dart_std = dart;
     if (no_cameras) sim.camera.enabled = false;
     if (gap::sim::find_task(collect.task) == nullptr) {
       throw gap::ConfigError("--task", "collect.task", "unknown task '" + collect.task + "'");

@@ -40,6 +40,8 @@ void CollectConfig::bind(gap::ConfigSchema& s) {
   s.add("collect.seed", &seed, 0, INT64_MAX / 2, "seed of the first episode (episode i: seed + i)");
   s.add("collect.write_logs", &write_logs, "write one LCM log per episode");
   s.add("collect.settle_s", &settle_s, 0.0, 10.0, "sim time recorded after success before EPISODE stop");
+  s.add("collect.dart_std", &dart_std, -1.0, 0.1,
+        "expert execution noise [m] (DART, clean labels on EXPERT_ACTION); -1: the task's default, 0: off");
 }
 
 
@@ -71,6 +73,7 @@ Collector::Collector(const gap::RobotModel& robot, const SimConfig& sim, const g
   if (find_task(collect.task) == nullptr) throw gap::ConfigError("config", "collect.task", "unknown task");
   m.placement = *p;
   m.perturbation = *q;
+  m.expert_cfg.dart_std = collect.dart_std >= 0 ? collect.dart_std : find_task(collect.task)->dart_std;
   m.sim_cfg.clock = "lockstep";
   m.sim_cfg.task = collect.task;
   m.sim = std::make_unique<SimNode>(m.node, m.robot, m.sim_cfg, std::move(gl));

@@ -24,6 +24,9 @@ void ExpertConfig::bind(gap::ConfigSchema& s) {
   s.add("expert.position_tolerance", &position_tolerance, 0.0005, 0.05, "a waypoint counts as reached within this [m]");
   s.add("expert.noise_std", &noise_std, 0.0, 0.05, "random offsets of free-space waypoints [m] (diverse demonstrations)");
   s.add("expert.noise_seed", &noise_seed, 0, INT64_MAX, "mixed with the episode seed for the noise");
+  s.add("expert.dart_std", &dart_std, 0.0, 0.1,
+        "execution noise [m] in free space (DART); the clean chunk goes to EXPERT_ACTION (0: off)");
+  s.add("expert.dart_tau", &dart_tau, 0.05, 10.0, "correlation time of the execution noise [s]");
   s.add("expert.source", &source, {}, "POLICY_ACTION.source prefix (\"expert:<task>\")");
 }
 
@@ -282,6 +285,10 @@ ExpertPlan ScriptedExpert::plan(const gap::arm_state_t& state, const gap::sim_ta
   out.phase_name = spec != nullptr ? spec->phases[static_cast<size_t>(w.phase)] : "";
   out.finished = finished;
 
+  // Pass-through waypoints of free-space motion have a coarse tolerance (1.5-2 cm); the
+  // precise hover points before an insertion have millimetres (0.002-0.003 m).
+  out.free_space = w.tolerance >= 0.01 && !finished;
+
   const int L = config_.horizon;
   chunk->kind = gap::action_chunk_t::KIND_EE_ABSOLUTE;
   chunk->dt = config_.dt;
@@ -294,29 +301,48 @@ ExpertPlan ScriptedExpert::plan(const gap::arm_state_t& state, const gap::sim_ta
   // The reference eases in and out of every waypoint (a trapezoidal speed profile on each
   // straight segment, and on the yaw) so that demonstrations have no velocity steps the arm's
   // acceleration limits would have to cut, and the tool follows the chunks closely.
+  // The chunk is what the reference will do over the next L steps if the arm keeps up: it
+  // runs on through the waypoints that follow (serving their waits) instead of holding at the
+  // current one, so each chunk agrees with the next (a time-consistent label).
   Eigen::Vector3d p = ref_p_;
   double yaw = ref_yaw_;
   double speed = ref_speed_, yaw_rate = ref_yaw_rate_;
-  const double vmax = w.slow ? config_.slow_speed : config_.speed;
+  size_t k = std::min(current_, waypoints_.size() - 1);
+  double waited = waited_s_;
   for (int i = 0; i < L; ++i) {
-    const Eigen::Vector3d d = w.p - p;
+    const Waypoint& wk = waypoints_[k];
+    const double vmax = wk.slow ? config_.slow_speed : config_.speed;
+    const Eigen::Vector3d d = wk.p - p;
     const double dist = d.norm();
     const double adv = eased_step(dist, vmax, config_.acceleration, config_.dt, &speed);
-    p = adv >= dist ? w.p : Eigen::Vector3d(p + d * (adv / dist));
-    const double e = wrap(w.yaw - yaw);
+    p = adv >= dist ? wk.p : Eigen::Vector3d(p + d * (adv / dist));
+    const double e = wrap(wk.yaw - yaw);
     const double turn = eased_step(std::abs(e), config_.yaw_speed, config_.yaw_acceleration, config_.dt, &yaw_rate);
-    yaw = turn >= std::abs(e) ? w.yaw : yaw + std::copysign(turn, e);
-    for (int k = 0; k < 3; ++k) chunk->position[static_cast<size_t>(i)][static_cast<size_t>(k)] = p[k];
+    yaw = turn >= std::abs(e) ? wk.yaw : yaw + std::copysign(turn, e);
+    for (int c = 0; c < 3; ++c) chunk->position[static_cast<size_t>(i)][static_cast<size_t>(c)] = p[c];
     double q[4];
     tool_down_quat(yaw, q);
-    for (int k = 0; k < 4; ++k) chunk->orientation[static_cast<size_t>(i)][static_cast<size_t>(k)] = q[k];
-    chunk->gripper[static_cast<size_t>(i)] = w.gripper;
+    for (int c = 0; c < 4; ++c) chunk->orientation[static_cast<size_t>(i)][static_cast<size_t>(c)] = q[c];
+    chunk->gripper[static_cast<size_t>(i)] = wk.gripper;
     if (i == 0) {  // the reference advances by one step per plan (plans come every dt)
       ref_p_ = p;
-      ref_yaw_ = std::abs(wrap(yaw - w.yaw)) < 1e-12 ? w.yaw : yaw;
+      ref_yaw_ = std::abs(wrap(yaw - wk.yaw)) < 1e-12 ? wk.yaw : yaw;
       ref_speed_ = speed;
       ref_yaw_rate_ = yaw_rate;
-      ref_g_ = w.gripper;
+      ref_g_ = wk.gripper;
+    }
+    // Look ahead: once there and its wait served, the next waypoint (not past the grasp
+    // until the post-grasp plan exists: it depends on where the object sits in the hand).
+    const bool there = (p - wk.p).norm() < 1e-9 && std::abs(wrap(yaw - wk.yaw)) < 1e-9;
+    if (!there) continue;
+    if (waited + 1e-9 < wk.wait_s) {
+      waited += config_.dt;
+      continue;
+    }
+    const size_t next = k + 1;
+    if (next < waypoints_.size() && (next != grasp_end_ || post_grasp_built_)) {
+      k = next;
+      waited = 0;
     }
   }
   return out;
@@ -328,6 +354,7 @@ ExpertNode::ExpertNode(gap::LcmNode& node, const ExpertConfig& config)
       state_sub_(node, gap::channels::kArmState),
       task_sub_(node, gap::channels::kSimTask),
       chunk_pub_(node, gap::channels::kPolicyAction),
+      label_pub_(node, gap::channels::kExpertAction),
       phase_pub_(node, gap::channels::kExpertPhase) {
   session_ = gap::wall_us() ^ (static_cast<int64_t>(reinterpret_cast<uintptr_t>(this)) << 8);
   task_sub_.on_message([this](const gap::sim_task_t& t) { on_task(t); });
@@ -344,6 +371,9 @@ void ExpertNode::on_task(const gap::sim_task_t& t) {
       return;
     }
     episode_chunks_ = 0;
+    dart_rng_.seed(static_cast<uint64_t>(t.seed) * 0xD1B54A32D192ED03ull ^ static_cast<uint64_t>(config_.noise_seed) ^
+                   0xDA27ull);
+    dart_offset_.setZero();
   }
   last_elapsed_ = t.elapsed_s;
   plan_ = expert_.plan(*state, t, &chunk_);
@@ -351,6 +381,10 @@ void ExpertNode::on_task(const gap::sim_task_t& t) {
   chunk_.obs_utime = state->utime;
   chunk_.session = session_;
   chunk_.source = config_.source + ":" + t.task;
+  if (config_.dart_std > 0.0) {
+    label_pub_.publish(&chunk_);  // the clean plan: the label
+    perturb_chunk(plan_.free_space);
+  }
   chunk_pub_.publish(&chunk_);
   phase_.utime = state->utime;
   phase_.task = t.task;
@@ -359,6 +393,20 @@ void ExpertNode::on_task(const gap::sim_task_t& t) {
   phase_pub_.publish(&phase_);
   ++episode_chunks_;
   ++total_chunks_;
+}
+
+void ExpertNode::perturb_chunk(bool free_space) {
+  const double a = std::exp(-config_.dt / config_.dart_tau);
+  if (free_space) {
+    std::normal_distribution<double> n(0.0, 1.0);
+    const double g = config_.dart_std * std::sqrt(1.0 - a * a);
+    const Eigen::Vector3d kick(n(dart_rng_), n(dart_rng_), 0.5 * n(dart_rng_));
+    dart_offset_ = a * dart_offset_ + g * kick;
+  } else {
+    dart_offset_ *= 0.5;  // settle before precise waypoints: the label pulls the arm back
+  }
+  for (auto& p : chunk_.position)
+    for (size_t k = 0; k < 3; ++k) p[k] += dart_offset_[static_cast<Eigen::Index>(k)];
 }
 
 }  // namespace gap::sim

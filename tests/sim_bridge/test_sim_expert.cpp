@@ -2,6 +2,7 @@
 // figure is in gap-bench sim), logs readable with lcm::LogFile, summary.json.
 #include <catch2/catch.hpp>
 
+#include <gap/action_chunk_t.hpp>
 #include <gap/arm_state_t.hpp>
 #include <gap/episode_t.hpp>
 #include <gap/expert_phase_t.hpp>
@@ -10,6 +11,8 @@
 
 #include <unistd.h>
 
+#include <algorithm>
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -161,4 +164,120 @@ TEST_CASE("expert noise gives different but still successful demonstrations") {
   CHECK(noisy2.first);
   CHECK(noisy1.second != plain.second);
   CHECK(noisy1.second != noisy2.second);
+}
+
+namespace {
+struct ChunkRec {
+  gap::action_chunk_t chunk;
+  int phase = -1;  // EXPERT_PHASE at the chunk's tick
+};
+// Chunks of one channel from a collected log, with the expert phase of their tick.
+std::vector<ChunkRec> chunks(const std::string& path, const std::string& channel) {
+  lcm::LogFile log(path, "r");
+  std::vector<ChunkRec> out;
+  int phase = -1;
+  for (const lcm::LogEvent* ev = log.readNextEvent(); ev != nullptr; ev = log.readNextEvent()) {
+    if (ev->channel == "EXPERT_PHASE") {
+      gap::expert_phase_t m;
+      REQUIRE(m.decode(ev->data, 0, ev->datalen) >= 0);
+      phase = m.phase_index;
+      if (!out.empty() && out.back().chunk.obs_utime == m.utime) out.back().phase = phase;
+    }
+    if (ev->channel != channel) continue;
+    ChunkRec r;
+    REQUIRE(r.chunk.decode(ev->data, 0, ev->datalen) >= 0);
+    r.phase = phase;
+    out.push_back(r);
+  }
+  return out;
+}
+gap::sim::CollectSummary collect_dart(double dart, int64_t seed, const std::string& dir) {
+  const auto robot = simtest::robot();
+  auto sim = simtest::config();
+  gap::controller::ServoConfig servo;
+  servo.robot = sim.robot;
+  gap::sim::CollectConfig c;
+  c.task = "pick_place";
+  c.episodes = 1;
+  c.seed = seed;
+  c.out_dir = dir;
+  c.dart_std = dart;
+  gap::sim::Collector collector(robot, sim, servo, gap::sim::ExpertConfig{}, c);
+  return collector.run();
+}
+}  // namespace
+
+TEST_CASE("DART collection: the arm runs a shifted chunk, the clean chunk is the label on EXPERT_ACTION") {
+  const std::string dir = temp_dir("dart");
+  const double sigma = 0.01;
+  const auto s = collect_dart(sigma, 31, dir);
+  REQUIRE(s.episodes.size() == 1);
+  CHECK(s.episodes[0].success);
+  const std::string log = (fs::path(dir) / s.episodes[0].log_file).string();
+  const auto executed = chunks(log, "POLICY_ACTION");
+  const auto labels = chunks(log, "EXPERT_ACTION");
+  REQUIRE(executed.size() == labels.size());
+  REQUIRE(executed.size() > 30);
+  double largest = 0.0, at_contact = 0.0;
+  int shifted = 0;
+  for (size_t i = 0; i < executed.size(); ++i) {
+    const auto& e = executed[i].chunk;
+    const auto& l = labels[i].chunk;
+    REQUIRE(e.obs_utime == l.obs_utime);
+    REQUIRE(e.horizon == l.horizon);
+    // One offset for the whole chunk; orientation and gripper untouched.
+    double off[3];
+    for (int k = 0; k < 3; ++k) off[k] = e.position[0][static_cast<size_t>(k)] - l.position[0][static_cast<size_t>(k)];
+    for (int j = 0; j < e.horizon; ++j) {
+      const auto sj = static_cast<size_t>(j);
+      for (int k = 0; k < 3; ++k)
+        CHECK(e.position[sj][static_cast<size_t>(k)] - l.position[sj][static_cast<size_t>(k)] == Approx(off[k]).margin(1e-12));
+      CHECK(e.orientation[sj] == l.orientation[sj]);
+      CHECK(e.gripper[sj] == l.gripper[sj]);
+    }
+    const double n = std::sqrt(off[0] * off[0] + off[1] * off[1] + off[2] * off[2]);
+    largest = std::max(largest, n);
+    shifted += n > 1e-4 ? 1 : 0;
+    if (executed[i].phase == 2) at_contact = std::max(at_contact, n);  // grasp: the gripper closes
+  }
+  CHECK(shifted > static_cast<int>(executed.size()) / 4);  // noise in free space
+  CHECK(largest < 5 * sigma);
+  CHECK(at_contact < 1e-3);  // decayed before the precise waypoints
+  // Deterministic: the same seed gives the same executed chunks.
+  const std::string dir2 = temp_dir("dart2");
+  const auto s2 = collect_dart(sigma, 31, dir2);
+  const auto again = chunks((fs::path(dir2) / s2.episodes[0].log_file).string(), "POLICY_ACTION");
+  REQUIRE(again.size() == executed.size());
+  for (size_t i = 0; i < again.size(); ++i) CHECK(again[i].chunk.position == executed[i].chunk.position);
+  // Without noise there is no second stream.
+  const std::string dir3 = temp_dir("dart0");
+  const auto s3 = collect_dart(0.0, 31, dir3);
+  CHECK(chunks((fs::path(dir3) / s3.episodes[0].log_file).string(), "EXPERT_ACTION").empty());
+  for (const auto& d : {dir, dir2, dir3}) fs::remove_all(d);
+}
+
+TEST_CASE("expert chunks are time-consistent: each one continues where the previous one was heading") {
+  // Step j + 1 of the chunk at tick k is what step j of the chunk at tick k + 1 says, while
+  // the arm keeps up; a chunk that held at the current waypoint would break this at every
+  // waypoint it reached within its horizon.
+  const std::string dir = temp_dir("consistent");
+  const auto s = collect_dart(0.0, 32, dir);
+  REQUIRE(s.episodes[0].success);
+  const auto c = chunks((fs::path(dir) / s.episodes[0].log_file).string(), "POLICY_ACTION");
+  REQUIRE(c.size() > 30);
+  int consistent = 0, total = 0;
+  for (size_t i = 0; i + 1 < c.size(); ++i) {
+    const auto& a = c[i].chunk;
+    const auto& b = c[i + 1].chunk;
+    double worst = 0.0;
+    for (int j = 0; j + 1 < a.horizon; ++j)
+      for (int k = 0; k < 3; ++k)
+        worst = std::max(worst, std::abs(a.position[static_cast<size_t>(j + 1)][static_cast<size_t>(k)] -
+                                         b.position[static_cast<size_t>(j)][static_cast<size_t>(k)]));
+    consistent += worst < 1e-3 ? 1 : 0;
+    ++total;
+  }
+  INFO(consistent << " of " << total << " consecutive chunks agree within 1 mm");
+  CHECK(consistent >= 0.8 * total);
+  fs::remove_all(dir);
 }

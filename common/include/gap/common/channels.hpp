@@ -10,6 +10,9 @@ inline constexpr const char* kArmCommand = "ARM_COMMAND";      ///< gap::arm_com
 inline constexpr const char* kCameraWrist = "CAMERA_WRIST";    ///< gap::image_t
 inline constexpr const char* kCameraFront = "CAMERA_FRONT";    ///< gap::image_t
 inline constexpr const char* kPolicyAction = "POLICY_ACTION";  ///< gap::action_chunk_t, 10 Hz
+/// gap::action_chunk_t, 10 Hz: the scripted expert's clean chunk while it executes a
+/// perturbed one on POLICY_ACTION (DART-style collection); the label of the dataset.
+inline constexpr const char* kExpertAction = "EXPERT_ACTION";
 inline constexpr const char* kPhase = "PHASE";                 ///< gap::phase_t, 10 Hz
 inline constexpr const char* kServoStatus = "SERVO_STATUS";    ///< gap::servo_status_t, 10 Hz
 inline constexpr const char* kInferStatus = "INFER_STATUS";    ///< gap::infer_status_t, 10 Hz

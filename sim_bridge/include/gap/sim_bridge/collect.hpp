@@ -30,6 +30,10 @@ struct CollectConfig {
   int64_t seed = 0;                 ///< collect.seed: episode i uses seed + i
   bool write_logs = true;           ///< collect.write_logs: one LCM log per episode
   double settle_s = 0.0;            ///< collect.settle_s: sim time after success before EPISODE stop
+  /// collect.dart_std [m]: execution noise of the expert (DART; labels stay clean, on
+  /// EXPERT_ACTION). < 0: the task's default (TaskSpec::dart_std); 0: off. Overrides
+  /// expert.dart_std.
+  double dart_std = -1.0;
 
   /// Registers every key above.
   void bind(gap::ConfigSchema& schema);

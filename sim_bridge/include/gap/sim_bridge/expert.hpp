@@ -38,6 +38,13 @@ struct ExpertConfig {
   double yaw_acceleration = 6.0;  ///< expert.yaw_acceleration [rad/s^2]
   double position_tolerance = 0.006;  ///< expert.position_tolerance [m] waypoint reached
   double noise_std = 0.0;         ///< expert.noise_std [m] random offsets of free-space waypoints
+  /// expert.dart_std [m]: DART-style execution noise. > 0: the chunk that drives the arm
+  /// (POLICY_ACTION) is the clean chunk shifted by a smooth random offset (an
+  /// Ornstein-Uhlenbeck process, this std in x and y, half of it in z) during free-space
+  /// motion, decaying before every precise waypoint; the clean chunk, planned from the
+  /// perturbed state, goes to EXPERT_ACTION and is the dataset's label. 0: off.
+  double dart_std = 0.0;
+  double dart_tau = 0.5;          ///< expert.dart_tau [s]: correlation time of the offset
   int64_t noise_seed = 0;         ///< expert.noise_seed: mixed with the episode seed
   std::string source = "expert";  ///< expert.source: POLICY_ACTION.source prefix
 
@@ -50,6 +57,9 @@ struct ExpertPlan {
   int phase_index = 0;
   std::string phase_name;
   bool finished = false;  ///< all waypoints done (the chunk holds the last pose)
+  /// The current waypoint is a pass-through one in free space (tolerance >= 1 cm): execution
+  /// noise is allowed (DART); near contact and before precise waypoints it is not.
+  bool free_space = false;
 };
 
 /// The task scripts, without LCM. Deterministic given the observations and the seed.
@@ -115,14 +125,19 @@ class ExpertNode {
 
  private:
   void on_task(const gap::sim_task_t& task);
+  /// Shifts chunk_'s positions by the execution-noise offset (DART), advancing it one plan.
+  void perturb_chunk(bool free_space);
 
   ExpertConfig config_;
   ScriptedExpert expert_;
   gap::LatestSubscription<gap::arm_state_t> state_sub_;
   gap::LatestSubscription<gap::sim_task_t> task_sub_;
   gap::Publisher<gap::action_chunk_t> chunk_pub_;
+  gap::Publisher<gap::action_chunk_t> label_pub_;  // EXPERT_ACTION, with execution noise only
   gap::Publisher<gap::expert_phase_t> phase_pub_;
   gap::action_chunk_t chunk_{};
+  std::mt19937_64 dart_rng_;
+  Eigen::Vector3d dart_offset_ = Eigen::Vector3d::Zero();
   gap::expert_phase_t phase_{};
   ExpertPlan plan_;
   int64_t session_ = 0;

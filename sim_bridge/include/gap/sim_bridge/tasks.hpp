@@ -63,6 +63,9 @@ struct TaskSpec {
   std::vector<PlacedBody> placed;            ///< randomized at reset
   double min_separation = 0.1;               ///< [m] between placed bodies' origins
   std::vector<std::string> phases;           ///< the scripted expert's phases, in order
+  /// [m] gap-collect's default execution noise for this task (ExpertConfig::dart_std):
+  /// the largest measured to keep the scripted expert's success >= 95% (docs/sim_bridge.md).
+  double dart_std = 0.01;
 };
 
 /// All tasks, in the order `gap-sim --list-tasks` prints them.

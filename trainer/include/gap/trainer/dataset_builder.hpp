@@ -39,6 +39,9 @@ struct BuildReport {
   uint64_t bytes = 0, events = 0;
   uint64_t corrupt_regions = 0, bytes_skipped = 0, truncated_files = 0;
   uint64_t episodes_seen = 0, episodes_kept = 0;
+  /// Kept episodes labelled from EXPERT_ACTION (collected with execution noise) instead of
+  /// POLICY_ACTION.
+  uint64_t episodes_with_expert_labels = 0;
   uint64_t samples = 0;
   double duration_s = 0.0;  ///< sum of kept episodes' duration (first to last sample)
   std::map<std::string, uint64_t> skipped;  ///< episodes skipped, by reason
