@@ -357,11 +357,25 @@ TEST_CASE("orientation through +-pi stays continuous: no false change point") {
   }
   // theta_z rises monotonically past pi instead of jumping to -pi.
   for (size_t i = 1; i < states.size(); ++i) REQUIRE(states[i][5] > states[i - 1][5]);
-  CHECK(states.back()[5] == Approx(250.0 * M_PI / 180.0).epsilon(1e-4));
+  CHECK(states.back()[5] - states.front()[5] == Approx(80.0 * M_PI / 180.0).epsilon(1e-4));
   const auto steps = gap::trainer::motion_steps(states);
   CpdParams p;
   const auto r = gap::trainer::cpd_exact(steps, p);
   CHECK(r.change_points.empty());
   // The steps all agree: cost is -(1 + alpha + beta) per step plus one penalty.
   CHECK(r.cost == Approx(p.penalty - 60 * (1 + p.alpha + p.beta)).epsilon(1e-4));
+}
+
+TEST_CASE("theta is measured from tool-down: a sub-milliradian tilt cannot flip it") {
+  // Tool-down is a rotation by pi: the rotation vector of the orientation itself is +-pi
+  // by the sign of the tilt. Measured from tool-down, both tilts give theta ~ 0.
+  for (const double tilt : {-5e-4, -1e-6, 0.0, 1e-6, 5e-4}) {
+    gap::trainer::ProprioTracker tracker;
+    const Eigen::Quaterniond q = Eigen::Quaterniond(Eigen::AngleAxisd(tilt, Eigen::Vector3d::UnitY())) *
+                                 Eigen::Quaterniond(0.0, 1.0, 0.0, 0.0);
+    const double qw[4] = {q.w(), q.x(), q.y(), q.z()};
+    const double pos[3] = {0.4, 0.0, 0.2};
+    const auto s = tracker.update(pos, qw, 1.0);
+    for (int k = 3; k < 6; ++k) CHECK(std::abs(s[static_cast<size_t>(k)]) <= std::abs(tilt) + 1e-7);
+  }
 }

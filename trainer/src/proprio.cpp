@@ -17,11 +17,19 @@ bool ProprioTracker::valid_pose(const double p[3], const double q[4], double g) 
   return std::isfinite(g) && n2 >= 0.25 && n2 <= 4.0;
 }
 
+const Eigen::Matrix3d& ProprioTracker::tool_down_rotation() noexcept {
+  static const Eigen::Matrix3d r = Eigen::Vector3d(1.0, -1.0, -1.0).asDiagonal();  // Rx(pi)
+  return r;
+}
+
 State7 ProprioTracker::update(const double p[3], const double q_wxyz[4], double g) noexcept {
   Eigen::Quaterniond q = gap::quat_from_wxyz(q_wxyz);
   q.normalize();
   if (!has_prev_) {
-    theta_ = gap::rotation_log(q.toRotationMatrix());
+    // Measured from the tool-down orientation (base frame: R_0 = dR * R_down), not from the
+    // identity: tool-down is a rotation by pi, where the log map picks +pi or -pi by the
+    // sign of a sub-milliradian tilt; near R_down it is continuous and near zero.
+    theta_ = gap::rotation_log(q.toRotationMatrix() * tool_down_rotation().transpose());
   } else {
     // Relative rotation in the base frame: R_t = dR * R_{t-1}.
     const Eigen::Matrix3d d = q.toRotationMatrix() * prev_.toRotationMatrix().transpose();

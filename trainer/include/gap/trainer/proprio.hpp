@@ -2,7 +2,8 @@
 /// @file proprio.hpp
 /// The proprioceptive state s_t = [p(3), theta(3), g] that the dataset stores and that CPD
 /// and the phase model read. theta is *continuous*: it starts at the rotation vector of the
-/// first orientation and then accumulates the rotation vectors of the relative rotations
+/// first orientation relative to the tool-down orientation (tool_down_rotation()) and then
+/// accumulates the rotation vectors of the relative rotations
 /// between consecutive poses (base frame), so it never wraps at +-pi and
 /// theta_j - theta_i is the sum of the step rotations (what the CPD motion needs).
 /// gap-infer uses the same class online so that training and inference agree.
@@ -28,6 +29,12 @@ class ProprioTracker {
   /// between consecutive calls must be below pi (true at 10 Hz for any real arm).
   /// @pre valid_pose(position, quat_wxyz, gripper)
   State7 update(const double position[3], const double quat_wxyz[4], double gripper) noexcept;
+
+  /// The origin of theta: the tool pointing down (Rx(pi), quaternion w,x,y,z = 0,1,0,0).
+  /// The first pose of an episode gives theta = log(R_0 R_down^T); later ones add the
+  /// base-frame rotation vectors of the steps, so theta never wraps and is ~0 for a tool
+  /// pointing down whatever the tick the tracker started on.
+  static const Eigen::Matrix3d& tool_down_rotation() noexcept;
 
   /// Forgets the previous pose (start of a new episode).
   void reset() noexcept { has_prev_ = false; }
