@@ -7,6 +7,7 @@
 #undef CHECK
 #include <catch2/catch.hpp>
 
+#include <nlohmann/json.hpp>
 #include <unistd.h>
 
 #include <cstdlib>
@@ -649,4 +650,71 @@ TEST_CASE("two data-parallel processes on loopback equal one process with the sa
   // causes, and almost every element agrees to 1e-5.
   CHECK(diff < 0.02 * control);
   CHECK(frac < 0.01);
+}
+
+TEST_CASE("normalisation has physical floors, a binary gripper is snapped, round trip keeps it") {
+  Fixture fx(tiny_config(Method::kConcat, Fusion::kConcat));
+  const ModelConfig& c = fx.cfg;
+  // theta is constant in the synthetic data: floored at 0.05 rad, not blown up from ~0.
+  for (int d = 3; d < 6; ++d) CHECK(c.state_std[static_cast<size_t>(d)] == Approx(0.05f));
+  for (int d = 3; d < 7; ++d) CHECK(c.action_std[static_cast<size_t>(d)] >= 0.025f);
+  REQUIRE(c.gripper_levels.size() == 2);
+  CHECK(c.gripper_levels[0] == 0.f);
+  CHECK(c.gripper_levels[1] == 1.f);
+  // A regressed 0.45 / 0.55 is an action of closed / open.
+  std::vector<float> target(static_cast<size_t>(c.horizon * 8), 0.f);
+  const float s[7] = {0, 0, 0.2f, 0, 0, 0, 1};
+  std::vector<float> out(target.size());
+  for (const auto& [g, want] : {std::pair<float, float>{0.45f, 0.f}, {0.55f, 1.f}, {0.02f, 0.f}, {0.98f, 1.f}}) {
+    for (int l = 0; l < c.horizon; ++l)
+      target[static_cast<size_t>(l * 8 + 7)] = (g - c.action_mean[7]) / c.action_std[7];
+    to_action(target.data(), s, nullptr, c, out.data());
+    for (int l = 0; l < c.horizon; ++l) CHECK(out[static_cast<size_t>(l * 8 + 7)] == want);
+  }
+  const ModelConfig back = model_config_from_json(to_json(c));
+  CHECK(back.gripper_levels == c.gripper_levels);
+  // A config without levels (older checkpoints, continuous grippers) is not snapped.
+  ModelConfig plain = c;
+  plain.gripper_levels.clear();
+  for (int l = 0; l < c.horizon; ++l) target[static_cast<size_t>(l * 8 + 7)] = (0.45f - c.action_mean[7]) / c.action_std[7];
+  to_action(target.data(), s, nullptr, plain, out.data());
+  CHECK(out[7] == Approx(0.45f).margin(1e-5));
+  CHECK(model_config_from_json(to_json(plain)).gripper_levels.empty());
+}
+
+TEST_CASE("augmentation shift scales with the network input by default") {
+  ModelConfig c = preset_config("cpu-small");
+  for (const auto& [side, px] : {std::pair<int, int>{32, 1}, {64, 3}, {96, 4}, {16, 1}}) {
+    c.image_height = c.image_width = side;
+    CHECK(effective_augment_shift(-1, c) == px);
+    CHECK(effective_augment_shift(0, c) == 0);
+    CHECK(effective_augment_shift(2, c) == 2);
+  }
+  CHECK(TrainOptions{}.augment_shift == -1);
+}
+
+TEST_CASE("method gap on a dataset without phase labels is refused, other methods train") {
+  const std::string dir = scratch("nophases-" + std::to_string(getpid()));
+  const std::string data = make_synthetic_dataset(dir + "/data", SyntheticSpec{});
+  {  // as `gap-train dataset` leaves it: no "phases" section, rho all zeros
+    std::ifstream in(data + "/manifest.json");
+    nlohmann::json m = nlohmann::json::parse(in);
+    m["phases"] = nullptr;
+    std::ofstream(data + "/manifest.json") << m.dump();
+  }
+  TrainOptions o = small_run(dir + "/gap.pt", Method::kGap);
+  o.data = data;
+  o.epochs = 1;
+  try {
+    train_policy(o);
+    FAIL("GAP trained without phase labels");
+  } catch (const std::invalid_argument& e) {
+    CHECK(std::string(e.what()).find("gap-train phases") != std::string::npos);
+  }
+  CHECK_FALSE(fs::exists(dir + "/gap.pt"));
+  TrainOptions c = small_run(dir + "/concat.pt", Method::kConcat);
+  c.data = data;
+  c.epochs = 1;
+  CHECK(train_policy(c).epochs_done == 1);
+  fs::remove_all(dir);
 }

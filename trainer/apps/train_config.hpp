@@ -63,7 +63,7 @@ struct PolicyConfig {
   double lr = 3e-4, weight_decay = 0.0;
   int64_t seed = 0;
   std::string device = "cpu";
-  int threads = 0, loader_threads = 2, augment_shift = 4;
+  int threads = 0, loader_threads = 2, augment_shift = -1;
   std::string action_frame = "relative";
   double mask_prob = -1.0;   ///< < 0: the method's default (0.3)
   double aux_weight = -1.0;  ///< < 0: the method's default (0.1)
@@ -127,7 +127,7 @@ struct TrainConfig {
     s.add("policy.device", &c.device, {}, "cpu | cuda[:N] (--device)");
     s.add("policy.threads", &c.threads, 0, 1024, "intra-op threads, 0: cores / local ranks (--threads)");
     s.add("policy.loader_threads", &c.loader_threads, 0, 64, "background batch workers (--loader-threads)");
-    s.add("policy.augment_shift", &c.augment_shift, 0, 64, "random shift [px], 0: off (--augment-shift)");
+    s.add("policy.augment_shift", &c.augment_shift, -1, 64, "random shift [px], 0: off, -1: 4 px per 96 px of input (--augment-shift)");
     s.add("policy.action_frame", &c.action_frame, {"relative", "relative_pose", "absolute"}, "--action-frame");
     s.add("policy.mask_prob", &c.mask_prob, -1.0, 1.0, "method mask: drop probability, < 0: default 0.3 (--mask-prob)");
     s.add("policy.aux_weight", &c.aux_weight, -1.0, 1000.0, "method aux: loss weight, < 0: default 0.1 (--aux-weight)");

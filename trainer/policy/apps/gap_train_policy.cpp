@@ -33,7 +33,7 @@ int main(int argc, char** argv) {
   app.add_option("--master", o.master, "rendezvous ADDR:PORT (TCPStore, served by rank 0)")->capture_default_str();
   app.add_option("--threads", o.threads, "intra-op threads (0: cores / local ranks)")->capture_default_str();
   app.add_option("--loader-threads", o.loader_threads, "background batch workers")->capture_default_str();
-  app.add_option("--augment-shift", o.augment_shift, "random shift in pixels (0: off)")->capture_default_str();
+  app.add_option("--augment-shift", o.augment_shift, "random shift in network-input pixels (0: off; -1: 4 px per 96 px of input)")->capture_default_str();
   app.add_option("--action-frame", frame, "relative (position) | relative_pose (position and orientation) | absolute")->capture_default_str();
   app.add_option("--mask-prob", mask_prob, "method mask: drop probability (default 0.3)");
   app.add_option("--aux-weight", aux_weight, "method aux: weight of the auxiliary loss (default 0.1)");

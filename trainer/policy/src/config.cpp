@@ -3,6 +3,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include <cmath>
 #include <algorithm>
 #include <stdexcept>
 
@@ -96,6 +97,12 @@ std::string to_string(GapApply a) { return enum_name(a, kApplies); }
 std::string to_string(GapReduce r) { return enum_name(r, kReduces); }
 std::string to_string(ActionFrame a) { return enum_name(a, kFrames); }
 
+int effective_augment_shift(int augment_shift, const ModelConfig& model) noexcept {
+  if (augment_shift >= 0) return augment_shift;
+  const int side = std::min(model.image_height, model.image_width);
+  return std::max(0, static_cast<int>(std::lround(4.0 * side / 96.0)));
+}
+
 bool uses_proprio(Method m) noexcept { return m != Method::kVision; }
 
 std::string to_json(const ModelConfig& c) {
@@ -131,6 +138,7 @@ std::string to_json(const ModelConfig& c) {
   j["action_mean"] = c.action_mean;
   j["action_std"] = c.action_std;
   j["quat_ref"] = c.quat_ref;
+  if (!c.gripper_levels.empty()) j["gripper_levels"] = c.gripper_levels;
   return j.dump();
 }
 
@@ -169,6 +177,8 @@ ModelConfig model_config_from_json(const std::string& text) {
     c.action_mean = j.at("action_mean").get<std::vector<float>>();
     c.action_std = j.at("action_std").get<std::vector<float>>();
     c.quat_ref = j.at("quat_ref").get<std::vector<float>>();
+    if (j.contains("gripper_levels")) c.gripper_levels = j.at("gripper_levels").get<std::vector<float>>();
+    if (!c.gripper_levels.empty() && c.gripper_levels.size() != 2) throw std::runtime_error("gripper_levels needs 2 values");
     return c;
   } catch (const std::exception& e) {
     throw std::runtime_error(std::string("bad policy config: ") + e.what());

@@ -34,7 +34,15 @@ uint64_t draw(uint64_t seed, uint64_t epoch, uint64_t pos, uint64_t stream) noex
 }
 double uniform01(uint64_t r) noexcept { return static_cast<double>(r >> 11) * (1.0 / 9007199254740992.0); }
 
-float floor_std(double v) { return static_cast<float>(std::max(std::sqrt(std::max(v, 0.0)), 1e-3)); }
+// Physical floors of the normalisation scales: a dimension that barely varies in the
+// demonstrations (the tool's sub-milliradian tilt, a constant target orientation) must not be
+// amplified to unit scale, or its noise becomes a feature the policy steers by (a 1 mrad tilt
+// moved the predicted chunk by centimetres). State: position 1 cm, theta 0.05 rad, gripper
+// 0.05; action: position 1 cm, quaternion components 0.025 (~0.05 rad), gripper 0.05.
+constexpr float kStateStdFloor[kS] = {0.01f, 0.01f, 0.01f, 0.05f, 0.05f, 0.05f, 0.05f};
+constexpr float kActionStdFloor[kA] = {0.01f, 0.01f, 0.01f, 0.025f, 0.025f, 0.025f, 0.025f, 0.05f};
+
+float floor_std(double v, float floor) { return std::max(static_cast<float>(std::sqrt(std::max(v, 0.0))), floor); }
 
 }  // namespace
 
@@ -123,6 +131,10 @@ void to_action(const float* target, const float* s, const float* q, const ModelC
       for (int d = 0; d < 4; ++d) o[3 + d] /= std::sqrt(m2);
     }
     o[7] = std::clamp(o[7], 0.f, 1.f);
+    if (c.gripper_levels.size() == 2) {
+      const float lo = c.gripper_levels[0], hi = c.gripper_levels[1];
+      o[7] = o[7] < 0.5f * (lo + hi) ? lo : hi;
+    }
   }
 }
 
@@ -152,6 +164,7 @@ void fit_data_config(const trainer::Dataset& ds, const std::vector<int64_t>& tra
   c.action_mean.assign(kA, 0.f);
   c.action_std.assign(kA, 1.f);
   std::vector<float> tmp(static_cast<size_t>(L * kA));
+  float g_lo = 1.f, g_hi = 0.f;
   for (int64_t i : train) {
     const float* s = ds.state() + i * kS;
     for (int d = 0; d < kS; ++d) {
@@ -166,6 +179,25 @@ void fit_data_config(const trainer::Dataset& ds, const std::vector<int64_t>& tra
         a1[static_cast<size_t>(d)] += v;
         a2[static_cast<size_t>(d)] += v * v;
       }
+    for (int l = 0; l < L; ++l) {
+      g_lo = std::min(g_lo, tmp[static_cast<size_t>(l * kA + 7)]);
+      g_hi = std::max(g_hi, tmp[static_cast<size_t>(l * kA + 7)]);
+    }
+  }
+  // Two distinct levels (a binary demonstrator): snap outputs to them. A demonstrator with a
+  // continuous gripper (teleoperation with an analogue trigger) keeps continuous outputs.
+  c.gripper_levels.clear();
+  if (g_hi - g_lo >= 0.2f) {
+    bool binary = true;
+    for (int64_t i : train) {
+      const float* a = ds.action() + i * L * kA;
+      for (int l = 0; l < L && binary; ++l) {
+        const float g = a[l * kA + 7];
+        binary = std::abs(g - g_lo) < 1e-3f || std::abs(g - g_hi) < 1e-3f;
+      }
+      if (!binary) break;
+    }
+    if (binary) c.gripper_levels = {g_lo, g_hi};
   }
   const double ns = static_cast<double>(train.size()), na = ns * L;
   c.state_mean.resize(kS);
@@ -173,12 +205,12 @@ void fit_data_config(const trainer::Dataset& ds, const std::vector<int64_t>& tra
   for (size_t d = 0; d < kS; ++d) {
     const double m = s1[d] / ns;
     c.state_mean[d] = static_cast<float>(m);
-    c.state_std[d] = floor_std(s2[d] / ns - m * m);
+    c.state_std[d] = floor_std(s2[d] / ns - m * m, kStateStdFloor[d]);
   }
   for (size_t d = 0; d < kA; ++d) {
     const double m = a1[d] / na;
     c.action_mean[d] = static_cast<float>(m);
-    c.action_std[d] = floor_std(a2[d] / na - m * m);
+    c.action_std[d] = floor_std(a2[d] / na - m * m, kActionStdFloor[d]);
   }
 }
 

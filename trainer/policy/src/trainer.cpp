@@ -437,10 +437,16 @@ TrainSummary train_policy(const TrainOptions& o) {
     fit_data_config(ds, train_idx, cfg);
   }
   std::string phases_json = "{}";
+  bool has_phases = false;
   {
     const json man = json::parse(ds.manifest_text());
     if (man.contains("phases")) phases_json = man["phases"].dump();
+    has_phases = man.contains("phases") && man["phases"].is_object() && !man["phases"].empty();
   }
+  // Without `gap-train phases` rho is all zeros and GAP would silently train as concat.
+  if (cfg.method == Method::kGap && !has_phases)
+    throw std::invalid_argument("policy: --method gap needs phase labels (rho) in the dataset: run `gap-train phases "
+                                "--data " + o.data + "` first");
   // The phase model travels with the policy: --phase-model, else the one `gap-train
   // phases` leaves in the dataset (DS/phase_model.bin), else none.
   std::string phase_model;
@@ -470,7 +476,7 @@ TrainSummary train_policy(const TrainOptions& o) {
 
   LoaderSpec ls;
   ls.model = cfg;
-  ls.shift = o.augment_shift;
+  ls.shift = effective_augment_shift(o.augment_shift, cfg);
   ls.mask = cfg.method == Method::kMask;
   ls.global_batch = o.batch;
   ls.world_size = o.world_size;

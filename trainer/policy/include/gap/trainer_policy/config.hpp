@@ -61,6 +61,11 @@ struct ModelConfig {
   /// Reference quaternion (w, x, y, z): targets are sign-flipped to a positive dot with it
   /// so that q and -q do not both appear as regression targets.
   std::vector<float> quat_ref = {1.f, 0.f, 0.f, 0.f};
+  /// The two gripper targets of the demonstrations {closed, open} (their min and max). The
+  /// network regresses the gripper like any target, but an action is one of the two: the
+  /// output is snapped to the nearer level (the demonstrator's gripper is binary, and the
+  /// regressed mean of open and closed, 0.5, is neither). Empty: not snapped.
+  std::vector<float> gripper_levels;
 };
 
 /// GAP's options (GAP-METHOD.md, "Gradient adjustment").
@@ -88,7 +93,9 @@ struct TrainOptions {
   std::string master = "127.0.0.1:29500";
   int threads = 0;          ///< intra-op threads; 0: all cores (divided by local ranks)
   int loader_threads = 2;   ///< background batch assembly
-  int augment_shift = 4;    ///< random shift in pixels (0: off), in network-input pixels
+  /// Random shift in network-input pixels (0: off; -1: auto, 4 px per 96 px of input,
+  /// rounded: 1 at 32 px, 3 at 64, 4 at 96, so the shift is the same fraction of the view).
+  int augment_shift = -1;
   GapOptions gap;
   int max_steps_per_epoch = 0;   ///< 0: the whole training set per epoch
   int max_val_batches = 20;
@@ -116,6 +123,9 @@ std::string to_string(GapFormula f);
 std::string to_string(GapApply a);
 std::string to_string(GapReduce r);
 std::string to_string(ActionFrame a);
+
+/// The shift in pixels that `augment_shift` means for the network input of `model`.
+int effective_augment_shift(int augment_shift, const ModelConfig& model) noexcept;
 
 /// True if the method feeds proprioception to the network.
 bool uses_proprio(Method m) noexcept;
