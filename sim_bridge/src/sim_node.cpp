@@ -231,21 +231,12 @@ void SimNode::publish() noexcept {
     ++counters_.decode_failures;
     world_->note_rejected();
   }
-  world_->fill_arm_state(&state_);
-  state_pub_.publish(&state_);
-  state_seq_ = state_.seq;
-  answered_ = false;
-  ++counters_.states_published;
   const int64_t now = world_->time_us();
-  if (now >= next_task_us_) {
-    world_->fill_sim_task(&task_msg_);
-    task_pub_.publish(&task_msg_);
-    next_task_us_ = now + task_period_us_;
-  }
-  if (render_thread_ && now >= next_frame_us_) {
-    next_frame_us_ = now + frame_period_us_;
-    request_frame();
-  }
+  // Lockstep: the frames due at this tick go out BEFORE its ARM_STATE, so that a node that
+  // forms its observation when ARM_STATE arrives (gap-infer) has already received the frame
+  // of the same tick, and a log records them in that order: the observation at tick t is
+  // the ARM_STATE at t and, per camera, the newest frame with utime <= t received before it
+  // (docs/dataset-format.md, "Alignment"). Realtime: the render thread publishes later.
   if (cameras_ && now >= next_frame_us_) {
     next_frame_us_ = now + frame_period_us_;
     try {
@@ -260,6 +251,20 @@ void SimNode::publish() noexcept {
         gap::rt_log(gap::LogLevel::kError, "camera: %s", e.what());
       }
     }
+  }
+  world_->fill_arm_state(&state_);
+  state_pub_.publish(&state_);
+  state_seq_ = state_.seq;
+  answered_ = false;
+  ++counters_.states_published;
+  if (now >= next_task_us_) {
+    world_->fill_sim_task(&task_msg_);
+    task_pub_.publish(&task_msg_);
+    next_task_us_ = now + task_period_us_;
+  }
+  if (render_thread_ && now >= next_frame_us_) {
+    next_frame_us_ = now + frame_period_us_;
+    request_frame();
   }
 }
 
