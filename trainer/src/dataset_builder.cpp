@@ -25,15 +25,19 @@ namespace fs = std::filesystem;
 
 namespace {
 
+// `order`: the event's position in the logs read so far (BuildReport::events when it was
+// read), i.e. the order in which a subscriber on the recorded bus received it.
 struct Frame {
   int64_t utime;
   const uint8_t* data;  // into the log's mapping, decoded only when a sample uses it
   size_t size;
+  uint64_t order;
 };
 
 struct StateRec {
   int64_t utime;
   double p[3], q[4], g;
+  uint64_t order;
 };
 
 struct ActionRec {
@@ -109,7 +113,7 @@ class Builder {
       report.cameras.push_back(c.first);
     }
     horizon_ = opt_.horizon;
-    before_frame_.assign(specs_.size(), Frame{0, nullptr, 0});
+    before_frame_.assign(specs_.size(), Frame{0, nullptr, 0, 0});
   }
 
   void file(const std::string& path, uint64_t done_before, uint64_t total, const ProgressFn& progress) {
@@ -134,7 +138,7 @@ class Builder {
       }
     }
     if (open_) skip_open("missing_stop");
-    before_frame_.assign(specs_.size(), Frame{0, nullptr, 0});  // they point into this file
+    before_frame_.assign(specs_.size(), Frame{0, nullptr, 0, 0});  // they point into this file
     before_state_.reset();
     const auto& st = reader->stats();
     // A damaged head is resynchronised; a file with no valid event at all is not a log
@@ -184,7 +188,7 @@ class Builder {
           if (before_frame_[c].data != nullptr && before_frame_[c].utime >= e.utime - kMaxAgeUs)
             open_->frames[c].push_back(before_frame_[c]);
         if (before_state_ && before_state_->utime >= e.utime - kMaxAgeUs) open_->states.push_back(*before_state_);
-        before_frame_.assign(specs_.size(), Frame{0, nullptr, 0});
+        before_frame_.assign(specs_.size(), Frame{0, nullptr, 0, 0});
         before_state_.reset();
       } else if (e.event == gap::episode_t::EVENT_STOP) {
         if (!open_) return drop("stop_without_start");
@@ -199,7 +203,7 @@ class Builder {
       gap::arm_state_t s;
       if (!decode_message(ev.data, ev.size, &s)) return drop("undecodable:ARM_STATE");
       if (!ProprioTracker::valid_pose(s.ee_position, s.ee_orientation, s.gripper)) return drop("arm_state_invalid");
-      StateRec r{s.utime, {}, {}, s.gripper};
+      StateRec r{s.utime, {}, {}, s.gripper, report.events};
       std::memcpy(r.p, s.ee_position, sizeof(r.p));
       std::memcpy(r.q, s.ee_orientation, sizeof(r.q));
       if (open_) open_->states.push_back(r);
@@ -210,7 +214,7 @@ class Builder {
     if (cam >= 0) {
       int64_t utime = 0;
       if (!peek_image_utime(ev.data, ev.size, &utime)) return drop("undecodable:image");
-      const Frame f{utime, ev.data, ev.size};
+      const Frame f{utime, ev.data, ev.size, report.events};
       if (open_) open_->frames[static_cast<size_t>(cam)].push_back(f);
       else before_frame_[static_cast<size_t>(cam)] = f;
       return;
@@ -295,35 +299,48 @@ class Builder {
         drop("action_horizon_mismatch");
         continue;
       }
-      // The state at obs_utime (else the latest before it).
-      auto it = std::upper_bound(ep->states.begin(), ep->states.end(), a.obs_utime,
-                                 [](int64_t t, const StateRec& s) { return t < s.utime; });
-      if (it == ep->states.begin()) {
+      // The observation of policy tick obs_utime as gap-infer forms it when that ARM_STATE
+      // arrives: the ARM_STATE with utime == obs_utime (the first received) and, per camera,
+      // the newest frame with utime <= obs_utime received before it (log order). Without an
+      // exact state: the newest state before obs_utime (counted) and frames by utime alone.
+      auto it = std::lower_bound(ep->states.begin(), ep->states.end(), a.obs_utime,
+                                 [](const StateRec& s, int64_t t) { return s.utime < t; });
+      const bool exact = it != ep->states.end() && it->utime == a.obs_utime;
+      if (!exact && it == ep->states.begin()) {
         drop("sample_no_state_yet");
         continue;
       }
-      const StateRec& s = *(it - 1);
-      if (s.utime != a.obs_utime) drop("sample_state_inexact");
-      // The latest frame of each camera at or before obs_utime; an undecodable frame falls
-      // back to the one before it (up to 3).
+      const StateRec& s = exact ? *it : *(it - 1);
+      if (!exact) drop("sample_state_inexact");
+      const uint64_t received_before = exact ? s.order : UINT64_MAX;
       bool ok = true;
       for (size_t c = 0; c < specs_.size() && ok; ++c) {
         const auto& fr = ep->frames[c];
         auto fit = std::upper_bound(fr.begin(), fr.end(), a.obs_utime,
                                     [](int64_t t, const Frame& f) { return t < f.utime; });
-        if (fit == fr.begin()) {
-          drop("sample_no_frame_yet");
-          ok = false;
-          break;
-        }
-        bool decoded = false;
-        for (int back = 0; back < 4 && fit != fr.begin(); ++back) {
+        // Newest first; frames that arrived after the state are no candidates (counted once
+        // per sample and camera when one was newer than the frame used), and an undecodable
+        // candidate falls back to the one before it (up to 3).
+        bool decoded = false, late = false;
+        int candidates = 0;
+        while (fit != fr.begin() && candidates < 4) {
           --fit;
+          if (fit->order > received_before) {
+            late = true;
+            continue;
+          }
+          ++candidates;
           if (decode_frame(*fit, opt_.image_width, opt_.image_height, pixels.data())) {
             decoded = true;
             break;
           }
           drop("undecodable:image");
+        }
+        if (late) drop("sample_frame_received_after_state");
+        if (candidates == 0) {
+          drop("sample_no_frame_yet");
+          ok = false;
+          break;
         }
         if (!decoded) {
           ok = false;
