@@ -3,6 +3,7 @@
 #include <gap/action_chunk_t.hpp>
 #include <gap/phase_t.hpp>
 
+#include <algorithm>
 #include <atomic>
 #include <cmath>
 #include <condition_variable>
@@ -72,6 +73,13 @@ struct InferNode::Impl {
   std::vector<Observation> ring;  // H observations, ring buffer
   int ring_count = 0;
   int ring_head = 0;              // index of the oldest
+  // Training pads an episode's first ticks by repeating its first sample (the loader), so a
+  // history that starts with an episode's first observation acts from that tick on, padded
+  // the same way. `pad_history`: the current history did start there (an EPISODE start or
+  // reset(), and no observation of the episode was lost since). `episode_observed`: an
+  // observation of this episode entered a history.
+  bool pad_history = false;
+  bool episode_observed = false;
   int64_t period_us = 100000;
   int64_t next_tick_utime = INT64_MIN;
   int64_t prev_tick_utime = INT64_MIN;  // the last tick's utime in this history (PHASE lag)
@@ -167,17 +175,32 @@ struct InferNode::Impl {
     slot.has_newest = true;
   }
 
+  /// The history starts again. Once the episode's first observation was taken, the new
+  /// history waits for H observations of its own: training never pads in mid-episode.
   void restart_history() {
     ring_count = 0;
     ring_head = 0;
+    if (episode_observed) pad_history = false;
   }
 
-  void reset() {
+  /// Everything restarts (tracker, phase, tick grid) for a stream the node cannot span: a
+  /// jump back in time or an ARM_STATE gap. Not an episode start by itself: the history is
+  /// padded only if no observation was taken since the last episode start (the EPISODE
+  /// start that precedes the new episode's first state, or reset()).
+  void restart_stream() {
     restart_history();
     prev_tick_utime = INT64_MIN;
     tracker.reset();
     if (phase) phase->reset();
     next_tick_utime = INT64_MIN;
+  }
+
+  /// A new episode (EPISODE start, reset()): its first tick is the next ARM_STATE, and its
+  /// history is padded from its first observation on, as in training.
+  void reset() {
+    episode_observed = false;
+    restart_stream();
+    pad_history = true;
   }
 
   /// The frame of camera i for a tick at `utime`, or nullptr.
@@ -196,7 +219,7 @@ struct InferNode::Impl {
     if (last_state_utime != INT64_MIN &&
         (s.utime < last_state_utime ||
          s.utime - last_state_utime > static_cast<int64_t>(config.max_state_gap_ms * 1000.0))) {
-      reset();  // time went backwards (a new session) or a gap: never span it
+      restart_stream();  // time went backwards (a new session) or a gap: never span it
     }
     last_state_utime = s.utime;
     if (next_status_utime == INT64_MIN || s.utime >= next_status_utime) {
@@ -240,6 +263,7 @@ struct InferNode::Impl {
     obs.state = tracker.update(s.ee_position, s.ee_orientation, s.gripper);
     if (ring_count < H) ++ring_count;
     else ring_head = (ring_head + 1) % H;
+    episode_observed = true;
 
     if (phase) {
       const double rho = phase->update(obs.state);
@@ -256,11 +280,11 @@ struct InferNode::Impl {
       }
     }
     prev_tick_utime = s.utime;
-    if (ring_count < H) return;  // history still filling
+    if (ring_count < H && !pad_history) return;  // history still filling (restarted in mid-episode)
 
     if (config.synchronous) {
       std::vector<const Observation*> ptrs;
-      history_pointers(ring, &ptrs);
+      history_pointers(&ptrs);
       std::vector<ChunkStep> steps;
       const bool ok = policy->act(ptrs, &steps);
       publish_chunk(ok, steps, s.utime, receive_mono, s.utime);
@@ -272,7 +296,7 @@ struct InferNode::Impl {
       return;
     }
     job.resize(static_cast<size_t>(H));
-    for (int i = 0; i < H; ++i) job[static_cast<size_t>(i)] = ring[static_cast<size_t>((ring_head + i) % H)];
+    for (int i = 0; i < H; ++i) job[static_cast<size_t>(i)] = ring[history_slot(i)];
     job_utime = s.utime;
     job_receive_mono = receive_mono;
     job_pending = true;
@@ -280,9 +304,17 @@ struct InferNode::Impl {
     cv.notify_one();
   }
 
-  void history_pointers(const std::vector<Observation>& r, std::vector<const Observation*>* out) const {
+  /// Ring slot of history step i (0 = oldest, H - 1 = newest). A short history repeats its
+  /// oldest observation in front, exactly as the loader pads an episode's first samples
+  /// (step i of sample k is sample max(first, k - (H - 1) + i)).
+  size_t history_slot(int i) const {
+    const int k = std::max(0, ring_count - H + i);
+    return static_cast<size_t>((ring_head + k) % H);
+  }
+
+  void history_pointers(std::vector<const Observation*>* out) const {
     out->clear();
-    for (int i = 0; i < H; ++i) out->push_back(&r[static_cast<size_t>((ring_head + i) % H)]);
+    for (int i = 0; i < H; ++i) out->push_back(&ring[history_slot(i)]);
   }
 
   void work() {

@@ -228,8 +228,13 @@ TEST_CASE("an EPISODE start and a jump back in time restart the history", "[infe
   rig.node.handle_pending();
   CHECK(rig.phase->resets >= 1);
   rig.run_ms(150);
-  CHECK(rig.take_chunks().empty());  // two ticks since the restart: history not yet full
-  rig.t = 0;                         // a new session starts its clock again
+  // The episode's first two ticks (500, 600 ms) act at once, the history padded with the
+  // first observation as training pads it (docs/inference.md).
+  const auto padded = rig.take_chunks();
+  REQUIRE(padded.size() == 2);
+  CHECK(padded[0].obs_utime == 500000);
+  CHECK(rig.backend->seen_utimes.back() == std::vector<int64_t>{500000, 500000, 600000});
+  rig.t = 0;  // a new session starts its clock again: no episode start, the history fills first
   const int resets = rig.phase->resets;
   rig.run_ms(300);
   CHECK(rig.phase->resets > resets);

@@ -1,13 +1,22 @@
 #pragma once
 /// @file infer_node.hpp
 /// gap-infer as an in-process node. Driven by ARM_STATE time: every 1/rate_hz of ARM_STATE
-/// utime it takes an observation (that state, the newest frame of each camera not newer than
-/// it), appends it to the H-observation history and, once the history is full, runs the
-/// policy and publishes a POLICY_ACTION chunk stamped with the observation's utime, plus
-/// PHASE (online rho) and INFER_STATUS.
+/// utime it takes an observation: that ARM_STATE and, per camera, the newest frame with
+/// utime <= the state's that was received before it (the rule the dataset builder applies by
+/// log order, docs/dataset-format.md "Alignment"), appends it to the H-observation history,
+/// runs the policy and publishes a POLICY_ACTION chunk stamped with the observation's utime,
+/// plus PHASE (online rho) and INFER_STATUS.
 ///
+/// - Episode start (an EPISODE start event or reset()): the next ARM_STATE is the episode's
+///   first tick, and the policy acts from it with the history padded as training pads it
+///   (the oldest observation repeated in front: step i of the k-th observation is
+///   observation max(0, k - (H - 1) + i)), so the backend always gets H observations.
 /// - A tick whose inputs are missing or stale publishes nothing and is counted (the servo's
-///   command expiry takes over); the history restarts so that it never spans a gap.
+///   command expiry takes over); the history restarts so that it never spans a gap, and so
+///   does it on an ARM_STATE gap or a jump back in time. A history restarted after the
+///   episode's first observation waits for H observations (no padding in mid-episode: the
+///   policy never saw that in training); before it (say the first frame came late) it is
+///   still the episode's first history and is padded.
 /// - Asynchronous mode (the live process): inference runs in a worker thread; a tick that
 ///   comes while the worker is busy is skipped (never queued), and a result that is older
 ///   than max_result_age_ms of ARM_STATE time when it is ready is dropped: never a stale chunk.
@@ -59,7 +68,8 @@ class InferNode {
   /// Publishes a finished asynchronous result (if any) and the status when due. Call after
   /// each node.handle_for() in the live loop; harmless in synchronous mode.
   void poll(int64_t now_monotonic_us);
-  /// Forget the history and the phase state (new episode). EPISODE start events do this too.
+  /// A new episode: forget the history, the proprioception tracker and the phase state; the
+  /// next ARM_STATE is a tick and the history is padded from it. EPISODE start events do this too.
   void reset();
   const gap::infer_status_t& status() const noexcept;
   const PolicyBackend& policy() const noexcept;
