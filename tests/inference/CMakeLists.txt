@@ -1,6 +1,18 @@
 gap_add_test(test_inference_node SOURCES test_infer_node.cpp LIBS gap::inference ${OpenCV_LIBS})
 gap_add_test(test_inference_report SOURCES test_eval_report.cpp LIBS gap::inference)
 gap_add_test(test_inference_eval SOURCES test_evaluator.cpp LIBS gap::inference_eval)
+# Training / run-time parity of the observation: a lockstep collection with cameras, its
+# dataset, and the same logs replayed through InferNode, compared with the policy loader's
+# batches (its sources are torch-free and compiled in, so this needs no libtorch).
+if(TARGET gap_sim_collect AND TARGET gap_sim_gl_osmesa)
+  gap_add_test(test_inference_parity
+    SOURCES test_pairing_parity.cpp ${CMAKE_SOURCE_DIR}/trainer/policy/src/loader.cpp
+            ${CMAKE_SOURCE_DIR}/trainer/policy/src/config.cpp
+    LIBS gap::inference_eval gap::sim_collect gap::sim_gl_osmesa gap::trainer_data gap_test_support ${OpenCV_LIBS}
+         nlohmann_json::nlohmann_json
+    TIMEOUT 300)
+  target_include_directories(test_inference_parity PRIVATE ${CMAKE_SOURCE_DIR}/trainer/policy/include)
+endif()
 if(TARGET gap_inference_torch)
   gap_add_test(test_inference_checkpoint SOURCES test_infer_checkpoint.cpp LIBS gap::inference_torch TIMEOUT 600)
   add_dependencies(test_inference_checkpoint gap-infer)
