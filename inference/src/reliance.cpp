@@ -590,18 +590,16 @@ std::string reliance_table(const RelianceResult& r) {
 
 std::string reliance_summary(const RelianceResult& r, const std::string& out_dir) {
   const RelianceGroup& g = r.groups.front();
-  char line[640];
-  std::snprintf(line, sizeof(line),
-                "reliance of %s (%s) on %s: %zu samples from %zu %s pairs; last step follows the image %s (median of "
-                "%lld defined); natural error %s mm; tool_down moves it %s mm (%s x error), position_noise %s mm; "
-                "wrote %s/reliance.json and %s/reliance.md",
-                r.options.policy.c_str(), r.policy_method.c_str(), r.options.data.c_str(), r.samples.size(),
-                r.pairs.size(), r.pair_source.c_str(), median(g, "swap_last_follows_image", 2).c_str(),
+  char numbers[320];
+  std::snprintf(numbers, sizeof(numbers),
+                "%zu samples from %zu %s pairs; last step follows the image %s (median of %lld defined); natural "
+                "error %s mm; tool_down moves it %s mm (%s x error), position_noise %s mm",
+                r.samples.size(), r.pairs.size(), r.pair_source.c_str(), median(g, "swap_last_follows_image", 2).c_str(),
                 static_cast<long long>(g.metrics.at("swap_last_follows_image").count),
                 median(g, "natural_mean_mm").c_str(), median(g, "tool_down_move_mm", 2).c_str(),
-                median(g, "tool_down_ratio", 2).c_str(), median(g, "position_noise_move_mm", 2).c_str(),
-                out_dir.c_str(), out_dir.c_str());
-  return line;
+                median(g, "tool_down_ratio", 2).c_str(), median(g, "position_noise_move_mm", 2).c_str());
+  return "reliance of " + r.options.policy + " (" + r.policy_method + ") on " + r.options.data + ": " + numbers +
+         "; wrote " + out_dir + "/reliance.json and " + out_dir + "/reliance.md";
 }
 
 void write_reliance(const RelianceResult& r, const std::string& dir) {
