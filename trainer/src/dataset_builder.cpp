@@ -54,7 +54,8 @@ struct OpenEpisode {
   gap::episode_t start;
   std::vector<StateRec> states;
   std::vector<std::vector<Frame>> frames;  // per configured camera
-  std::vector<ActionRec> actions;
+  std::vector<ActionRec> actions;  // POLICY_ACTION: what drove the arm
+  std::vector<ActionRec> labels;   // EXPERT_ACTION: the clean expert chunks, when collected with noise
   std::vector<PhaseRec> phases;
   std::vector<std::string> phase_names;
 };
@@ -223,12 +224,14 @@ class Builder {
       if (ch == gap::channels::kPolicyAction) drop("outside_episode");
       return;
     }
-    if (ch == gap::channels::kPolicyAction) {
+    if (ch == gap::channels::kPolicyAction || ch == gap::channels::kExpertAction) {
+      const bool label = ch == gap::channels::kExpertAction;
       ActionRec a;
-      if (!decode_message(ev.data, ev.size, &a.msg)) return drop("undecodable:POLICY_ACTION");
+      if (!decode_message(ev.data, ev.size, &a.msg))
+        return drop(label ? "undecodable:EXPERT_ACTION" : "undecodable:POLICY_ACTION");
       if (!opt_.source_prefix.empty() && a.msg.source.rfind(opt_.source_prefix, 0) != 0) return drop("action_other_source");
       a.obs_utime = a.msg.obs_utime;
-      open_->actions.push_back(std::move(a));
+      (label ? open_->labels : open_->actions).push_back(std::move(a));
     } else if (ch == gap::channels::kExpertPhase) {
       gap::expert_phase_t p;
       if (!decode_message(ev.data, ev.size, &p)) return drop("undecodable:EXPERT_PHASE");
@@ -254,6 +257,12 @@ class Builder {
   void close_episode(const gap::episode_t& stop) {
     std::unique_ptr<OpenEpisode> ep = std::move(open_);
     if (!stop.success && !opt_.keep_unsuccessful) return void(++report.skipped["unsuccessful"]);
+    // An episode collected with execution noise carries the clean expert's chunks on
+    // EXPERT_ACTION: those are the labels (DART); the executed POLICY_ACTION chunks are not.
+    if (!ep->labels.empty()) {
+      ep->actions = std::move(ep->labels);
+      ++report.episodes_with_expert_labels;
+    }
     if (ep->actions.empty()) return void(++report.skipped["no_actions"]);
     if (ep->states.empty()) return void(++report.skipped["no_states"]);
     for (const auto& f : ep->frames)
@@ -417,6 +426,7 @@ std::string BuildReport::to_json() const {
                       {"truncated_files", truncated_files},
                       {"episodes_seen", episodes_seen},
                       {"episodes_kept", episodes_kept},
+                      {"episodes_with_expert_labels", episodes_with_expert_labels},
                       {"samples", samples},
                       {"duration_s", duration_s},
                       {"skipped", skipped},

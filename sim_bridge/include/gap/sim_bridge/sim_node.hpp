@@ -10,7 +10,7 @@
 ///   gap::sim::SimNode sim(node, robot, config);
 ///   gap::controller::ServoNode servo(node, robot, servo_config);  // or anything that answers
 ///   for (;;) {
-///     sim.publish();                               // ARM_STATE(k) (+ SIM_TASK, cameras when due)
+///     sim.publish();                               // cameras when due, ARM_STATE(k), SIM_TASK when due
 ///     while (!sim.command_ready()) node.handle_pending();  // the answer: state_seq == k
 ///     sim.advance();                               // apply it, simulate tick k -> k+1
 ///   }

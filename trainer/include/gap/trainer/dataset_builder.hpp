@@ -2,10 +2,12 @@
 /// @file dataset_builder.hpp
 /// `gap-train dataset`: LCM logs -> episodes -> samples aligned to the policy ticks -> dataset.
 ///
-/// Alignment, for each POLICY_ACTION chunk inside an episode (the demonstrator's label):
-/// the ARM_STATE whose utime equals the chunk's obs_utime (else the latest one before it,
-/// counted as inexact), and for each camera the latest frame with utime <= obs_utime;
-/// EXPERT_PHASE: the latest one with utime <= obs_utime (-1 if none). Episodes come from
+/// Alignment, for each label chunk inside an episode (EXPERT_ACTION when the episode has it,
+/// i.e. it was collected with execution noise, else POLICY_ACTION): the ARM_STATE whose
+/// utime equals the chunk's obs_utime (else the latest one before it, counted as inexact),
+/// and for each camera the newest frame with utime <= obs_utime received (in log order)
+/// before that ARM_STATE, as gap-infer forms its observation; EXPERT_PHASE: the latest one
+/// with utime <= obs_utime (-1 if none). Episodes come from
 /// EPISODE start/stop pairs; hostile input is skipped with a counted reason (BuildReport).
 
 #include <cstdint>
