@@ -201,8 +201,10 @@ std::optional<double> ratio(double num, double den) {
   return num / den;
 }
 
+/// `b_frame`: B's label in the policy's action frame, moved to A's reference (= b for an
+/// absolute frame).
 SwapStep swap_step(const std::array<double, 3>& pred, const std::array<double, 3>& a, const std::array<double, 3>& b,
-                   double min_separation_mm) {
+                   const std::array<double, 3>& b_frame, double min_separation_mm) {
   SwapStep s;
   s.to_state_mm = dist_mm(pred, a, false);
   s.to_image_mm = dist_mm(pred, b, false);
@@ -212,7 +214,21 @@ SwapStep swap_step(const std::array<double, 3>& pred, const std::array<double, 3
   if (s.separation_mm >= min_separation_mm) s.follows_image = ratio(s.to_state_mm, s.to_state_mm + s.to_image_mm);
   if (dist_mm(a, b, true) >= min_separation_mm)
     s.follows_image_xy = ratio(s.to_state_xy_mm, s.to_state_xy_mm + s.to_image_xy_mm);
+  s.to_image_frame_mm = dist_mm(pred, b_frame, false);
+  s.separation_frame_mm = dist_mm(a, b_frame, false);
+  if (s.separation_frame_mm >= min_separation_mm)
+    s.follows_image_frame = ratio(s.to_state_mm, s.to_state_mm + s.to_image_frame_mm);
   return s;
+}
+
+/// B's label positions in the policy's action frame at A's reference: for a relative frame
+/// B's motion from its own position p_B(t), started at p_A(t); unchanged for an absolute one.
+Positions in_frame_of(const Positions& lb, const float* state_b, const float* state_a, bool relative) {
+  Positions out = lb;
+  if (relative)
+    for (auto& p : out)
+      for (size_t k = 0; k < 3; ++k) p[k] += static_cast<double>(state_a[k]) - static_cast<double>(state_b[k]);
+  return out;
 }
 
 /// Mean change [mm] of the chunk's positions in the policy's action frame: for a relative
@@ -272,8 +288,10 @@ struct Runner {
     r.natural_last_mm = dist_mm(pn.back(), la.back(), false);
 
     const Positions ps = act(observation(ds, ea, eb, t, H));
-    r.swap_first = swap_step(ps.front(), la.front(), lb.front(), o.min_separation_mm);
-    r.swap_last = swap_step(ps.back(), la.back(), lb.back(), o.min_separation_mm);
+    const Positions lbf = in_frame_of(lb, ds.state() + (eb.start + t) * tr::kStateDim,
+                                      ds.state() + (ea.start + t) * tr::kStateDim, relative);
+    r.swap_first = swap_step(ps.front(), la.front(), lb.front(), lbf.front(), o.min_separation_mm);
+    r.swap_last = swap_step(ps.back(), la.back(), lb.back(), lbf.back(), o.min_separation_mm);
     r.swap_move_mm = mean_dist_mm(ps, pn);
 
     tp::Observation td = nat;
@@ -374,11 +392,14 @@ const std::vector<std::pair<std::string, Getter>>& metrics() {
       const std::string p = std::string("swap_") + which + "_";
       v.emplace_back(p + "follows_image", [step](const RelianceSample& s) { return step(s).follows_image; });
       v.emplace_back(p + "follows_image_xy", [step](const RelianceSample& s) { return step(s).follows_image_xy; });
+      v.emplace_back(p + "follows_image_frame", [step](const RelianceSample& s) { return step(s).follows_image_frame; });
       v.emplace_back(p + "to_state_mm", [step](const RelianceSample& s) { return std::optional<double>(step(s).to_state_mm); });
       v.emplace_back(p + "to_image_mm", [step](const RelianceSample& s) { return std::optional<double>(step(s).to_image_mm); });
       v.emplace_back(p + "to_state_xy_mm", [step](const RelianceSample& s) { return std::optional<double>(step(s).to_state_xy_mm); });
       v.emplace_back(p + "to_image_xy_mm", [step](const RelianceSample& s) { return std::optional<double>(step(s).to_image_xy_mm); });
       v.emplace_back(p + "separation_mm", [step](const RelianceSample& s) { return std::optional<double>(step(s).separation_mm); });
+      v.emplace_back(p + "to_image_frame_mm", [step](const RelianceSample& s) { return std::optional<double>(step(s).to_image_frame_mm); });
+      v.emplace_back(p + "separation_frame_mm", [step](const RelianceSample& s) { return std::optional<double>(step(s).separation_frame_mm); });
     }
     v.emplace_back("tool_down_move_mm", [](const RelianceSample& s) { return std::optional<double>(s.tool_down_move_mm); });
     v.emplace_back("tool_down_ratio", [](const RelianceSample& s) { return s.tool_down_ratio; });
@@ -469,7 +490,8 @@ ojson swap_json(const SwapStep& s) {
   return {{"to_state_mm", s.to_state_mm},       {"to_image_mm", s.to_image_mm},
           {"to_state_xy_mm", s.to_state_xy_mm}, {"to_image_xy_mm", s.to_image_xy_mm},
           {"separation_mm", s.separation_mm},   {"follows_image", opt_json(s.follows_image)},
-          {"follows_image_xy", opt_json(s.follows_image_xy)}};
+          {"follows_image_xy", opt_json(s.follows_image_xy)}, {"to_image_frame_mm", s.to_image_frame_mm},
+          {"separation_frame_mm", s.separation_frame_mm},     {"follows_image_frame", opt_json(s.follows_image_frame)}};
 }
 
 ojson sample_json(const RelianceSample& s) {
@@ -570,13 +592,14 @@ std::string median(const RelianceGroup& g, const std::string& metric, int decima
 }  // namespace
 
 std::string reliance_table(const RelianceResult& r) {
-  std::string s = "| group (" + r.policy_method + " policy) | n | natural err mm | swap: last to state / image mm | "
-                  "follows image (last) | n defined | tool_down move mm (x err) | position_noise move mm (x err) |\n"
-                  "| --- | --- | --- | --- | --- | --- | --- | --- |\n";
+  std::string s = "| group (" + r.policy_method + " policy, " + r.action_frame + " frame) | n | natural err mm | "
+                  "swap: last to state / image mm | follows image (last) | in the action frame | n defined | "
+                  "tool_down move mm (x err) | position_noise move mm (x err) |\n"
+                  "| --- | --- | --- | --- | --- | --- | --- | --- | --- |\n";
   for (const auto& g : r.groups) {
     s += "| " + g.name + " | " + std::to_string(g.samples) + " | " + median(g, "natural_mean_mm") + " | " +
          median(g, "swap_last_to_state_mm") + " / " + median(g, "swap_last_to_image_mm") + " | " +
-         median(g, "swap_last_follows_image", 2) + " | " +
+         median(g, "swap_last_follows_image", 2) + " | " + median(g, "swap_last_follows_image_frame", 2) + " | " +
          std::to_string(g.metrics.at("swap_last_follows_image").count) + " | " + median(g, "tool_down_move_mm", 2) +
          " (" + median(g, "tool_down_ratio", 2) + ") | " + median(g, "position_noise_move_mm", 2) + " (" +
          median(g, "position_noise_ratio", 2) + ") |\n";
@@ -584,7 +607,9 @@ std::string reliance_table(const RelianceResult& r) {
   s += "\nMedians over samples; 'natural err' is the mean over the chunk's steps of |prediction - label|; "
        "'follows image' = d(state's label) / (d(state's label) + d(image's label)) at the chunk's last step "
        "(1: the image's episode, 0: the state's; undefined where the two labels are closer than " +
-       num(r.options.min_separation_mm, 0) + " mm).\n";
+       num(r.options.min_separation_mm, 0) +
+       " mm); 'in the action frame' compares with B's motion started at A's position (for a relative frame the "
+       "policy predicts offsets from the state's position, which pulls the absolute score towards 0).\n";
   return s;
 }
 
@@ -592,9 +617,10 @@ std::string reliance_summary(const RelianceResult& r, const std::string& out_dir
   const RelianceGroup& g = r.groups.front();
   char numbers[320];
   std::snprintf(numbers, sizeof(numbers),
-                "%zu samples from %zu %s pairs; last step follows the image %s (median of %lld defined); natural "
-                "error %s mm; tool_down moves it %s mm (%s x error), position_noise %s mm",
+                "%zu samples from %zu %s pairs; last step follows the image %s (in the action frame %s; median of "
+                "%lld defined); natural error %s mm; tool_down moves it %s mm (%s x error), position_noise %s mm",
                 r.samples.size(), r.pairs.size(), r.pair_source.c_str(), median(g, "swap_last_follows_image", 2).c_str(),
+                median(g, "swap_last_follows_image_frame", 2).c_str(),
                 static_cast<long long>(g.metrics.at("swap_last_follows_image").count),
                 median(g, "natural_mean_mm").c_str(), median(g, "tool_down_move_mm", 2).c_str(),
                 median(g, "tool_down_ratio", 2).c_str(), median(g, "position_noise_move_mm", 2).c_str());

@@ -156,10 +156,13 @@ TEST_CASE("swapping an episode's images with its own gives exactly the natural p
       CHECK(s.swap_last.separation_mm == 0.0);
       CHECK_FALSE(s.swap_last.follows_image.has_value());  // undefined, not NaN
       CHECK_FALSE(s.swap_first.follows_image_xy.has_value());
+      CHECK(s.swap_last.to_image_frame_mm == s.natural_last_mm);  // B's motion from A's position: A's own
+      CHECK_FALSE(s.swap_last.follows_image_frame.has_value());
     } else if (s.swap_last.follows_image) {
       ++defined;
       CHECK(*s.swap_last.follows_image >= 0.0);
       CHECK(*s.swap_last.follows_image <= 1.0);
+      if (s.swap_last.follows_image_frame) CHECK(*s.swap_last.follows_image_frame <= 1.0);
     }
   }
   CHECK(same == 40);

@@ -45,6 +45,12 @@ struct SwapStep {
   /// d(A) / (d(A) + d(B)): 1 follows the image's episode, 0 the state's; nullopt when the
   /// labels are closer than min_separation_mm (e.g. B = A).
   std::optional<double> follows_image, follows_image_xy;
+  /// The same with B's label in the policy's action frame: for a relative frame B's motion
+  /// label_B - p_B(t) started at A's position p_A(t) (the network predicts offsets from the
+  /// state's position, so the absolute score leans to the state even for a vision-only policy);
+  /// equal to the absolute one for an absolute frame.
+  double to_image_frame_mm = 0.0, separation_frame_mm = 0.0;
+  std::optional<double> follows_image_frame;
 };
 
 /// One (pair, t) sample. Distances in mm; "mean" = over the chunk's L steps.
