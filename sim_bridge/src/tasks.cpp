@@ -73,6 +73,7 @@ std::vector<TaskSpec> make_tasks() {
     s.placed = {{"nut", true, box(0.38, 0.46, -0.20, -0.08), box(0.32, 0.50, -0.26, -0.03)},
                 {"peg", false, box(0.36, 0.44, 0.08, 0.20), box(0.30, 0.48, 0.03, 0.26)}};
     s.phases = {"locate", "approach", "grasp", "transport", "insert"};
+    s.dart_std = 0.005;  // 1 cm gave 94% expert success over 50 seeds (docs/sim_bridge.md)
     t.push_back(s);
   }
   {
