@@ -67,7 +67,7 @@ TEST_CASE("closed loop with gap-sim and the scripted expert: every task succeeds
       std::vector<Eigen::Vector3d> p;
     };
     std::vector<Rec> recs;
-    double worst_accel_ratio = 0.0, worst_speed = 0.0;
+    double worst_accel_ratio = 0.0, worst_corner_ratio = 0.0, worst_speed = 0.0;
     gap::LatestSubscription<gap::action_chunk_t> chunks(node, gap::channels::kPolicyAction);
     chunks.on_message([&](const gap::action_chunk_t& c) {
       Rec r;
@@ -78,9 +78,14 @@ TEST_CASE("closed loop with gap-sim and the scripted expert: every task succeeds
       for (const auto& row : c.position) r.p.emplace_back(row[0], row[1], row[2]);
       // The expert eases in and out: between steps the speed changes by at most ~a dt
       // (1.125 a dt on the last step before a waypoint, from the discrete stopping rule).
+      // Its chunks run on through the next waypoints: at a corner the reference stops, so the
+      // arriving and the departing step are both slow (<= 1.125 a dt and a dt) but point in
+      // different directions.
       for (size_t i = 2; i + 1 < r.p.size(); ++i) {
         const Eigen::Vector3d v0 = (r.p[i] - r.p[i - 1]) / c.dt, v1 = (r.p[i + 1] - r.p[i]) / c.dt;
-        worst_accel_ratio = std::max(worst_accel_ratio, (v1 - v0).norm() / (expert_config.acceleration * c.dt));
+        const double ratio = (v1 - v0).norm() / (expert_config.acceleration * c.dt);
+        const bool straight = v0.dot(v1) >= 0.999 * v0.norm() * v1.norm();
+        (straight ? worst_accel_ratio : worst_corner_ratio) = std::max(straight ? worst_accel_ratio : worst_corner_ratio, ratio);
         worst_speed = std::max(worst_speed, v1.norm());
       }
       recs.push_back(std::move(r));
@@ -109,9 +114,9 @@ TEST_CASE("closed loop with gap-sim and the scripted expert: every task succeeds
     };
     const double servo_p99 = p99(servo_mm), chunk_p99 = p99(chunk_mm);
     std::printf("expert %s: success %d after %zu ticks, tool vs command p99 %.2f mm, tool vs chunk targets p99 %.2f mm, "
-                "chunk speed max %.3f m/s, speed change / (a dt) max %.3f\n",
+                "chunk speed max %.3f m/s, speed change / (a dt) max %.3f (at corners %.3f)\n",
                 spec.name.c_str(), success ? 1 : 0, servo_mm.size(), servo_p99, chunk_p99, worst_speed,
-                worst_accel_ratio);
+                worst_accel_ratio, worst_corner_ratio);
     INFO(spec.name);
     CHECK(success);
     CHECK(servo_p99 < 5.0);
@@ -119,6 +124,7 @@ TEST_CASE("closed loop with gap-sim and the scripted expert: every task succeeds
     CHECK(chunk_p99 < 5.0);
     CHECK(worst_speed <= expert_config.speed + 1e-9);
     CHECK(worst_accel_ratio <= 1.13);
+    CHECK(worst_corner_ratio <= 2.13);
     CHECK(servo.core().counters().guard_interventions == 0);
     CHECK(sim.counters().commands_missing == 0);
   }
