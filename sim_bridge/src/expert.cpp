@@ -27,6 +27,8 @@ void ExpertConfig::bind(gap::ConfigSchema& s) {
   s.add("expert.dart_std", &dart_std, 0.0, 0.1,
         "execution noise [m] in free space (DART); the clean chunk goes to EXPERT_ACTION (0: off)");
   s.add("expert.dart_tau", &dart_tau, 0.05, 10.0, "correlation time of the execution noise [s]");
+  s.add("expert.time_consistent", &time_consistent,
+        "chunks run on through the next waypoints (false: hold at the current one, the old labels)");
   s.add("expert.source", &source, {}, "POLICY_ACTION.source prefix (\"expert:<task>\")");
 }
 
@@ -334,7 +336,7 @@ ExpertPlan ScriptedExpert::plan(const gap::arm_state_t& state, const gap::sim_ta
     // Look ahead: once there and its wait served, the next waypoint (not past the grasp
     // until the post-grasp plan exists: it depends on where the object sits in the hand).
     const bool there = (p - wk.p).norm() < 1e-9 && std::abs(wrap(yaw - wk.yaw)) < 1e-9;
-    if (!there) continue;
+    if (!there || !config_.time_consistent) continue;
     if (waited + 1e-9 < wk.wait_s) {
       waited += config_.dt;
       continue;

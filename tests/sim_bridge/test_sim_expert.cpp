@@ -6,6 +6,7 @@
 #include <gap/arm_state_t.hpp>
 #include <gap/episode_t.hpp>
 #include <gap/expert_phase_t.hpp>
+#include <Eigen/Core>
 #include <lcm/lcm-cpp.hpp>
 #include <nlohmann/json.hpp>
 
@@ -191,7 +192,8 @@ std::vector<ChunkRec> chunks(const std::string& path, const std::string& channel
   }
   return out;
 }
-gap::sim::CollectSummary collect_dart(double dart, int64_t seed, const std::string& dir) {
+gap::sim::CollectSummary collect_dart(double dart, int64_t seed, const std::string& dir,
+                                      bool time_consistent = true) {
   const auto robot = simtest::robot();
   auto sim = simtest::config();
   gap::controller::ServoConfig servo;
@@ -202,7 +204,9 @@ gap::sim::CollectSummary collect_dart(double dart, int64_t seed, const std::stri
   c.seed = seed;
   c.out_dir = dir;
   c.dart_std = dart;
-  gap::sim::Collector collector(robot, sim, servo, gap::sim::ExpertConfig{}, c);
+  gap::sim::ExpertConfig e;
+  e.time_consistent = time_consistent;
+  gap::sim::Collector collector(robot, sim, servo, e, c);
   return collector.run();
 }
 }  // namespace
@@ -256,28 +260,60 @@ TEST_CASE("DART collection: the arm runs a shifted chunk, the clean chunk is the
   for (const auto& d : {dir, dir2, dir3}) fs::remove_all(d);
 }
 
-TEST_CASE("expert chunks are time-consistent: each one continues where the previous one was heading") {
-  // Step j + 1 of the chunk at tick k is what step j of the chunk at tick k + 1 says, while
-  // the arm keeps up; a chunk that held at the current waypoint would break this at every
-  // waypoint it reached within its horizon.
-  const std::string dir = temp_dir("consistent");
-  const auto s = collect_dart(0.0, 32, dir);
-  REQUIRE(s.episodes[0].success);
-  const auto c = chunks((fs::path(dir) / s.episodes[0].log_file).string(), "POLICY_ACTION");
-  REQUIRE(c.size() > 30);
-  int consistent = 0, total = 0;
-  for (size_t i = 0; i + 1 < c.size(); ++i) {
-    const auto& a = c[i].chunk;
-    const auto& b = c[i + 1].chunk;
-    double worst = 0.0;
-    for (int j = 0; j + 1 < a.horizon; ++j)
-      for (int k = 0; k < 3; ++k)
-        worst = std::max(worst, std::abs(a.position[static_cast<size_t>(j + 1)][static_cast<size_t>(k)] -
-                                         b.position[static_cast<size_t>(j)][static_cast<size_t>(k)]));
-    consistent += worst < 1e-3 ? 1 : 0;
-    ++total;
-  }
-  INFO(consistent << " of " << total << " consecutive chunks agree within 1 mm");
-  CHECK(consistent >= 0.8 * total);
-  fs::remove_all(dir);
+TEST_CASE("expert chunks are time-consistent: they say what the expert will do") {
+  // A chunk used as a label should be what the tool then does: step j (meant for
+  // obs + (j + 1) dt) against the measured tool at that time. A chunk that held at the
+  // current waypoint until the next plan was off by the whole next segment near every
+  // waypoint; one that runs on through the next waypoints is off only by the arm's lag
+  // (and the expert's waits for it).
+  auto measure = [](bool time_consistent) {
+    const std::string dir = temp_dir(time_consistent ? "consistent" : "holding");
+    const auto s = collect_dart(0.0, 32, dir, time_consistent);
+    REQUIRE(s.episodes[0].success);
+    const std::string path = (fs::path(dir) / s.episodes[0].log_file).string();
+    const auto c = chunks(path, "POLICY_ACTION");
+    std::map<int64_t, Eigen::Vector3d> tool;
+    lcm::LogFile log(path, "r");
+    for (const lcm::LogEvent* ev = log.readNextEvent(); ev != nullptr; ev = log.readNextEvent()) {
+      if (ev->channel != "ARM_STATE") continue;
+      gap::arm_state_t m;
+      REQUIRE(m.decode(ev->data, 0, ev->datalen) >= 0);
+      tool[m.utime] = Eigen::Vector3d(m.ee_position[0], m.ee_position[1], m.ee_position[2]);
+    }
+    double sum = 0.0, consecutive = 0.0;
+    int n = 0;
+    for (size_t i = 0; i + 1 < c.size(); ++i) {
+      const auto& a = c[i].chunk;
+      const auto dt = static_cast<int64_t>(std::llround(a.dt * 1e6));
+      double err = 0.0;
+      bool complete = true;
+      for (int j = 0; j < a.horizon && complete; ++j) {
+        const auto it = tool.find(a.obs_utime + (j + 1) * dt);
+        complete = it != tool.end();
+        if (complete) {
+          const auto& p = a.position[static_cast<size_t>(j)];
+          err += (Eigen::Vector3d(p[0], p[1], p[2]) - it->second).norm() / a.horizon;
+        }
+      }
+      if (!complete) continue;
+      double worst = 0.0;  // step j + 1 of this chunk against step j of the next one
+      for (int j = 0; j + 1 < a.horizon; ++j)
+        for (size_t k = 0; k < 3; ++k)
+          worst = std::max(worst, std::abs(a.position[static_cast<size_t>(j + 1)][k] -
+                                           c[i + 1].chunk.position[static_cast<size_t>(j)][k]));
+      sum += err;
+      consecutive += worst;
+      ++n;
+    }
+    fs::remove_all(dir);
+    REQUIRE(n > 30);
+    return std::make_pair(sum / n, consecutive / n);
+  };
+  const auto now = measure(true), holding = measure(false);
+  INFO("chunk vs what the tool then did, mean: " << now.first * 1e3 << " mm (holding at the current waypoint: "
+                                                  << holding.first * 1e3 << " mm); consecutive chunks disagree by "
+                                                  << now.second * 1e3 << " mm (" << holding.second * 1e3 << " mm)");
+  CHECK(now.first < 0.6 * holding.first);
+  CHECK(now.first < 0.006);
+  CHECK(now.second < 0.6 * holding.second);
 }

@@ -45,6 +45,9 @@ struct ExpertConfig {
   /// perturbed state, goes to EXPERT_ACTION and is the dataset's label. 0: off.
   double dart_std = 0.0;
   double dart_tau = 0.5;          ///< expert.dart_tau [s]: correlation time of the offset
+  /// expert.time_consistent: chunks run on through the following waypoints (true), or hold
+  /// at the current one as before 2026-12-18 (false; kept for the ablation in RESULTS.md).
+  bool time_consistent = true;
   int64_t noise_seed = 0;         ///< expert.noise_seed: mixed with the episode seed
   std::string source = "expert";  ///< expert.source: POLICY_ACTION.source prefix
 
