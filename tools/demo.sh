@@ -5,8 +5,8 @@
 #      gap-servo + gap-expert in one process, lockstep, LCM logs);
 #   3. turn the logs into a dataset (gap-train dataset);
 #   4. estimate motion-transition phases: CPD + LSTM rho, with a plot (gap-train phases);
-#   5. train `concat` and `gap` policies, preset cpu-small (gap-train policy);
-#   6. evaluate both in and out of distribution (gap-eval), print the table.
+#   5. train `vision`, `concat` and `gap` policies, preset cpu-small (gap-train policy);
+#   6. evaluate them in and out of distribution (gap-eval), print the table.
 # Options: --quick (CI-sized, a few minutes), --task T, --episodes N, --epochs E,
 #          --eval-episodes N, --out DIR (default out/demo, or out/demo-quick with --quick).
 set -euo pipefail
@@ -15,8 +15,9 @@ BIN=$(cd "${BUILD_DIR:-$ROOT/build}/bin" && pwd)
 QUICK=0
 TASK=pick_place
 EPISODES=50
-EPOCHS=50
+EPOCHS=30
 EVAL_EPISODES=20
+METHODS=(vision concat gap)
 OUT=
 while [[ $# -gt 0 ]]; do
   case $1 in
@@ -44,6 +45,9 @@ fi
 mkdir -p "$OUT"
 OUT=$(cd "$OUT" && pwd)
 START=$(date +%s)
+# libgomp threads that spin while they wait collapse when anything else runs on the cores
+# (measured on 2 cores under load 4-5: 41-68 samples/s spinning, 161-226 passive).
+export OMP_WAIT_POLICY=${OMP_WAIT_POLICY:-PASSIVE}
 step() { printf '\n\033[1m== [%4ds] %s\033[0m\n' "$(( $(date +%s) - START ))" "$*"; }
 cd "$ROOT"
 
@@ -60,15 +64,16 @@ step "3. dataset from the LCM logs"
 step "4. motion-transition phases: change point detection + LSTM rho"
 "$BIN/gap-train" phases --data "$OUT/dataset" --plot 0 "${PHASE_EXTRA[@]}"
 
-for method in concat gap; do
+for method in "${METHODS[@]}"; do
   step "5. train '$method' (cpu-small, $EPOCHS epochs)"
   "$BIN/gap-train" policy --data "$OUT/dataset" --method "$method" --preset cpu-small --epochs "$EPOCHS" \
     --out "$OUT/$method.ckpt" --phase-model "$OUT/dataset/phase_model.bin" --no-progress "${TRAIN_EXTRA[@]}"
 done
 
+POLICIES=$(printf "$OUT/%s.ckpt," "${METHODS[@]}")
 for placement in id ood; do
-  step "6. evaluate concat and gap, placement '$placement' ($EVAL_EPISODES rollouts each)"
-  "$BIN/gap-eval" --policy "$OUT/concat.ckpt,$OUT/gap.ckpt" --task "$TASK" --episodes "$EVAL_EPISODES" \
+  step "6. evaluate ${METHODS[*]}, placement '$placement' ($EVAL_EPISODES rollouts each)"
+  "$BIN/gap-eval" --policy "${POLICIES%,}" --task "$TASK" --episodes "$EVAL_EPISODES" \
     --seeds 1 --placement "$placement" --out "$OUT/eval-$placement"
 done
 
@@ -81,7 +86,7 @@ Where things are (under $OUT):
   demos/            LCM logs of the demonstrations (lcm-logplayer, gap-train) + summary.json
   dataset/          the dataset (docs/dataset-format.md); phase_model.bin: the rho LSTM
   dataset/*.png     rho over an episode with the CPD indices and expert phase switches
-  concat.ckpt, gap.ckpt          checkpoints; *.ckpt.png loss and gradient curves, *.ckpt.jsonl diagnostics
+  vision.ckpt, concat.ckpt, gap.ckpt   checkpoints; *.ckpt.png loss and gradient curves, *.ckpt.jsonl diagnostics
   eval-id/, eval-ood/            results.json and results.md per placement
   results.md        both tables
 Run a policy live: build/bin/gap-launch launch/sim-policy.toml (edit its --checkpoint).

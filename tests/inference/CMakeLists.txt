@@ -17,11 +17,11 @@ if(TARGET gap_inference_torch)
   gap_add_test(test_inference_checkpoint SOURCES test_infer_checkpoint.cpp LIBS gap::inference_torch TIMEOUT 600)
   add_dependencies(test_inference_checkpoint gap-infer)
   gap_add_test(test_inference_probe SOURCES test_probe.cpp
-    LIBS gap::inference_torch gap::trainer_policy nlohmann_json::nlohmann_json TIMEOUT 600)
+    LIBS gap::inference_torch gap::trainer_policy gap_test_support nlohmann_json::nlohmann_json TIMEOUT 600)
   add_dependencies(test_inference_probe gap-eval)
   # gap-eval reliance: camera swaps and state perturbations on tiny trained checkpoints.
   gap_add_test(test_inference_reliance SOURCES test_reliance.cpp
-    LIBS gap::inference_torch gap::trainer_policy nlohmann_json::nlohmann_json TIMEOUT 300)
+    LIBS gap::inference_torch gap::trainer_policy gap_test_support nlohmann_json::nlohmann_json TIMEOUT 300)
   add_dependencies(test_inference_reliance gap-eval)
   # gap-eval --live with the real processes under gap-launch.
   gap_add_test(test_inference_live SOURCES test_live_eval.cpp
@@ -33,7 +33,7 @@ endif()
 # and its table has a row per trained policy.
 if(TARGET gap-eval)
   add_test(NAME demo_quick
-    COMMAND bash -c "set -e; out=${CMAKE_BINARY_DIR}/test-data/demo-quick; rm -rf $out; BUILD_DIR=${CMAKE_BINARY_DIR} ${CMAKE_SOURCE_DIR}/tools/demo.sh --quick --out $out; for p in concat gap; do grep -q \"^| $p |\" $out/eval-id/results.md; grep -q \"^| $p |\" $out/eval-ood/results.md; done; grep -q 'pick_place (ood)' $out/results.md"
+    COMMAND bash -c "set -e; out=${CMAKE_BINARY_DIR}/test-data/demo-quick; rm -rf $out; BUILD_DIR=${CMAKE_BINARY_DIR} ${CMAKE_SOURCE_DIR}/tools/demo.sh --quick --out $out; for p in vision concat gap; do grep -q \"^| $p |\" $out/eval-id/results.md; grep -q \"^| $p |\" $out/eval-ood/results.md; done; grep -q 'pick_place (ood)' $out/results.md"
     WORKING_DIRECTORY ${CMAKE_SOURCE_DIR})
   set_tests_properties(demo_quick PROPERTIES TIMEOUT 1200 LABELS demo)
 endif()
