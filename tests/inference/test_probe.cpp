@@ -12,6 +12,8 @@
 
 #include <nlohmann/json.hpp>
 
+#include "run_process.hpp"
+
 #include "gap/inference/probe.hpp"
 #include "gap/inference/synthetic_checkpoint.hpp"
 #include "gap/trainer_policy/policy.hpp"
@@ -51,29 +53,12 @@ struct Cleanup {
   }
 } cleanup;
 
-std::string slurp(const fs::path& p) {
-  std::ifstream f(p, std::ios::binary);
-  std::stringstream ss;
-  ss << f.rdbuf();
-  return ss.str();
-}
+std::string slurp(const fs::path& p) { return gap::testing::read_file(p.string()); }
 
-struct Exit {
-  bool signaled = false;
-  int code = -1;
-  std::string err;
-};
-
-/// Runs gap-eval with `args` (a shell fragment), stderr captured.
-Exit gap_eval(const std::string& args) {
-  const fs::path err = fixture().dir / "stderr.txt";
-  const std::string cmd = std::string(GAP_BINARY_DIR) + "/bin/gap-eval " + args + " > /dev/null 2> " + err.string();
-  const int st = std::system(cmd.c_str());
-  Exit e;
-  e.signaled = WIFSIGNALED(st) || (WIFEXITED(st) && WEXITSTATUS(st) >= 128);  // a shell reports a child's signal as 128+n
-  e.code = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-  e.err = slurp(err);
-  return e;
+/// Runs gap-eval with `args` (a shell fragment), stdout and stderr captured apart.
+gap::testing::SplitResult gap_eval(const std::string& args) {
+  return gap::testing::run_process_split(std::string(GAP_BINARY_DIR) + "/bin/gap-eval " + args,
+                                         (fixture().dir / "gap-eval").string());
 }
 
 }  // namespace
@@ -147,7 +132,7 @@ TEST_CASE("a vision-only policy has no proprio probe, and the mlp head works", "
 TEST_CASE("gap-eval probe writes probe.json and a table", "[probe][process]") {
   const Fixture& f = fixture();
   const fs::path out = f.dir / "out";
-  const Exit e = gap_eval("probe --policy " + f.ckpt + " --data " + f.data + " --epochs 12 --out " + out.string() +
+  const auto e = gap_eval("probe --policy " + f.ckpt + " --data " + f.data + " --epochs 12 --out " + out.string() +
                           " --eval-data " + f.data + " --log-level warn");
   INFO(e.err);
   REQUIRE(e.code == 0);
@@ -177,7 +162,7 @@ TEST_CASE("gap-eval probe: bad checkpoints and datasets are clear errors, not cr
   const Fixture& f = fixture();
   const fs::path out = f.dir / "bad";
   SECTION("missing checkpoint") {
-    const Exit e = gap_eval("probe --policy " + (f.dir / "nope.ckpt").string() + " --data " + f.data + " --out " + out.string());
+    const auto e = gap_eval("probe --policy " + (f.dir / "nope.ckpt").string() + " --data " + f.data + " --out " + out.string());
     CHECK_FALSE(e.signaled);
     CHECK(e.code == 1);
     CHECK(e.err.find("cannot load policy") != std::string::npos);
@@ -185,7 +170,7 @@ TEST_CASE("gap-eval probe: bad checkpoints and datasets are clear errors, not cr
   SECTION("garbage file") {
     const fs::path bad = f.dir / "garbage.ckpt";
     std::ofstream(bad) << "this is not a checkpoint\n";
-    const Exit e = gap_eval("probe --policy " + bad.string() + " --data " + f.data + " --out " + out.string());
+    const auto e = gap_eval("probe --policy " + bad.string() + " --data " + f.data + " --out " + out.string());
     CHECK_FALSE(e.signaled);
     CHECK(e.code == 1);
     CHECK(e.err.find("error") != std::string::npos);
@@ -194,22 +179,22 @@ TEST_CASE("gap-eval probe: bad checkpoints and datasets are clear errors, not cr
     const std::string bytes = slurp(f.ckpt);
     const fs::path bad = f.dir / "truncated.ckpt";
     std::ofstream(bad, std::ios::binary) << bytes.substr(0, bytes.size() / 2);
-    const Exit e = gap_eval("probe --policy " + bad.string() + " --data " + f.data + " --out " + out.string());
+    const auto e = gap_eval("probe --policy " + bad.string() + " --data " + f.data + " --out " + out.string());
     CHECK_FALSE(e.signaled);
     CHECK(e.code == 1);
   }
   SECTION("a checkpoint file that is a directory") {
-    const Exit e = gap_eval("probe --policy " + f.dir.string() + " --data " + f.data + " --out " + out.string());
+    const auto e = gap_eval("probe --policy " + f.dir.string() + " --data " + f.data + " --out " + out.string());
     CHECK_FALSE(e.signaled);
     CHECK(e.code == 1);
   }
   SECTION("missing dataset") {
-    const Exit e = gap_eval("probe --policy " + f.ckpt + " --data " + (f.dir / "nodata").string() + " --out " + out.string());
+    const auto e = gap_eval("probe --policy " + f.ckpt + " --data " + (f.dir / "nodata").string() + " --out " + out.string());
     CHECK_FALSE(e.signaled);
     CHECK(e.code == 1);
   }
   SECTION("missing options") {
-    const Exit e = gap_eval("probe --data " + f.data);
+    const auto e = gap_eval("probe --data " + f.data);
     CHECK_FALSE(e.signaled);
     CHECK(e.code == 2);
   }

@@ -18,6 +18,8 @@
 
 #include <nlohmann/json.hpp>
 
+#include "run_process.hpp"
+
 #include "../trainer_policy/synthetic.hpp"
 #include "gap/inference/reliance.hpp"
 #include "gap/trainer_policy/train.hpp"
@@ -78,32 +80,13 @@ RelianceOptions options(tp::Method m) {
   return o;
 }
 
-std::string slurp(const fs::path& p) {
-  std::ifstream f(p, std::ios::binary);
-  std::stringstream ss;
-  ss << f.rdbuf();
-  return ss.str();
-}
+std::string slurp(const fs::path& p) { return gap::testing::read_file(p.string()); }
 
-struct Exit {
-  bool signaled = false;
-  int code = -1;
-  std::string out, err;
-};
-
-/// Runs gap-eval with `args` (a shell fragment), stdout and stderr captured.
-Exit gap_eval(const std::string& args) {
+/// Runs gap-eval with `args` (a shell fragment), stdout and stderr captured apart.
+gap::testing::SplitResult gap_eval(const std::string& args) {
   fs::create_directories(scratch());
-  const fs::path out = scratch() / "stdout.txt", err = scratch() / "stderr.txt";
-  const std::string cmd =
-      std::string(GAP_BINARY_DIR) + "/bin/gap-eval " + args + " > " + out.string() + " 2> " + err.string();
-  const int st = std::system(cmd.c_str());
-  Exit e;
-  e.signaled = WIFSIGNALED(st) || (WIFEXITED(st) && WEXITSTATUS(st) >= 128);
-  e.code = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-  e.out = slurp(out);
-  e.err = slurp(err);
-  return e;
+  return gap::testing::run_process_split(std::string(GAP_BINARY_DIR) + "/bin/gap-eval " + args,
+                                         (scratch() / "gap-eval").string());
 }
 
 const RelianceGroup& group(const RelianceResult& r, const std::string& key) {
@@ -195,7 +178,7 @@ TEST_CASE("gap-eval reliance writes reliance.json with per-phase groups, a table
   const fs::path out = scratch() / "out";
   const std::string args = "reliance --policy " + checkpoint(tp::Method::kConcat) + " --data " + dataset() +
                            " --pairs 3 --max-samples 40 --seed 7 --threads 1 --out " + out.string() + " --log-level warn";
-  const Exit e = gap_eval(args);
+  const auto e = gap_eval(args);
   INFO(e.err);
   REQUIRE(e.code == 0);
   CHECK(std::count(e.out.begin(), e.out.end(), '\n') == 1);
@@ -229,7 +212,7 @@ TEST_CASE("gap-eval reliance: bad inputs are one-line errors with the right exit
   const fs::path out = scratch() / "bad";
   const std::string data = dataset();
   SECTION("missing checkpoint") {
-    const Exit e = gap_eval("reliance --policy " + (scratch() / "nope.ckpt").string() + " --data " + data + " --out " + out.string());
+    const auto e = gap_eval("reliance --policy " + (scratch() / "nope.ckpt").string() + " --data " + data + " --out " + out.string());
     CHECK_FALSE(e.signaled);
     CHECK(e.code == 1);
     CHECK(e.err.find("cannot load policy") != std::string::npos);
@@ -241,14 +224,14 @@ TEST_CASE("gap-eval reliance: bad inputs are one-line errors with the right exit
     s.length = 8;
     s.cameras = 1;
     const std::string one = tp::testing::make_synthetic_dataset((scratch() / "one-camera").string(), s);
-    const Exit e = gap_eval("reliance --policy " + checkpoint(tp::Method::kConcat) + " --data " + one + " --out " + out.string());
+    const auto e = gap_eval("reliance --policy " + checkpoint(tp::Method::kConcat) + " --data " + one + " --out " + out.string());
     CHECK_FALSE(e.signaled);
     CHECK(e.code == 1);
     CHECK(e.err.find("cameras (front) differ from the policy's (front, wrist)") != std::string::npos);
     CHECK(std::count(e.err.begin(), e.err.end(), '\n') == 1);
   }
   SECTION("missing dataset") {
-    const Exit e = gap_eval("reliance --policy " + checkpoint(tp::Method::kConcat) + " --data " + (scratch() / "nodata").string() +
+    const auto e = gap_eval("reliance --policy " + checkpoint(tp::Method::kConcat) + " --data " + (scratch() / "nodata").string() +
                             " --out " + out.string());
     CHECK_FALSE(e.signaled);
     CHECK(e.code == 1);
@@ -261,7 +244,7 @@ TEST_CASE("gap-eval reliance: bad inputs are one-line errors with the right exit
     CHECK(gap_eval("reliance --policy x --data " + data + " --pair 1 --out " + out.string()).code == 2);
   }
   SECTION("--help prints help and runs nothing") {
-    const Exit e = gap_eval("reliance --help --policy " + (scratch() / "nope.ckpt").string() + " --data x --out " + out.string());
+    const auto e = gap_eval("reliance --help --policy " + (scratch() / "nope.ckpt").string() + " --data x --out " + out.string());
     CHECK(e.code == 0);
     CHECK(e.out.find("--max-samples") != std::string::npos);
   }
