@@ -140,6 +140,17 @@ std::ostream& operator<<(std::ostream& o, const Parity& r) {
            << ", loader mismatches " << r.loader_mismatch << ", padded steps " << r.padded;
 }
 
+/// One policy call per dataset sample, and every history identical to the dataset's and
+/// the loader's.
+void check_identical(const Parity& r) {
+  INFO(r);
+  CHECK(r.calls == r.samples);
+  CHECK(r.missing == 0);
+  CHECK(r.state_mismatch == 0);
+  CHECK(r.frame_mismatch == 0);
+  CHECK(r.loader_mismatch == 0);
+}
+
 /// Builds the dataset of `logs`, replays the logs event by event (log order) into a
 /// synchronous InferNode whose policy records its histories, and compares every sample's
 /// history with the dataset at the loader's history indices and with the loader's batch.
@@ -266,11 +277,7 @@ TEST_CASE("lockstep collection: the node's observation histories are the dataset
   const Parity r = check_parity(logs, dir / "ds", opts);
   INFO(r);
   CHECK(r.samples > 20);
-  CHECK(r.calls == r.samples);  // one policy call per dataset sample
-  CHECK(r.missing == 0);
-  CHECK(r.state_mismatch == 0);
-  CHECK(r.frame_mismatch == 0);
-  CHECK(r.loader_mismatch == 0);
+  check_identical(r);
   // Both episodes start with a padded history: (H - 1) + (H - 2) + ... + 1 steps each.
   CHECK(r.padded == 2 * kH * (kH - 1) / 2);
   fs::remove_all(dir);
@@ -290,11 +297,7 @@ TEST_CASE("frames that arrive after their tick's ARM_STATE: the node and the dat
   int64_t expected = 0;
   for (const auto& t : truth) expected += static_cast<int64_t>(t.samples.size());
   CHECK(r.samples == expected);
-  CHECK(r.calls == r.samples);
-  CHECK(r.missing == 0);
-  CHECK(r.state_mismatch == 0);
-  CHECK(r.frame_mismatch == 0);
-  CHECK(r.loader_mismatch == 0);
+  check_identical(r);
   // Episode 1's first tick has no frame yet (its frame came after its state): its history
   // starts, padded, at its second tick, in the dataset and in the node.
   CHECK(r.padded == 2 * kH * (kH - 1) / 2);
