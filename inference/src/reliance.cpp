@@ -19,6 +19,7 @@
 
 #include "gap/trainer/dataset.hpp"
 #include "gap/trainer/proprio.hpp"
+#include "gap/trainer_policy/loader.hpp"
 #include "gap/trainer_policy/policy.hpp"
 
 namespace gap::inference {
@@ -51,29 +52,6 @@ template <class T>
 void shuffle(std::vector<T>& v, uint64_t seed) {
   uint64_t x = seed;
   for (size_t i = v.size(); i > 1; --i) std::swap(v[i - 1], v[static_cast<size_t>(splitmix64(x) % i)]);
-}
-
-std::string joined(const std::vector<std::string>& v) {
-  std::string s;
-  for (const auto& x : v) s += (s.empty() ? "" : ", ") + x;
-  return "(" + s + ")";
-}
-
-/// The dataset must have the policy's cameras (names and order) and horizon.
-void check_dataset(const tr::Dataset& ds, const tp::ModelConfig& c) {
-  std::vector<std::string> cams;
-  for (const auto& cam : ds.cameras()) cams.push_back(cam.name);
-  if (cams != c.cameras)
-    throw std::runtime_error("reliance: the dataset's cameras " + joined(cams) + " differ from the policy's " +
-                             joined(c.cameras));
-  if (ds.horizon() != c.horizon)
-    throw std::runtime_error("reliance: the dataset's chunk length " + std::to_string(ds.horizon()) +
-                             " differs from the policy's " + std::to_string(c.horizon));
-  for (const auto& cam : ds.cameras())
-    if (cam.width != ds.cameras()[0].width || cam.height != ds.cameras()[0].height)
-      throw std::runtime_error("reliance: cameras of different resolutions are not supported");
-  if (c.action_frame == tp::ActionFrame::kRelativePose && ds.ee_quat() == nullptr)
-    throw std::runtime_error("reliance: the policy's action frame relative_pose needs the dataset's ee_quat.f32");
 }
 
 /// rho from `gap-train phases`: a non-empty "phases" section or any non-zero rho.
@@ -343,7 +321,7 @@ RelianceResult run_reliance(const RelianceOptions& o, void (*log)(const char*)) 
   }();
   const tp::ModelConfig& c = policy.config();
   const tr::Dataset ds = tr::Dataset::open(o.data);
-  check_dataset(ds, c);
+  tp::check_dataset_matches(ds, c);
   RelianceResult r;
   r.options = o;
   r.policy_method = tp::to_string(c.method);

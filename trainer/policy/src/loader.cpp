@@ -214,6 +214,30 @@ void fit_data_config(const trainer::Dataset& ds, const std::vector<int64_t>& tra
   }
 }
 
+namespace {
+std::string joined(const std::vector<std::string>& v) {
+  std::string s;
+  for (const auto& x : v) s += (s.empty() ? "" : ", ") + x;
+  return "(" + s + ")";
+}
+}  // namespace
+
+void check_dataset_matches(const trainer::Dataset& ds, const ModelConfig& c) {
+  std::vector<std::string> cams;
+  for (const auto& cam : ds.cameras()) cams.push_back(cam.name);
+  if (cams != c.cameras)
+    throw std::runtime_error(ds.dir() + ": the dataset's cameras " + joined(cams) + " differ from the policy's " +
+                             joined(c.cameras));
+  if (ds.horizon() != c.horizon)
+    throw std::runtime_error(ds.dir() + ": the dataset's chunk length " + std::to_string(ds.horizon()) +
+                             " differs from the policy's " + std::to_string(c.horizon));
+  for (const auto& cam : ds.cameras())
+    if (cam.width != ds.cameras()[0].width || cam.height != ds.cameras()[0].height)
+      throw std::runtime_error(ds.dir() + ": cameras of different resolutions are not supported");
+  if (c.action_frame == ActionFrame::kRelativePose && ds.ee_quat() == nullptr)
+    throw std::runtime_error(ds.dir() + ": the policy's action frame relative_pose needs the dataset's ee_quat.f32");
+}
+
 void resize_rgb(const uint8_t* src, int src_h, int src_w, uint8_t* dst, int dst_h, int dst_w) {
   if (src_h == dst_h && src_w == dst_w) {
     std::memcpy(dst, src, static_cast<size_t>(src_h) * static_cast<size_t>(src_w) * 3);

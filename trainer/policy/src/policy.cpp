@@ -158,19 +158,7 @@ Features Policy::features(const trainer::Dataset& ds, const std::vector<int64_t>
   Impl& m = *impl_;
   const ModelConfig& c = m.cfg;
   if (batch < 1) throw std::invalid_argument("Policy::features: batch must be >= 1");
-  if (ds.horizon() != c.horizon)
-    throw std::runtime_error(ds.dir() + ": horizon " + std::to_string(ds.horizon()) + " differs from the policy's " +
-                             std::to_string(c.horizon));
-  if (ds.cameras().size() != c.cameras.size())
-    throw std::runtime_error(ds.dir() + ": " + std::to_string(ds.cameras().size()) + " camera(s), the policy has " +
-                             std::to_string(c.cameras.size()));
-  for (size_t k = 0; k < c.cameras.size(); ++k) {
-    if (ds.cameras()[k].name != c.cameras[k])
-      throw std::runtime_error(ds.dir() + ": camera " + std::to_string(k) + " is '" + ds.cameras()[k].name +
-                               "', the policy's is '" + c.cameras[k] + "'");
-    if (ds.cameras()[k].width != ds.cameras()[0].width || ds.cameras()[k].height != ds.cameras()[0].height)
-      throw std::runtime_error(ds.dir() + ": cameras of different resolutions are not supported");
-  }
+  check_dataset_matches(ds, c);
   for (int64_t i : indices)
     if (i < 0 || i >= ds.num_samples())
       throw std::out_of_range("Policy::features: sample " + std::to_string(i) + " outside the dataset");

@@ -54,6 +54,11 @@ std::vector<int64_t> split_indices(const trainer::Dataset& ds, const std::string
 /// dataset resolution. @throws std::runtime_error if `train` is empty.
 void fit_data_config(const trainer::Dataset& ds, const std::vector<int64_t>& train, ModelConfig& c);
 
+/// Whether a trained model can read `ds`: the same cameras (names, order), one resolution for
+/// all of them (any: frames are resized), the same chunk length, and ee_quat for the action
+/// frame relative_pose. @throws std::runtime_error naming the dataset and what differs.
+void check_dataset_matches(const trainer::Dataset& ds, const ModelConfig& c);
+
 /// Maps one raw action chunk [L][8] (absolute targets) observed at state `s` (7) and tool
 /// orientation `q` (w, x, y, z; read only by ActionFrame::kRelativePose, may be null
 /// otherwise) to the normalised network target [L][8]; `to_action` is its inverse
