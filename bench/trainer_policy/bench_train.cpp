@@ -121,7 +121,7 @@ int main(int argc, char** argv) {
   int demos = 50, demo_length = 80, demo_epochs = 2, demo_batch = 64, demo_full_epochs = 100;
   std::string python = "/usr/bin/python3", scratch = "/tmp/gap-bench-train";
   bool skip_python = false, skip_paper = false, skip_demo = false;
-  std::string profile_dir, dense = "onednn";
+  std::string profile_dir, dense = "auto";
   std::vector<std::string> python_dense = {"blas"};
   app.add_option("--threads", threads, "intra-op threads for both")->capture_default_str();
   app.add_option("--batch-small", batch_small)->capture_default_str();
@@ -140,8 +140,8 @@ int main(int argc, char** argv) {
   app.add_flag("--skip-python", skip_python);
   app.add_flag("--skip-paper", skip_paper);
   app.add_flag("--skip-demo", skip_demo);
-  app.add_option("--dense", dense, "C++ dense layers: onednn (1x1 convolutions, the trainer's default) or blas "
-                 "(torch::linear)")->check(CLI::IsMember({"onednn", "blas"}))->capture_default_str();
+  app.add_option("--dense", dense, "C++ dense layers: auto (the trainer's default: blas with OpenBLAS, else onednn), "
+                 "blas (torch::linear) or onednn (1x1 convolutions)")->check(CLI::IsMember({"auto", "onednn", "blas"}))->capture_default_str();
   app.add_option("--python-dense", python_dense,
                  "Python sides, each timed in the alternation: blas (stock nn.Linear / nn.TransformerEncoderLayer, "
                  "the reference) and/or onednn (reference_train.py --dense onednn: the C++ kernels)")
@@ -150,7 +150,7 @@ int main(int argc, char** argv) {
                  "write autograd-profiler chrome traces of the first repeat's steps (SIDE-PRESET.trace, SIDE = cpp, "
                  "python, python_onednn; compare two with bench/trainer_policy/compare_profiles.py)");
   CLI11_PARSE(app, argc, argv);
-  at::set_num_threads(threads);
+  set_compute_threads(threads);
   json out;
   out["bench"] = "train";
   out["threads"] = threads;
@@ -201,9 +201,11 @@ int main(int argc, char** argv) {
         const std::string prof = k == 0 && !profile_dir.empty() ? profile_dir + "/" + sd.name + "-" + p.name + ".trace" : "";
         json x;
         if (sd.cpp) {
-          set_onednn_dense(sd.dense == "onednn");
+          set_dense_kernel(sd.dense == "onednn" ? DenseKernel::kOneDnn
+                           : sd.dense == "blas"  ? DenseKernel::kBlas
+                                                 : DenseKernel::kAuto);
           x = bench_cpp(p.name, p.batch, p.steps, warmup, prof);
-          set_onednn_dense(true);
+          set_dense_kernel(DenseKernel::kAuto);
         } else {
           x = bench_python(python, p.name, p.batch, p.steps, warmup, threads, sd.dense, prof);
         }

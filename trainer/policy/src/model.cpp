@@ -2,6 +2,10 @@
 // module for module; keep the two in step.
 #include "model.hpp"
 
+#include <dlfcn.h>
+#include <limits.h>
+#include <stdlib.h>
+
 #include <algorithm>
 #include <atomic>
 #include <cmath>
@@ -100,22 +104,49 @@ torch::Tensor encoder_layer_forward(nn::TransformerEncoderLayer& layer, const to
   return L.norm2(y + h);
 }
 
-std::atomic<bool> g_onednn_dense{true};
+std::atomic<DenseKernel> g_dense_kernel{DenseKernel::kAuto};
 
 }  // namespace
 
-void set_onednn_dense(bool on) { g_onednn_dense.store(on); }
-bool onednn_dense() { return g_onednn_dense.load(); }
+std::string blas_library() {
+  // The library that resolves sgemm_ for libtorch (libblas.so.3 is an alternatives link).
+  void* sym = dlsym(RTLD_DEFAULT, "sgemm_");
+  Dl_info info{};
+  if (sym == nullptr || dladdr(sym, &info) == 0 || info.dli_fname == nullptr) return "unknown";
+  char real[PATH_MAX];
+  return realpath(info.dli_fname, real) != nullptr ? std::string(real) : std::string(info.dli_fname);
+}
+
+bool blas_is_openblas() {
+  static const bool yes = dlsym(RTLD_DEFAULT, "openblas_get_config") != nullptr;
+  return yes;
+}
+
+void set_compute_threads(int n) {
+  at::set_num_threads(n);
+  using GetParallel = int (*)();
+  using SetThreads = void (*)(int);
+  const auto get_parallel = reinterpret_cast<GetParallel>(dlsym(RTLD_DEFAULT, "openblas_get_parallel"));
+  const auto set_threads = reinterpret_cast<SetThreads>(dlsym(RTLD_DEFAULT, "openblas_set_num_threads"));
+  if (get_parallel != nullptr && set_threads != nullptr && get_parallel() == 1) set_threads(n);  // 1 = pthreads
+}
+
+void set_dense_kernel(DenseKernel k) { g_dense_kernel.store(k); }
+
+DenseKernel dense_kernel() {
+  const DenseKernel k = g_dense_kernel.load(std::memory_order_relaxed);
+  if (k != DenseKernel::kAuto) return k;
+  return blas_is_openblas() || !at::hasMKLDNN() ? DenseKernel::kBlas : DenseKernel::kOneDnn;
+}
 
 torch::Tensor dense(const torch::Tensor& x, const torch::Tensor& weight, const torch::Tensor& bias) {
   const int64_t in = x.size(-1), out = weight.size(0);
   const int64_t rows = in > 0 ? x.numel() / in : 0;
-  // On the CPU, with at least 16 rows (below that, single-threaded, libtorch would not pick
-  // oneDNN for a 1x1 convolution and the product would go through the slower path), the
-  // product runs as a 1x1 convolution: oneDNN's kernels, forward and backward, instead of
-  // the BLAS that libtorch was built with (Debian's: the netlib reference sgemm).
-  if (g_onednn_dense.load(std::memory_order_relaxed) && x.device().is_cpu() && x.scalar_type() == torch::kFloat32 && weight.scalar_type() == torch::kFloat32 &&
-      rows >= 16 && at::hasMKLDNN() && at::globalContext().userEnabledMkldnn()) {
+  // With the reference BLAS, on the CPU, with at least 16 rows (below that, single-threaded,
+  // libtorch would not pick oneDNN for a 1x1 convolution), the product runs as a 1x1
+  // convolution: oneDNN's kernels, forward and backward, instead of netlib's sgemm.
+  if (dense_kernel() == DenseKernel::kOneDnn && x.device().is_cpu() && x.scalar_type() == torch::kFloat32 &&
+      weight.scalar_type() == torch::kFloat32 && rows >= 16 && at::globalContext().userEnabledMkldnn()) {
     std::vector<int64_t> sizes = x.sizes().vec();
     sizes.back() = out;
     return torch::conv2d(x.reshape({rows, in, 1, 1}), weight.view({out, in, 1, 1}), bias).view(sizes);
@@ -214,26 +245,40 @@ std::vector<torch::Tensor> PolicyNetImpl::head_parameters() const {
   return out;
 }
 
-NetOutputs PolicyNetImpl::forward(const NetInputs& in) {
+torch::Tensor PolicyNetImpl::encode_frames(const torch::Tensor& frames) {
   const ModelConfig& c = cfg_;
-  const int64_t B = in.images.size(0), H = c.history, C = static_cast<int64_t>(c.cameras.size());
-  const int64_t d = c.d_model;
+  const int64_t N = frames.size(0);
   // uint8 HWC -> float CHW, centred; conversion here keeps batches 4x smaller in transit.
   // Contiguous NCHW, transposed while still uint8: the permuted view alone is channels_last,
   // which the float copy would keep, and libtorch 1.13's GroupNorm (forward and backward)
   // and convolution backward are several times slower on channels_last tensors.
-  torch::Tensor x = in.images.reshape({B * H * C, c.image_height, c.image_width, 3})
+  torch::Tensor x = frames.reshape({N, c.image_height, c.image_width, 3})
                         .permute({0, 3, 1, 2})
                         .contiguous()
                         .to(torch::kFloat32)
                         .div_(255.0)
                         .sub_(0.5)
                         .div_(0.25);
-  torch::Tensor f = dense(encoder_(x), vproj_->weight, vproj_->bias).reshape({B, H, C, d});
+  return dense(encoder_(x), vproj_->weight, vproj_->bias);
+}
+
+NetOutputs PolicyNetImpl::forward(const NetInputs& in) {
+  const ModelConfig& c = cfg_;
+  const int64_t B = in.images.size(0), H = c.history, C = static_cast<int64_t>(c.cameras.size());
+  return forward_tokens(encode_frames(in.images.reshape({B * H * C, c.image_height, c.image_width, 3}))
+                            .reshape({B, H, C, c.d_model}),
+                        in);
+}
+
+NetOutputs PolicyNetImpl::forward_tokens(const torch::Tensor& f, const NetInputs& in) {
+  const ModelConfig& c = cfg_;
+  const int64_t B = f.size(0), H = c.history, C = static_cast<int64_t>(c.cameras.size());
+  const int64_t d = c.d_model;
   torch::Tensor tok = f + cam_embed_.reshape({1, 1, C, d}) + vtime_embed_.reshape({1, H, 1, d});
   tok = vtrans_(tok.reshape({B, H * C, d}).transpose(0, 1));            // [H*C][B][d]
   torch::Tensor zv = tok.slice(0, (H - 1) * C, H * C).mean(0);        // current step's tokens
   NetOutputs out;
+  out.vision_features = zv;
   torch::Tensor z = zv;
   if (uses_proprio(c.method)) {
     torch::Tensor p = mlp_forward(pmlp_, in.state) + ptime_embed_.reshape({1, H, d});

@@ -4,19 +4,34 @@
 
 #include <torch/torch.h>
 
+#include <string>
 #include <vector>
 
 #include "gap/trainer_policy/config.hpp"
 
 namespace gap::trainer_policy {
 
+/// How dense() multiplies. kAuto, the default, is the measured choice (docs/RESULTS.md,
+/// "Kernels"): torch::linear when an optimised BLAS (OpenBLAS) provides sgemm, as `./run setup`
+/// installs, where it takes 0.15-0.5x the time of a 1x1 convolution at every shape of the
+/// network; else (Debian's reference netlib BLAS, 3-12x slower than oneDNN) the convolution.
+enum class DenseKernel { kAuto, kBlas, kOneDnn };
+/// Process-wide (gap-bench train --dense); default kAuto.
+void set_dense_kernel(DenseKernel k);
+/// The kernel dense() uses now (kAuto resolved).
+DenseKernel dense_kernel();
+/// The BLAS library that provides sgemm in this process, e.g.
+/// "/usr/lib/x86_64-linux-gnu/openblas-openmp/libblas.so.3", and whether it is OpenBLAS.
+std::string blas_library();
+bool blas_is_openblas();
+/// at::set_num_threads(n), and the same count for a pthreads OpenBLAS
+/// (libopenblas0-pthread), whose own pool ignores torch's setting: with it, 1 torch thread
+/// still ran 2 BLAS threads and took twice the CPU time (the OpenMP build follows torch).
+void set_compute_threads(int n);
+
 /// y = x W^T + b over the last dimension of x (weight [out][in]), the network's every dense
-/// layer: on the CPU a 1x1 convolution (oneDNN) for 16 rows or more, else torch::linear.
+/// layer, through dense_kernel() (kOneDnn: a 1x1 convolution for 16 rows or more).
 torch::Tensor dense(const torch::Tensor& x, const torch::Tensor& weight, const torch::Tensor& bias);
-/// Process-wide: false sends every dense() to torch::linear (the build's BLAS), to measure
-/// the kernel choice (gap-bench train --dense blas). Default true.
-void set_onednn_dense(bool on);
-bool onednn_dense();
 
 /// Network inputs of one batch.
 struct NetInputs {
@@ -31,6 +46,7 @@ struct NetOutputs {
   torch::Tensor pred;              ///< [B][L][8] normalised actions
   torch::Tensor aux_loss;          ///< scalar (method aux), else undefined
   torch::Tensor proprio_features;  ///< [B][d] output of the proprioception chunk, or undefined
+  torch::Tensor vision_features;   ///< [B][d] z_v, output of the vision chunk as it enters the fusion
 };
 
 /// Per-frame image encoder: a small stride-2 CNN or ResNet-18, GroupNorm throughout.
@@ -63,7 +79,15 @@ TORCH_MODULE(TemporalTransformer);
 class PolicyNetImpl : public torch::nn::Module {
  public:
   explicit PolicyNetImpl(const ModelConfig& c);
+  /// encode_frames() of all B x H x C frames of `in.images`, then forward_tokens().
   NetOutputs forward(const NetInputs& in);
+  /// uint8 frames [N][h][w][3] -> [N][d] frame tokens (image encoder and projection): the only
+  /// per-frame work, so a caller that sees each frame in H successive histories (gap-infer)
+  /// can encode it once and keep its token.
+  torch::Tensor encode_frames(const torch::Tensor& frames);
+  /// The network from frame tokens [B][H][C][d] (encode_frames' rows, history-major then
+  /// camera) and `in.state` (`in.images` is not read).
+  NetOutputs forward_tokens(const torch::Tensor& tokens, const NetInputs& in);
 
   const ModelConfig& config() const noexcept { return cfg_; }
   /// Parameters of the vision chunk (encoder, projection, embeddings, transformer).

@@ -22,7 +22,7 @@ Policy& Policy::operator=(Policy&&) noexcept = default;
 Policy::~Policy() = default;
 
 Policy Policy::load(const std::string& path, const std::string& device, int threads) {
-  if (threads > 0) at::set_num_threads(threads);
+  if (threads > 0) set_compute_threads(threads);
   Policy p;
   Impl& m = *p.impl_;
   torch::serialize::InputArchive ar;

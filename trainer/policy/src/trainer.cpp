@@ -423,7 +423,7 @@ TrainSummary train_policy(const TrainOptions& o) {
     const bool local = o.master.rfind("127.", 0) == 0 || o.master.rfind("localhost", 0) == 0;
     threads = std::max(1, local ? hw / std::max(1, o.world_size) : hw);
   }
-  at::set_num_threads(threads);
+  set_compute_threads(threads);
   torch::manual_seed(o.seed);
 
   trainer::Dataset ds = trainer::Dataset::open(o.data);
