@@ -11,6 +11,7 @@ gap_add_library(trainer_policy
     src/loader.cpp
     src/plot.cpp
     src/model.cpp
+    src/small_matmul.cpp
     src/trainer.cpp
     src/policy.cpp
   PUBLIC_LIBS gap::trainer_data ${TORCH_LIBRARIES}

@@ -1,6 +1,7 @@
 // The policy network (model.hpp). The Python reference in bench/trainer_policy/ mirrors it
 // module for module; keep the two in step.
 #include "model.hpp"
+#include "small_matmul.hpp"
 
 #include <dlfcn.h>
 #include <limits.h>
@@ -73,6 +74,14 @@ torch::Tensor mlp_forward(nn::Sequential& s, torch::Tensor x) {
 
 bool active(double p, bool training) { return training && p > 0.0; }
 
+std::atomic<bool> g_small_bmm{true};
+
+// The attention's two batched products: small_bmm for its tiny matrices, else ATen's bmm.
+torch::Tensor attention_bmm(const torch::Tensor& a, const torch::Tensor& b) {
+  if (g_small_bmm.load(std::memory_order_relaxed) && small_bmm_applies(a, b)) return small_bmm(a, b);
+  return torch::bmm(a, b);
+}
+
 // One post-norm encoder layer, computed op for op as PyTorch's nn.TransformerEncoderLayer
 // (1.13, training path, ReLU, need_weights=False) from the libtorch layer's parameters.
 // libtorch's own forward computes the same function less efficiently: its F::linear splits
@@ -90,10 +99,10 @@ torch::Tensor encoder_layer_forward(nn::TransformerEncoderLayer& layer, const to
   const torch::Tensor q = qkv[0].contiguous().view({S, N * heads, hd}).transpose(0, 1);
   const torch::Tensor k = qkv[1].contiguous().view({S, N * heads, hd}).transpose(0, 1);
   const torch::Tensor v = qkv[2].contiguous().view({S, N * heads, hd}).transpose(0, 1);
-  torch::Tensor w = torch::bmm(q / std::sqrt(static_cast<double>(hd)), k.transpose(-2, -1));
+  torch::Tensor w = attention_bmm(q / std::sqrt(static_cast<double>(hd)), k.transpose(-2, -1));
   w = torch::softmax(w, -1);
   if (active(pa, train)) w = torch::dropout(w, pa, true);
-  torch::Tensor a = torch::bmm(w, v).transpose(0, 1).contiguous().view({S * N, E});
+  torch::Tensor a = attention_bmm(w, v).transpose(0, 1).contiguous().view({S * N, E});
   a = dense(a, mha.out_proj->weight, mha.out_proj->bias).view({S, N, E});
   if (active(p, train)) a = torch::dropout(a, p, true);
   torch::Tensor y = L.norm1(x + a);
@@ -130,6 +139,9 @@ void set_compute_threads(int n) {
   const auto set_threads = reinterpret_cast<SetThreads>(dlsym(RTLD_DEFAULT, "openblas_set_num_threads"));
   if (get_parallel != nullptr && set_threads != nullptr && get_parallel() == 1) set_threads(n);  // 1 = pthreads
 }
+
+void set_small_bmm(bool on) { g_small_bmm.store(on); }
+bool small_bmm_enabled() { return g_small_bmm.load(); }
 
 void set_dense_kernel(DenseKernel k) { g_dense_kernel.store(k); }
 

@@ -29,6 +29,11 @@ bool blas_is_openblas();
 /// still ran 2 BLAS threads and took twice the CPU time (the OpenMP build follows torch).
 void set_compute_threads(int n);
 
+/// Process-wide: whether the transformers' attention products use small_bmm
+/// (small_matmul.hpp; default) or ATen's bmm (gap-bench train --attention bmm).
+void set_small_bmm(bool on);
+bool small_bmm_enabled();
+
 /// y = x W^T + b over the last dimension of x (weight [out][in]), the network's every dense
 /// layer, through dense_kernel() (kOneDnn: a 1x1 convolution for 16 rows or more).
 torch::Tensor dense(const torch::Tensor& x, const torch::Tensor& weight, const torch::Tensor& bias);

@@ -11,6 +11,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include <sys/resource.h>
 #include <unistd.h>
 
 #include <chrono>
@@ -343,6 +344,7 @@ std::string to_json(const EpochRecord& r) {
          {"n_hi", r.n_hi},
          {"n_lo", r.n_lo},
          {"seconds", r.seconds},
+         {"cpu_seconds", r.cpu_seconds},
          {"samples_per_s", r.samples_per_s}};
   return j.dump();
 }
@@ -365,6 +367,7 @@ EpochRecord record_from_json(const json& j) {
   r.n_hi = j.at("n_hi").get<int64_t>();
   r.n_lo = j.at("n_lo").get<int64_t>();
   r.seconds = j.at("seconds").get<double>();
+  r.cpu_seconds = j.value("cpu_seconds", 0.0);  // absent in checkpoints before 2026-12-18
   r.samples_per_s = j.at("samples_per_s").get<double>();
   return r;
 }
@@ -400,6 +403,13 @@ torch::Device parse_device(const std::string& s) {
     return torch::Device(s);
   }
   throw std::runtime_error("--device must be cpu or cuda[:N]");
+}
+
+double process_cpu_seconds() {
+  rusage u{};
+  getrusage(RUSAGE_SELF, &u);
+  return static_cast<double>(u.ru_utime.tv_sec + u.ru_stime.tv_sec) +
+         1e-6 * static_cast<double>(u.ru_utime.tv_usec + u.ru_stime.tv_usec);
 }
 
 std::string read_file(const std::string& path) {
@@ -526,6 +536,7 @@ TrainSummary train_policy(const TrainOptions& o) {
     EpochRecord rec;
     rec.epoch = epoch;
     const auto t0 = std::chrono::steady_clock::now();
+    const double cpu0 = process_cpu_seconds();
     HostBatch hb;
     int64_t k = 0, gap_steps = 0;
     double loss_sum = 0, aux_sum = 0, lr_sum = 0;
@@ -549,6 +560,7 @@ TrainSummary train_policy(const TrainOptions& o) {
       }
     }
     rec.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    rec.cpu_seconds = process_cpu_seconds() - cpu0;
     train_seconds += rec.seconds;
     samples_this_run += k * o.batch;
     rec.step = step;

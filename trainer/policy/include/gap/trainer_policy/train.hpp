@@ -27,6 +27,7 @@ struct EpochRecord {
   double grad_proprio_hi = -1.0, grad_proprio_lo = -1.0;
   int64_t n_hi = 0, n_lo = 0;  ///< samples in each group
   double seconds = 0.0;        ///< wall time of the epoch's training steps
+  double cpu_seconds = 0.0;    ///< process CPU time (all threads, loader included) over those steps
   double samples_per_s = 0.0;  ///< global samples per second
 };
 
