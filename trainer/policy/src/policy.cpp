@@ -9,11 +9,30 @@
 
 namespace gap::trainer_policy {
 
+namespace {
+
+/// The tokens of one observation's C frames, computed together in one encoder call.
+struct CachedObservation {
+  std::vector<uint64_t> ids;                  // per camera, all nonzero
+  std::vector<std::vector<uint8_t>> frames;   // the frames as given, compared on every hit
+  torch::Tensor tokens;                       // [C][d]
+};
+
+}  // namespace
+
 struct Policy::Impl {
   ModelConfig cfg;
   std::string phases, phase_model;
   torch::Device dev{torch::kCPU};
   PolicyNet net{nullptr};
+  // The observations of the last act() with frame ids (at most H): the unit is one
+  // observation's C frames because that is the encoder batch, and the same frames in the
+  // same batch shape give the same bits, which keeps cached and uncached chunks identical.
+  bool cache_on = true;
+  std::vector<CachedObservation> cache;
+  FrameCacheStats stats;
+
+  torch::Tensor history_tokens(const Observation& obs);
 };
 
 Policy::Policy() : impl_(std::make_unique<Impl>()) {}
@@ -54,7 +73,8 @@ Policy Policy::load(const std::string& path, const std::string& device, int thre
 }
 
 ActionChunk Policy::act(const Observation& obs) {
-  const ModelConfig& c = impl_->cfg;
+  Impl& m = *impl_;
+  const ModelConfig& c = m.cfg;
   const int H = c.history, C = static_cast<int>(c.cameras.size());
   const int h = c.image_height, w = c.image_width;
   if (obs.states.empty()) throw std::invalid_argument("Policy::act: no state");
@@ -65,22 +85,39 @@ ActionChunk Policy::act(const Observation& obs) {
     for (const auto& f : cam)
       if (f.size() != src_fs) throw std::invalid_argument("Policy::act: frame size differs from width x height x 3");
   }
+  if (!obs.frame_ids.empty()) {
+    if (static_cast<int>(obs.frame_ids.size()) != C) throw std::invalid_argument("Policy::act: frame_ids: one list per camera");
+    for (const auto& ids : obs.frame_ids)
+      if (ids.size() != obs.states.size()) throw std::invalid_argument("Policy::act: frame_ids: one id per state and camera");
+  }
   const int n = static_cast<int>(obs.states.size());
-  const size_t fs = static_cast<size_t>(h) * static_cast<size_t>(w) * 3;
-  std::vector<uint8_t> img(static_cast<size_t>(H * C) * fs);
   std::vector<float> st(static_cast<size_t>(H * 7));
   for (int t = 0; t < H; ++t) {
     const int j = std::max(0, n - H + t);  // oldest repeated when the history is short
     normalize_state(obs.states[static_cast<size_t>(j)].data(), c, st.data() + t * 7);
-    for (int k = 0; k < C; ++k)
-      resize_rgb(obs.images[static_cast<size_t>(k)][static_cast<size_t>(j)].data(), obs.height, obs.width,
-                 img.data() + static_cast<size_t>(t * C + k) * fs, h, w);
   }
   torch::NoGradGuard ng;
   NetInputs in;
-  in.images = torch::from_blob(img.data(), {1, static_cast<int64_t>(img.size())}, torch::kUInt8).to(impl_->dev);
-  in.state = torch::from_blob(st.data(), {1, H, 7}, torch::kFloat32).to(impl_->dev);
-  torch::Tensor pred = impl_->net->forward(in).pred.to(torch::kCPU).contiguous();
+  in.state = torch::from_blob(st.data(), {1, H, 7}, torch::kFloat32).to(m.dev);
+  torch::Tensor pred;
+  ++m.stats.acts;
+  if (obs.frame_ids.empty()) {
+    const size_t fs = static_cast<size_t>(h) * static_cast<size_t>(w) * 3;
+    std::vector<uint8_t> img(static_cast<size_t>(H * C) * fs);
+    for (int t = 0; t < H; ++t) {
+      const int j = std::max(0, n - H + t);
+      for (int k = 0; k < C; ++k)
+        resize_rgb(obs.images[static_cast<size_t>(k)][static_cast<size_t>(j)].data(), obs.height, obs.width,
+                   img.data() + static_cast<size_t>(t * C + k) * fs, h, w);
+    }
+    in.images = torch::from_blob(img.data(), {1, static_cast<int64_t>(img.size())}, torch::kUInt8).to(m.dev);
+    ++m.stats.encoder_calls;
+    m.stats.frames_encoded += H * C;
+    pred = m.net->forward(in).pred;
+  } else {
+    pred = m.net->forward_tokens(m.history_tokens(obs), in).pred;
+  }
+  pred = pred.to(torch::kCPU).contiguous();
   ActionChunk out;
   out.horizon = c.horizon;
   out.actions.resize(static_cast<size_t>(c.horizon * 8));
@@ -88,11 +125,91 @@ ActionChunk Policy::act(const Observation& obs) {
   return out;
 }
 
+// [1][H][C][d] frame tokens of a (validated) observation with frame ids: one encoder call of
+// C frames per history step, unless the step's observation is in the cache.
+torch::Tensor Policy::Impl::history_tokens(const Observation& obs) {
+  const int H = cfg.history, C = static_cast<int>(cfg.cameras.size());
+  const int h = cfg.image_height, w = cfg.image_width;
+  const int n = static_cast<int>(obs.states.size());
+  const size_t fs = static_cast<size_t>(h) * static_cast<size_t>(w) * 3;
+  std::vector<uint8_t> img(static_cast<size_t>(C) * fs);
+  std::vector<CachedObservation> next;  // this history's observations: the cache after this call
+  std::vector<torch::Tensor> steps;
+  steps.reserve(static_cast<size_t>(H));
+  std::vector<uint64_t> ids(static_cast<size_t>(C));
+  for (int t = 0; t < H; ++t) {
+    const auto j = static_cast<size_t>(std::max(0, n - H + t));
+    bool known = true;
+    for (int k = 0; k < C; ++k) {
+      ids[static_cast<size_t>(k)] = obs.frame_ids[static_cast<size_t>(k)][j];
+      known = known && ids[static_cast<size_t>(k)] != 0;
+    }
+    // Same ids and same bytes: the observation is the one that was encoded (a padded
+    // history repeats its oldest; the previous act() saw H - 1 of this one's steps).
+    auto same = [&](const CachedObservation& e) {
+      if (e.ids != ids) return false;
+      for (int k = 0; k < C; ++k)
+        if (e.frames[static_cast<size_t>(k)] != obs.images[static_cast<size_t>(k)][j]) {
+          ++stats.id_conflicts;
+          return false;
+        }
+      return true;
+    };
+    torch::Tensor tokens;
+    if (cache_on && known) {
+      for (const auto& e : next)
+        if (same(e)) {
+          tokens = e.tokens;
+          break;
+        }
+      if (!tokens.defined())
+        for (auto& e : cache)
+          if (!e.ids.empty() && same(e)) {
+            tokens = e.tokens;
+            next.push_back(std::move(e));
+            e.ids.clear();  // moved: never matched again
+            break;
+          }
+    }
+    if (tokens.defined()) {
+      stats.frames_reused += C;
+    } else {
+      for (int k = 0; k < C; ++k)
+        resize_rgb(obs.images[static_cast<size_t>(k)][j].data(), obs.height, obs.width, img.data() + static_cast<size_t>(k) * fs, h, w);
+      // The tokens never alias `img` (encode_frames converts it first), so it is refilled next step.
+      tokens = net->encode_frames(torch::from_blob(img.data(), {C, h, w, 3}, torch::kUInt8).to(dev));
+      ++stats.encoder_calls;
+      stats.frames_encoded += C;
+      if (cache_on && known) {
+        CachedObservation e;
+        e.ids = ids;
+        for (int k = 0; k < C; ++k) e.frames.push_back(obs.images[static_cast<size_t>(k)][j]);
+        e.tokens = tokens;
+        next.push_back(std::move(e));
+      }
+    }
+    steps.push_back(tokens);
+  }
+  if (cache_on) cache = std::move(next);  // unknown ids, older steps: dropped (at most H kept)
+  stats.cached_frames = static_cast<int64_t>(cache.size()) * C;
+  return torch::stack(steps).unsqueeze(0);
+}
+
+void Policy::set_frame_cache(bool on) {
+  impl_->cache_on = on;
+  if (!on) clear_frame_cache();
+}
+bool Policy::frame_cache() const noexcept { return impl_->cache_on; }
+void Policy::clear_frame_cache() {
+  impl_->cache.clear();
+  impl_->stats.cached_frames = 0;
+}
+FrameCacheStats Policy::frame_cache_stats() const noexcept { return impl_->stats; }
+
 namespace {
 
 // The network's parts by their registered names: the checkpoint's keys, hence stable. Used
-// to take the vision chunk's output, which forward() does not return, without touching the
-// network's code; features() checks the result against forward() itself.
+// to fuse z_v and z_s as forward() does, which features() checks against forward() itself.
 template <class T>
 std::shared_ptr<T> child(torch::nn::Module& m, const std::string& name) {
   const auto children = m.named_children();
@@ -100,33 +217,6 @@ std::shared_ptr<T> child(torch::nn::Module& m, const std::string& name) {
   std::shared_ptr<T> out = c != nullptr ? std::dynamic_pointer_cast<T>(*c) : nullptr;
   if (!out) throw std::runtime_error("policy network has no module '" + name + "' of the expected type");
   return out;
-}
-
-torch::Tensor parameter(torch::nn::Module& m, const std::string& name) {
-  const auto params = m.named_parameters(/*recurse=*/false);
-  const auto* p = params.find(name);
-  if (p == nullptr) throw std::runtime_error("policy network has no parameter '" + name + "'");
-  return *p;
-}
-
-// z_v [B][d]: the same computation as PolicyNetImpl::forward's vision chunk.
-torch::Tensor vision_features(PolicyNetImpl& net, const torch::Tensor& images) {
-  const ModelConfig& c = net.config();
-  const int64_t B = images.size(0), H = c.history, C = static_cast<int64_t>(c.cameras.size()), d = c.d_model;
-  torch::Tensor x = images.reshape({B * H * C, c.image_height, c.image_width, 3})
-                        .permute({0, 3, 1, 2})
-                        .to(torch::kFloat32)
-                        .div_(255.0)
-                        .sub_(0.5)
-                        .div_(0.25);
-  auto encoder = child<ImageEncoderImpl>(net, "encoder");
-  auto vproj = child<torch::nn::LinearImpl>(net, "vproj");
-  auto vtrans = child<TemporalTransformerImpl>(net, "vtrans");
-  torch::Tensor f = vproj->forward(encoder->forward(x)).reshape({B, H, C, d});
-  torch::Tensor tok = f + parameter(net, "cam_embed").reshape({1, 1, C, d}) +
-                      parameter(net, "vtime_embed").reshape({1, H, 1, d});
-  tok = vtrans->forward(tok.reshape({B, H * C, d}).transpose(0, 1));
-  return tok.slice(0, (H - 1) * C, H * C).mean(0);
 }
 
 // The head's prediction from the two chunks' outputs (the fusion as in forward()).
@@ -193,7 +283,7 @@ Features Policy::features(const trainer::Dataset& ds, const std::vector<int64_t>
     in.images = torch::from_blob(hb.images.data(), {B, static_cast<int64_t>(hb.images.size()) / B}, torch::kUInt8).to(m.dev);
     in.state = torch::from_blob(hb.state.data(), {B, H, 7}, torch::kFloat32).to(m.dev);
     NetOutputs o = m.net->forward(in);
-    torch::Tensor zv = vision_features(*m.net, in.images);
+    const torch::Tensor& zv = o.vision_features;
     if (!checked) {
       const torch::Tensor again = predict_from(*m.net, zv, o.proprio_features);
       const double diff = (again - o.pred).abs().max().item<double>();

@@ -44,6 +44,22 @@ struct Observation {
   /// Current tool orientation (w, x, y, z) at the newest state: the reference of a policy
   /// trained with action frame relative_pose (others ignore it).
   std::array<float, 4> orientation{1.f, 0.f, 0.f, 0.f};
+  /// Optional, shaped like `images` (per camera, one per state): an id that identifies the
+  /// frame, such as gap-infer's per-message sequence number (0 = unknown). Given, act()
+  /// encodes the history observation by observation (the C frames of one state per encoder
+  /// call) and, with the frame cache on, reuses the tokens of an observation it encoded in
+  /// an earlier act(). Empty: act() encodes all H x C frames in one batch, as training does.
+  std::vector<std::vector<uint64_t>> frame_ids;
+};
+
+/// Counters of act()'s image encoding (Policy::frame_cache_stats), since load.
+struct FrameCacheStats {
+  int64_t acts = 0;
+  int64_t encoder_calls = 0;   ///< image-encoder invocations (a batch of C frames each with frame ids)
+  int64_t frames_encoded = 0;  ///< frames resized and encoded
+  int64_t frames_reused = 0;   ///< frames whose token came from the cache
+  int64_t id_conflicts = 0;    ///< cached ids whose frames differed from the new ones (encoded again)
+  int64_t cached_frames = 0;   ///< tokens held now (at most H x C)
 };
 
 /// One action chunk: L rows of position(3), quaternion wxyz(4), gripper(1), absolute.
@@ -63,8 +79,18 @@ class Policy {
   ~Policy();
 
   /// Predicts the action chunk for `obs`. @throws std::invalid_argument if the observation
-  /// does not match the configuration (cameras, sizes, empty history).
+  /// does not match the configuration (cameras, sizes, empty history, frame_ids' shape).
   ActionChunk act(const Observation& obs);
+  /// The per-observation token cache of act() with frame ids (default on). A token set is
+  /// reused when all C ids of an observation are known and equal to an observation of the
+  /// previous act() and its frames are byte-equal to the stored ones; only the previous
+  /// history's observations are kept (at most H). The chunk is bit-identical either way:
+  /// off, every history step is encoded again in the same shape (C frames per call).
+  /// Turning it off, or clear_frame_cache(), drops the stored tokens; a new load starts empty.
+  void set_frame_cache(bool on);
+  bool frame_cache() const noexcept;
+  void clear_frame_cache();
+  FrameCacheStats frame_cache_stats() const noexcept;
   /// The network's configuration (presets, cameras, H, L, normalisation).
   const ModelConfig& config() const noexcept;
   /// Features of samples `indices` of `ds` (no augmentation, eval mode, no gradient; the
