@@ -26,9 +26,10 @@ int main(int argc, char** argv) {
     config.checkpoint = gap::resolve_path(schema.base_dir(), config.checkpoint);
     gap::install_stop_signal_handlers();
     auto backends = gap::inference::load_checkpoint(config.checkpoint, config.device, config.threads);
-    GAP_LOG_INFO("loaded %s: H = %d, L = %d, %zu camera(s), phase model %s, device %s", config.checkpoint.c_str(),
-                 backends.policy->history(), backends.policy->horizon(), backends.policy->cameras().size(),
-                 backends.phase ? "yes" : "no", config.device.c_str());
+    GAP_LOG_INFO("loaded %s: H = %d, L = %d, %zu camera(s), phase model %s, device %s, frame cache %s",
+                 config.checkpoint.c_str(), backends.policy->history(), backends.policy->horizon(),
+                 backends.policy->cameras().size(), backends.phase ? "yes" : "no", config.device.c_str(),
+                 config.frame_cache ? "on" : "off");
     gap::LcmNode node(options.lcm_url);
     gap::inference::InferNode infer(node, std::move(backends.policy), std::move(backends.phase), config);
     GAP_LOG_INFO("running on %s", node.url().c_str());

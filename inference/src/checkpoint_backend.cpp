@@ -18,6 +18,9 @@ class CheckpointPolicy final : public PolicyBackend {
     for (const auto& name : c.cameras) cameras_.push_back({name, c.data_width, c.data_height});
     obs_.states.resize(static_cast<size_t>(c.history));
     obs_.images.assign(cameras_.size(), std::vector<std::vector<uint8_t>>(static_cast<size_t>(c.history)));
+    // Always with ids (0 where unknown): the policy then encodes step by step in both cache
+    // modes, which is what makes their chunks bit-identical.
+    obs_.frame_ids.assign(cameras_.size(), std::vector<uint64_t>(static_cast<size_t>(c.history)));
     obs_.width = c.data_width;
     obs_.height = c.data_height;
   }
@@ -32,9 +35,14 @@ class CheckpointPolicy final : public PolicyBackend {
     const size_t h = history.size();
     obs_.states.resize(h);
     for (auto& cam : obs_.images) cam.resize(h);
+    for (auto& ids : obs_.frame_ids) ids.resize(h);
     for (size_t i = 0; i < h; ++i) {
-      obs_.states[i] = history[i]->state;
-      for (size_t c = 0; c < cameras_.size(); ++c) obs_.images[c][i] = history[i]->images.at(c);
+      const Observation& o = *history[i];
+      obs_.states[i] = o.state;
+      for (size_t c = 0; c < cameras_.size(); ++c) {
+        obs_.images[c][i] = o.images.at(c);
+        obs_.frame_ids[c][i] = c < o.frame_ids.size() ? o.frame_ids[c] : 0;
+      }
     }
     if (h > 0)
       for (size_t k = 0; k < 4; ++k) obs_.orientation[k] = static_cast<float>(history[h - 1]->ee_orientation[k]);
@@ -54,6 +62,19 @@ class CheckpointPolicy final : public PolicyBackend {
       s.gripper = a[7];
     }
     return true;
+  }
+
+  void set_frame_cache(bool on) override { policy_.set_frame_cache(on); }
+  BackendStats stats() const override {
+    const auto s = policy_.frame_cache_stats();
+    BackendStats b;
+    b.acts = s.acts;
+    b.encoder_calls = s.encoder_calls;
+    b.frames_encoded = s.frames_encoded;
+    b.frames_reused = s.frames_reused;
+    b.id_conflicts = s.id_conflicts;
+    b.cached_frames = s.cached_frames;
+    return b;
   }
 
  private:

@@ -37,6 +37,8 @@ class BorrowedPolicy final : public PolicyBackend {
   double dt() const override { return p_->dt(); }
   std::vector<CameraInput> cameras() const override { return p_->cameras(); }
   bool act(const std::vector<const Observation*>& h, std::vector<ChunkStep>* out) override { return p_->act(h, out); }
+  void set_frame_cache(bool on) override { p_->set_frame_cache(on); }
+  BackendStats stats() const override { return p_->stats(); }
 
  private:
   PolicyBackend* p_;

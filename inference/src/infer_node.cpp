@@ -30,11 +30,20 @@ void InferConfig::bind(gap::ConfigSchema& s) {
         "asynchronous results older than this (ARM_STATE time) are dropped");
   s.add("infer.max_state_gap_ms", &max_state_gap_ms, 1.0, 10000.0, "a larger ARM_STATE gap restarts the history");
   s.add("infer.warmup_runs", &warmup_runs, 0, 100, "policy runs on a dummy input before the first chunk");
+  s.add("infer.frame_cache", &frame_cache,
+        "encode each observation's frames once and reuse their tokens in later ticks (chunks are bit-identical)");
   s.add("infer.status_rate_hz", &status_rate_hz, 0.1, 100.0, "INFER_STATUS rate");
   s.add("infer.action_channel", &action_channel, {}, "channel of the published chunks (POLICY_ACTION)");
 }
 
 namespace {
+
+/// Frame ids, unique in the process: nodes that share one backend (gap-eval's rollouts) or
+/// follow each other never hand it the same id for different frames.
+uint64_t next_frame_id() {
+  static std::atomic<uint64_t> next{1};
+  return next.fetch_add(1, std::memory_order_relaxed);
+}
 
 /// The newest two frames of one camera: a tick uses the newest frame not newer than itself.
 struct CameraSlot {
@@ -42,6 +51,7 @@ struct CameraSlot {
   std::unique_ptr<gap::LatestSubscription<gap::image_t>> sub;
   gap::image_t newest{};
   gap::image_t previous{};
+  uint64_t newest_id = 0, previous_id = 0;
   bool has_newest = false;
   bool has_previous = false;
 };
@@ -134,7 +144,11 @@ struct InferNode::Impl {
     for (size_t i = 0; i < cameras.size(); ++i)
       cameras[i].sub->on_message([this, i](const gap::image_t& img) { on_image(i, img); });
     ring.resize(static_cast<size_t>(H));
-    for (auto& o : ring) o.images.resize(cameras.size());
+    for (auto& o : ring) {
+      o.images.resize(cameras.size());
+      o.frame_ids.resize(cameras.size());
+    }
+    policy->set_frame_cache(config.frame_cache);
     state_sub.on_message([this](const gap::arm_state_t& s) { on_state(s); });
     episode_sub.on_message([this](const gap::episode_t& e) {
       if (e.event == gap::episode_t::EVENT_START) reset();
@@ -169,9 +183,11 @@ struct InferNode::Impl {
     CameraSlot& slot = cameras[i];
     if (slot.has_newest) {
       std::swap(slot.previous, slot.newest);
+      slot.previous_id = slot.newest_id;
       slot.has_previous = true;
     }
     slot.newest = img;
+    slot.newest_id = next_frame_id();
     slot.has_newest = true;
   }
 
@@ -189,6 +205,11 @@ struct InferNode::Impl {
   /// start that precedes the new episode's first state, or reset()).
   void restart_stream() {
     restart_history();
+    // The frames held now count as new ones: nothing computed before is reused after it.
+    for (auto& slot : cameras) {
+      slot.newest_id = next_frame_id();
+      slot.previous_id = next_frame_id();
+    }
     prev_tick_utime = INT64_MIN;
     tracker.reset();
     if (phase) phase->reset();
@@ -203,10 +224,16 @@ struct InferNode::Impl {
     pad_history = true;
   }
 
-  /// The frame of camera i for a tick at `utime`, or nullptr.
-  const gap::image_t* frame_for(CameraSlot& slot, int64_t utime) {
-    if (slot.has_newest && slot.newest.utime <= utime) return &slot.newest;
-    if (slot.has_previous && slot.previous.utime <= utime) return &slot.previous;
+  /// The frame of camera i for a tick at `utime` and its id, or nullptr.
+  const gap::image_t* frame_for(CameraSlot& slot, int64_t utime, uint64_t* id) {
+    if (slot.has_newest && slot.newest.utime <= utime) {
+      *id = slot.newest_id;
+      return &slot.newest;
+    }
+    if (slot.has_previous && slot.previous.utime <= utime) {
+      *id = slot.previous_id;
+      return &slot.previous;
+    }
     return nullptr;
   }
 
@@ -238,7 +265,8 @@ struct InferNode::Impl {
     Observation& obs = ring[static_cast<size_t>((ring_head + ring_count) % H)];
     for (size_t c = 0; c < cameras.size(); ++c) {
       CameraSlot& slot = cameras[c];
-      const gap::image_t* frame = frame_for(slot, s.utime);
+      uint64_t id = 0;
+      const gap::image_t* frame = frame_for(slot, s.utime, &id);
       if (frame == nullptr) {
         ++status.skipped_missing;
         restart_history();
@@ -255,6 +283,7 @@ struct InferNode::Impl {
         restart_history();
         return;
       }
+      obs.frame_ids[c] = id;
     }
     obs.utime = s.utime;
     for (int i = 0; i < 3; ++i) obs.ee_position[static_cast<size_t>(i)] = s.ee_position[i];

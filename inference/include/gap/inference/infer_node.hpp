@@ -23,6 +23,9 @@
 /// - Synchronous mode (in-process lockstep evaluation): inference runs inside the tick, so
 ///   simulated time does not advance while the policy thinks.
 /// - Nothing published is NaN: a chunk with a non-finite value is dropped and counted.
+/// - Every received image message gets a process-wide id (Observation::frame_ids), and the
+///   frames held at an episode start are renumbered, so a backend can cache per-frame work
+///   (infer.frame_cache) and never carries it across episodes.
 
 #include <gap/arm_state_t.hpp>
 #include <gap/episode_t.hpp>
@@ -49,6 +52,7 @@ struct InferConfig {
   double max_result_age_ms = 150.0;///< infer.max_result_age_ms: older results are dropped (async)
   double max_state_gap_ms = 50.0;  ///< infer.max_state_gap_ms: a larger ARM_STATE gap restarts the history
   int warmup_runs = 2;             ///< infer.warmup_runs: policy runs on a dummy input before the first chunk
+  bool frame_cache = true;         ///< infer.frame_cache: encode each observation's frames once, reuse their tokens
   double status_rate_hz = 10.0;    ///< infer.status_rate_hz
   std::string action_channel = "POLICY_ACTION";  ///< infer.action_channel: where chunks go
   void bind(gap::ConfigSchema& schema);

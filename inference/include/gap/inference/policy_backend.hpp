@@ -3,7 +3,7 @@
 /// What gap-infer needs from a trained model, without libtorch in the header: a policy that
 /// maps the last H observations to a chunk of L absolute end-effector targets, and a phase
 /// estimator that turns the proprioceptive stream into rho. The torch implementations live in
-/// torch_backend.hpp (make_checkpoint_backends); tests may supply their own.
+/// checkpoint_backend.hpp (load_checkpoint); tests may supply their own.
 
 #include <array>
 #include <cstdint>
@@ -31,6 +31,21 @@ struct Observation {
   double gripper = 0.0;
   /// Per camera (in cameras() order): height x width x 3 RGB bytes at the model's resolution.
   std::vector<std::vector<uint8_t>> images;
+  /// Per camera: the frame's id, unique in the process (InferNode numbers every image message
+  /// it receives, and renumbers the held frames at an episode start), so equal ids are the
+  /// same frame; a backend may key per-frame work on it. Missing or 0: unknown.
+  std::vector<uint64_t> frame_ids;
+};
+
+/// What act() spent on images, since the backend was made (backends without a frame cache
+/// report zeros). Read between act() calls.
+struct BackendStats {
+  int64_t acts = 0;
+  int64_t encoder_calls = 0;   ///< image-encoder invocations
+  int64_t frames_encoded = 0;  ///< frames resized and encoded
+  int64_t frames_reused = 0;   ///< frames whose token came from the cache
+  int64_t id_conflicts = 0;    ///< known ids whose frames differed from the cached ones
+  int64_t cached_frames = 0;   ///< tokens held now
 };
 
 /// One step of a chunk: absolute TCP target in the base frame.
@@ -52,6 +67,10 @@ class PolicyBackend {
   /// `history` holds history() observations, oldest first, newest last (all valid).
   /// Fills `out` with horizon() steps. Returns false if it cannot (the tick is skipped).
   virtual bool act(const std::vector<const Observation*>& history, std::vector<ChunkStep>* out) = 0;
+  /// Reuse per-frame work across act() calls (infer.frame_cache); the chunks must not depend
+  /// on it. Backends without such a cache ignore it.
+  virtual void set_frame_cache(bool on) { (void)on; }
+  virtual BackendStats stats() const { return {}; }
 };
 
 class PhaseEstimator {
