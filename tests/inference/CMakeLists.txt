@@ -16,6 +16,9 @@ endif()
 if(TARGET gap_inference_torch)
   gap_add_test(test_inference_checkpoint SOURCES test_infer_checkpoint.cpp LIBS gap::inference_torch TIMEOUT 600)
   add_dependencies(test_inference_checkpoint gap-infer)
+  # infer.frame_cache: cache on and off publish bit-identical chunks (cpu-small and paper).
+  gap_add_test(test_inference_frame_cache SOURCES test_frame_cache.cpp
+    LIBS gap::inference_torch gap::trainer_policy TIMEOUT 600)
   gap_add_test(test_inference_probe SOURCES test_probe.cpp
     LIBS gap::inference_torch gap::trainer_policy gap_test_support nlohmann_json::nlohmann_json TIMEOUT 600)
   add_dependencies(test_inference_probe gap-eval)
