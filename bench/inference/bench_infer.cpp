@@ -127,6 +127,7 @@ class Side {
             {"latency_ms_max", w.back()},
             {"cpu_ms_per_tick_mean", mean(c)},
             {"cpu_ms_per_tick_p50", pct(c, 0.5)},
+            {"cpu_per_wall", mean(c) / mean(w)},  // the cores a tick used: ~1 with 2 threads = one core was free
             {"encoder_calls_per_tick", static_cast<double>(calls_) / n},
             {"frames_encoded_per_tick", static_cast<double>(encoded_) / n},
             {"frames_reused_per_tick", static_cast<double>(reused_) / n},
@@ -225,15 +226,21 @@ int main(int argc, char** argv) {
   out["paper"] = measure(paper, threads, paper_ticks, rounds);
   const auto load_end = loadavg();
   out["loadavg_end"] = load_end;
-  // The load average counts this run's own threads: at the end, the cores it kept busy are
-  // taken off, so that only the neighbours' load is compared with the cores.
+  // Too high: the 1-minute load average above the cores, or the neighbours' load at the start
+  // plus the cores this run kept busy above them (+0.5 for the average's noise: the rule of
+  // gap-bench's "environment" section). A load of 1.7 on 2 cores already left one core to
+  // this run (CPU time = wall time with 2 threads), which the first rule alone misses.
   const double own_busy = (cpu_ms() - cpu0) / (static_cast<double>(gap::monotonic_us() - wall0) / 1000.0);
   out["cores_busy_here"] = own_busy;
-  const bool too_high = std::max(load_start[0], load_end[0] - own_busy) > static_cast<double>(cores);
+  const double demand = std::max(load_start[0] + own_busy, load_end[0]);
+  out["cpu_demand"] = demand;
+  const bool too_high = std::max(load_start[0], load_end[0]) > static_cast<double>(cores) ||
+                        demand > static_cast<double>(cores) + 0.5;
   out["load_too_high"] = too_high;
   if (too_high)
-    out["note"] = "1-minute load average (less this run's own busy cores) above the number of cores: other processes "
-                  "competed for the CPU, so these latencies are not to be compared with the quiet-machine targets";
+    out["note"] = "load too high: the 1-minute load average, or the load at the start plus this run's busy cores, "
+                  "exceeded the cores; other processes competed for the CPU, so these latencies are not to be "
+                  "compared with the quiet-machine targets";
   out["target_paper_p50_ms"] = 30.0;
   out["target_cpu_small_p99_ms"] = 10.0;
   out["paper_within_target"] = out["paper"]["cache_on"]["latency_ms_p50"].get<double>() <= 30.0;
