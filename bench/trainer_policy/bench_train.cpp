@@ -1,7 +1,12 @@
-// gap-bench train: training throughput of the cpu-small and paper policies next to the
-// equivalent PyTorch Python loop (reference_train.py: same model, batch, threads), as
-// ratios measured in one run; and the time to train cpu-small GAP on 50 demonstrations.
-// Prints one JSON object.
+// gap-bench train: training speed of the cpu-small and paper policies next to stock PyTorch
+// (reference_train.py: the same model with nn.Linear / nn.TransformerEncoderLayer, the same
+// BLAS and threads), as ratios measured in one run with alternating repeats:
+//   kernels: PolicyTrainer::step on one random batch in memory (kernels + per-step overhead),
+//            C++ as it trains, C++ with ATen's kernels only (as Python), and Python;
+//   epochs:  whole training epochs from a dataset on disk (gap-train-policy's train_policy
+//            vs a DataLoader with worker processes): kernels + data pipeline + per-step overhead;
+// for each thread count and preset; and the time to train cpu-small GAP on 50 demonstrations.
+// Prints one JSON object (gap-bench adds the environment: load, CPU time, BLAS).
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
@@ -20,6 +25,7 @@
 #include "gap/trainer_policy/train.hpp"
 #include "synthetic.hpp"
 #include "trainer_impl.hpp"
+#include "fused_adam.hpp"
 
 #include <torch/csrc/autograd/profiler_legacy.h>
 
@@ -91,155 +97,274 @@ json bench_cpp(const std::string& preset, int batch, int steps, int warmup, cons
           {"samples_per_cpu_s", static_cast<double>(B * steps) / cpu}, {"params", params}};
 }
 
-json bench_python(const std::string& python, const std::string& preset, int batch, int steps, int warmup,
-                  int threads, const std::string& dense, const std::string& profile = {}) {
+json run_python(const std::string& python, const std::string& args) {
   const std::string script = std::string(GAP_SOURCE_DIR) + "/bench/trainer_policy/reference_train.py";
-  const std::string cmd = python + " " + script + " --preset " + preset + " --batch " + std::to_string(batch) +
-                          " --steps " + std::to_string(steps) + " --warmup " + std::to_string(warmup) +
-                          " --threads " + std::to_string(threads) + " --dense " + dense +
-                          (profile.empty() ? std::string() : " --profile " + profile) + " 2>&1";
+  const std::string cmd = python + " " + script + " " + args + " 2>&1";
   std::unique_ptr<FILE, int (*)(FILE*)> p(popen(cmd.c_str(), "r"), pclose);
   if (!p) return {{"error", "cannot run " + python}};
   std::string out;
   char buf[4096];
   while (size_t n = std::fread(buf, 1, sizeof buf, p.get())) out.append(buf, n);
-  const auto brace = out.rfind('{');
+  // The result is the last line (one JSON object); anything before it is the script's log.
+  const size_t end = out.find_last_not_of("\n");
+  const size_t line = end == std::string::npos ? std::string::npos : out.rfind('\n', end);
+  const std::string last = end == std::string::npos ? "" : out.substr(line == std::string::npos ? 0 : line + 1);
   try {
-    if (brace == std::string::npos) throw std::runtime_error("no JSON");
-    return json::parse(out.substr(brace));
+    json j = json::parse(last);
+    if (!j.is_object()) throw std::runtime_error("not an object");
+    return j;
   } catch (const std::exception&) {
     return {{"error", out.substr(0, 2000)}};
   }
 }
 
+json bench_python(const std::string& python, const std::string& preset, int batch, int steps, int warmup,
+                  int threads, const std::string& dense, const std::string& profile = {}) {
+  return run_python(python, "--preset " + preset + " --batch " + std::to_string(batch) + " --steps " +
+                                std::to_string(steps) + " --warmup " + std::to_string(warmup) + " --threads " +
+                                std::to_string(threads) + " --dense " + dense +
+                                (profile.empty() ? std::string() : " --profile " + profile));
+}
+
+// Whole epochs with gap-train-policy's own loop (train_policy): per epoch the training pass's
+// wall and CPU time (loader threads included); the first epoch also starts the loader.
+json epochs_cpp(const std::string& data, const std::string& preset, int batch, int epochs, int threads,
+                const std::string& scratch) {
+  TrainOptions o;
+  o.data = data;
+  o.out = scratch + "/epochs-" + preset + ".pt";
+  std::filesystem::remove(o.out);
+  o.model = preset_config(preset);
+  o.model.method = Method::kGap;
+  o.model.fusion = Fusion::kConcat;
+  o.epochs = epochs;
+  o.batch = batch;
+  o.threads = threads;
+  o.diag_batches = 0;
+  o.progress = false;
+  const auto t0 = std::chrono::steady_clock::now();
+  const TrainSummary s = train_policy(o);
+  json ep = json::array();
+  for (const auto& r : s.records) {
+    const double n = r.samples_per_s * r.seconds;
+    ep.push_back({{"seconds", r.seconds}, {"cpu_seconds", r.cpu_seconds}, {"samples", n},
+                  {"samples_per_s", r.samples_per_s}, {"loss_last", r.train_loss}});
+  }
+  return {{"epochs", ep}, {"run_s", seconds_since(t0)}};
+}
+
+json epochs_python(const std::string& python, const std::string& data, const std::string& preset, int batch,
+                   int epochs, int threads, int workers, const std::string& resize) {
+  return run_python(python, "--data " + data + " --preset " + preset + " --batch " + std::to_string(batch) +
+                                " --epochs " + std::to_string(epochs) + " --threads " + std::to_string(threads) +
+                                " --workers " + std::to_string(workers) + " --resize " + resize);
+}
+
+double median_of(std::vector<double> v) {
+  if (v.empty()) return -1.0;
+  std::sort(v.begin(), v.end());
+  const size_t n = v.size();
+  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+}
+
+// The steady epochs of one run (all but the first, which includes start-up, when there are
+// two or more): mean wall and CPU seconds per epoch and samples per epoch.
+struct EpochStats {
+  double seconds = -1, cpu_seconds = -1, samples = 0;
+};
+EpochStats steady(const json& run) {
+  EpochStats st;
+  if (!run.contains("epochs") || run["epochs"].empty()) return st;
+  const auto& e = run["epochs"];
+  const size_t first = e.size() >= 2 ? 1 : 0;
+  double w = 0, c = 0, n = 0;
+  for (size_t i = first; i < e.size(); ++i) {
+    w += e[i].value("seconds", 0.0);
+    c += e[i].value("cpu_seconds", 0.0);
+    n += e[i].value("samples", 0.0);
+  }
+  const double k = static_cast<double>(e.size() - first);
+  st.seconds = w / k;
+  st.cpu_seconds = c / k;
+  st.samples = n / k;
+  return st;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
-  CLI::App app{"gap-bench train: policy training throughput vs PyTorch Python; time to train on 50 demos"};
-  int threads = 2, batch_small = 64, batch_paper = 8, steps_small = 8, steps_paper = 2, warmup = 2;
-  int repeats = 2;
+  CLI::App app{"gap-bench train: policy training speed vs stock PyTorch (kernels and whole epochs); time to train on 50 demos"};
+  std::vector<int> thread_counts = {1, 2};
+  int batch_small = 64, batch_paper = 8, steps_small = 10, steps_paper = 2, warmup = 2;
+  int repeats = 3, epochs = 2, workers = 2;
+  int epoch_demos_small = 50, epoch_demos_paper = 6, epoch_length = 80;
   int demos = 50, demo_length = 80, demo_epochs = 2, demo_batch = 64, demo_full_epochs = 100;
   std::string python = "/usr/bin/python3", scratch = "/tmp/gap-bench-train";
-  bool skip_python = false, skip_paper = false, skip_demo = false;
-  std::string profile_dir, dense = "auto";
-  std::vector<std::string> python_dense = {"blas"};
-  app.add_option("--threads", threads, "intra-op threads for both")->capture_default_str();
+  bool skip_python = false, skip_paper = false, skip_demo = false, skip_kernels = false, skip_epochs = false;
+  std::string profile_dir, resize = "once";
+  app.add_option("--threads", thread_counts, "intra-op thread counts, each measured for both sides")
+      ->delimiter(',')->capture_default_str();
   app.add_option("--batch-small", batch_small)->capture_default_str();
   app.add_option("--batch-paper", batch_paper)->capture_default_str();
-  app.add_option("--steps-small", steps_small)->capture_default_str();
+  app.add_option("--steps-small", steps_small, "kernels: timed steps per run")->capture_default_str();
   app.add_option("--steps-paper", steps_paper)->capture_default_str();
   app.add_option("--warmup", warmup)->capture_default_str();
-  app.add_option("--repeats", repeats, "alternating C++ / Python runs; best and median of each are reported")->capture_default_str();
+  app.add_option("--repeats", repeats, "alternating runs of each side; best and median are reported")->capture_default_str();
+  app.add_option("--epochs", epochs, "epochs per run (the first includes start-up; the rest are timed)")->capture_default_str();
+  app.add_option("--workers", workers, "Python DataLoader worker processes")->capture_default_str();
+  app.add_option("--resize", resize, "Python: resize frames once at start-up (as the C++ loader) or per_sample in "
+                 "the workers")->check(CLI::IsMember({"once", "per_sample"}))->capture_default_str();
+  app.add_option("--epoch-demos-small", epoch_demos_small, "episodes of the epoch dataset, cpu-small")->capture_default_str();
+  app.add_option("--epoch-demos-paper", epoch_demos_paper, "episodes of the epoch dataset, paper")->capture_default_str();
+  app.add_option("--epoch-length", epoch_length, "steps per episode of the epoch datasets")->capture_default_str();
   app.add_option("--python", python, "Python with Debian's python3-torch")->capture_default_str();
   app.add_option("--demos", demos)->capture_default_str();
   app.add_option("--demo-length", demo_length, "steps per demonstration")->capture_default_str();
   app.add_option("--demo-epochs", demo_epochs, "epochs actually run")->capture_default_str();
   app.add_option("--demo-batch", demo_batch)->capture_default_str();
   app.add_option("--demo-full-epochs", demo_full_epochs, "epochs the time is extrapolated to")->capture_default_str();
-  app.add_option("--scratch", scratch, "directory for the synthetic dataset")->capture_default_str();
+  app.add_option("--scratch", scratch, "directory for the synthetic datasets")->capture_default_str();
   app.add_flag("--skip-python", skip_python);
   app.add_flag("--skip-paper", skip_paper);
   app.add_flag("--skip-demo", skip_demo);
-  app.add_option("--dense", dense, "C++ dense layers: auto (the trainer's default: blas with OpenBLAS, else onednn), "
-                 "blas (torch::linear) or onednn (1x1 convolutions)")->check(CLI::IsMember({"auto", "onednn", "blas"}))->capture_default_str();
-  app.add_option("--python-dense", python_dense,
-                 "Python sides, each timed in the alternation: blas (stock nn.Linear / nn.TransformerEncoderLayer, "
-                 "the reference) and/or onednn (reference_train.py --dense onednn: the C++ kernels)")
-      ->check(CLI::IsMember({"onednn", "blas"}))->delimiter(',')->capture_default_str();
+  app.add_flag("--skip-kernels", skip_kernels);
+  app.add_flag("--skip-epochs", skip_epochs);
   app.add_option("--profile-dir", profile_dir,
-                 "write autograd-profiler chrome traces of the first repeat's steps (SIDE-PRESET.trace, SIDE = cpp, "
-                 "python, python_onednn; compare two with bench/trainer_policy/compare_profiles.py)");
+                 "write autograd-profiler chrome traces of the first kernels repeat (SIDE-PRESET-tT.trace; compare two "
+                 "with bench/trainer_policy/compare_profiles.py)");
   CLI11_PARSE(app, argc, argv);
-  set_compute_threads(threads);
   json out;
   out["bench"] = "train";
-  out["threads"] = threads;
+  out["blas"] = blas_library();
+  out["dense_kernel"] = dense_kernel() == DenseKernel::kBlas ? "blas" : "onednn";
+  out["mkldnn"] = at::hasMKLDNN() && at::globalContext().userEnabledMkldnn();
   out["loadavg_start"] = loadavg();
   out["note"] =
-      "samples/s of PolicyTrainer::step (method gap, concat, 2 cameras, H=5, L=9, Adam) vs the same step in PyTorch "
-      "Python (bench/trainer_policy/reference_train.py), alternating repeats; cpp/python: best run of each side "
-      "(samples_per_s_median: the median); ratio = C++ / stock Python (nn.Linear, nn.TransformerEncoderLayer) in "
-      "wall time of the best runs, ratio_median of the medians, ratio_cpu_time in process CPU time; "
-      "ratio_onednn* = C++ / Python with the C++ kernels (reference_train.py --dense onednn), when measured";
-  out["mkldnn"] = at::hasMKLDNN() && at::globalContext().userEnabledMkldnn();
-  json thr = json::array();
+      "kernels: samples/s of one training step (method gap, concat, 2 cameras, H=5, L=9, Adam) on a random batch in "
+      "memory; sides: cpp (as gap-train-policy trains: dense kernel by BLAS, small_bmm attention, adam_step), cpp_aten (ATen's "
+      "kernels only: torch::linear, bmm, torch::optim::Adam, what Python runs), python (stock nn.Linear / nn.TransformerEncoderLayer). "
+      "epochs: whole training epochs over the train split of a synthetic dataset on disk (96x96 frames, 2 cameras): "
+      "cpp = train_policy (mmap'd dataset, frames resized once, loader threads), python = DataLoader with worker "
+      "processes; epoch_s = mean of a run's epochs after the first; best / median over the alternating repeats. "
+      "ratio = cpp speed / python speed (best runs), ratio_median of the medians, ratio_cpu per CPU-second.";
   struct P {
     std::string name;
-    int batch, steps;
+    int batch, steps, epoch_demos;
   };
-  std::vector<P> presets = {{"cpu-small", batch_small, steps_small}};
-  if (!skip_paper) presets.push_back({"paper", batch_paper, steps_paper});
-  // Alternating repeats, best of each: on a shared machine a neighbour's burst hits one
-  // side at random; the best run is the least disturbed one.
-  auto best = [](const json& a, const json& b) {
-    if (!a.contains("samples_per_s")) return b;
-    if (!b.contains("samples_per_s")) return a;
-    return a["samples_per_s"].get<double>() >= b["samples_per_s"].get<double>() ? a : b;
+  std::vector<P> presets = {{"cpu-small", batch_small, steps_small, epoch_demos_small}};
+  if (!skip_paper) presets.push_back({"paper", batch_paper, steps_paper, epoch_demos_paper});
+
+  // One side's runs -> best / median summary; `speed` is samples per second.
+  struct Runs {
+    std::vector<double> speed, cpu_speed;
+    json best;
   };
-  // One side of the comparison: C++ with the given dense kernels, or Python with them.
-  struct Side {
-    std::string name;  // key in the JSON
-    bool cpp;
-    std::string dense;
+  auto summarize = [](const Runs& r) {
+    json j = r.best;
+    j["samples_per_s_runs"] = r.speed;
+    j["samples_per_cpu_s_runs"] = r.cpu_speed;
+    j["samples_per_s_best"] = r.speed.empty() ? -1.0 : *std::max_element(r.speed.begin(), r.speed.end());
+    j["samples_per_s_median"] = median_of(r.speed);
+    j["samples_per_cpu_s_best"] = r.cpu_speed.empty() ? -1.0 : *std::max_element(r.cpu_speed.begin(), r.cpu_speed.end());
+    j["samples_per_cpu_s_median"] = median_of(r.cpu_speed);
+    return j;
   };
-  std::vector<Side> sides = {{"cpp", true, dense}};
-  if (!skip_python)
-    for (const auto& d : python_dense) sides.push_back({d == "blas" ? "python" : "python_" + d, false, d});
-  auto median = [](std::vector<double> v) {
-    if (v.empty()) return -1.0;
-    std::sort(v.begin(), v.end());
-    const size_t n = v.size();
-    return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+  auto ratios = [](json& into, const std::string& suffix, const json& a, const json& b) {
+    if (a.value("samples_per_s_best", -1.0) <= 0 || b.value("samples_per_s_best", -1.0) <= 0) return;
+    into["ratio" + suffix] = a["samples_per_s_best"].get<double>() / b["samples_per_s_best"].get<double>();
+    into["ratio_median" + suffix] = a["samples_per_s_median"].get<double>() / b["samples_per_s_median"].get<double>();
+    into["ratio_cpu" + suffix] = a["samples_per_cpu_s_median"].get<double>() / b["samples_per_cpu_s_median"].get<double>();
   };
-  for (const auto& p : presets) {
-    json r;
-    r["preset"] = p.name;
-    r["repeats"] = repeats;
-    std::map<std::string, std::vector<double>> sps, cps;
-    for (int k = 0; k < repeats; ++k) {
-      for (const auto& sd : sides) {
-        const std::string prof = k == 0 && !profile_dir.empty() ? profile_dir + "/" + sd.name + "-" + p.name + ".trace" : "";
-        json x;
-        if (sd.cpp) {
-          set_dense_kernel(sd.dense == "onednn" ? DenseKernel::kOneDnn
-                           : sd.dense == "blas"  ? DenseKernel::kBlas
-                                                 : DenseKernel::kAuto);
-          x = bench_cpp(p.name, p.batch, p.steps, warmup, prof);
-          set_dense_kernel(DenseKernel::kAuto);
-        } else {
-          x = bench_python(python, p.name, p.batch, p.steps, warmup, threads, sd.dense, prof);
+
+  if (!skip_kernels) {
+    json kern = json::array();
+    for (int threads : thread_counts)
+      for (const auto& p : presets) {
+        set_compute_threads(threads);
+        std::map<std::string, Runs> runs;
+        const std::vector<std::string> sides = skip_python ? std::vector<std::string>{"cpp", "cpp_aten"}
+                                                           : std::vector<std::string>{"cpp", "cpp_aten", "python"};
+        for (int k = 0; k < repeats; ++k)
+          for (const auto& sd : sides) {
+            const std::string prof = k == 0 && !profile_dir.empty()
+                                         ? profile_dir + "/" + sd + "-" + p.name + "-t" + std::to_string(threads) + ".trace"
+                                         : "";
+            json x;
+            if (sd == "python") {
+              x = bench_python(python, p.name, p.batch, p.steps, warmup, threads, "blas", prof);
+            } else {
+              set_dense_kernel(sd == "cpp" ? DenseKernel::kAuto : DenseKernel::kBlas);
+              set_small_bmm(sd == "cpp");
+              set_fused_adam(sd == "cpp");
+              x = bench_cpp(p.name, p.batch, p.steps, warmup, prof);
+              set_dense_kernel(DenseKernel::kAuto);
+              set_small_bmm(true);
+              set_fused_adam(true);
+            }
+            Runs& r = runs[sd];
+            r.speed.push_back(x.value("samples_per_s", -1.0));
+            r.cpu_speed.push_back(x.value("samples_per_cpu_s", -1.0));
+            if (r.best.is_null() || x.value("samples_per_s", -1.0) >= r.best.value("samples_per_s", -1.0)) r.best = x;
+          }
+        json row{{"preset", p.name}, {"threads", threads}, {"batch", p.batch}, {"repeats", repeats}};
+        for (const auto& sd : sides) row[sd] = summarize(runs[sd]);
+        if (!skip_python) {
+          ratios(row, "", row["cpp"], row["python"]);
+          ratios(row, "_aten", row["cpp_aten"], row["python"]);
+          row["same_param_count"] = row["cpp"]["params"] == row["python"]["params"];
         }
-        x["dense"] = sd.dense;
-        sps[sd.name].push_back(x.value("samples_per_s", -1.0));
-        cps[sd.name].push_back(x.value("samples_per_cpu_s", -1.0));
-        r[sd.name] = k == 0 ? x : best(r[sd.name], x);
+        kern.push_back(row);
+      }
+    out["kernels"] = kern;
+  }
+
+  if (!skip_epochs) {
+    namespace fs = std::filesystem;
+    json eps = json::array();
+    for (const auto& p : presets) {
+      gap::trainer_policy::testing::SyntheticSpec spec;
+      spec.episodes = p.epoch_demos;
+      spec.length = epoch_length;
+      spec.size = 96;  // gap-train dataset's default resolution
+      spec.cameras = 2;
+      const std::string data =
+          gap::trainer_policy::testing::make_synthetic_dataset(scratch + "/epochs-" + p.name, spec);
+      for (int threads : thread_counts) {
+        std::map<std::string, Runs> runs;
+        const std::vector<std::string> sides = skip_python ? std::vector<std::string>{"cpp"}
+                                                           : std::vector<std::string>{"cpp", "python"};
+        for (int k = 0; k < repeats; ++k)
+          for (const auto& sd : sides) {
+            const json x = sd == "cpp" ? epochs_cpp(data, p.name, p.batch, epochs, threads, scratch)
+                                       : epochs_python(python, data, p.name, p.batch, epochs, threads, workers, resize);
+            const EpochStats st = steady(x);
+            Runs& r = runs[sd];
+            const double sp = st.seconds > 0 ? st.samples / st.seconds : -1.0;
+            r.speed.push_back(sp);
+            r.cpu_speed.push_back(st.cpu_seconds > 0 ? st.samples / st.cpu_seconds : -1.0);
+            json y = x;
+            y["epoch_s"] = st.seconds;
+            y["epoch_cpu_s"] = st.cpu_seconds;
+            y["samples_per_epoch"] = st.samples;
+            if (r.best.is_null() || sp >= r.best.value("samples_per_s_of_run", -1.0)) {
+              r.best = y;
+              r.best["samples_per_s_of_run"] = sp;
+            }
+          }
+        json row{{"preset", p.name}, {"threads", threads}, {"batch", p.batch}, {"repeats", repeats},
+                 {"epochs_per_run", epochs}, {"episodes", p.epoch_demos}, {"episode_length", epoch_length}};
+        if (!skip_python) row["python_workers"] = workers, row["python_resize"] = resize;
+        for (const auto& sd : sides) row[sd] = summarize(runs[sd]);
+        if (!skip_python) ratios(row, "", row["cpp"], row["python"]);
+        eps.push_back(row);
       }
     }
-    for (const auto& sd : sides) {
-      r[sd.name + "_samples_per_s_runs"] = sps[sd.name];
-      r[sd.name + "_samples_per_cpu_s_runs"] = cps[sd.name];
-      r[sd.name]["samples_per_s_median"] = median(sps[sd.name]);
-      r[sd.name]["samples_per_cpu_s_median"] = median(cps[sd.name]);
-    }
-    // ratio*: C++ over each Python side; best = best run of each, median = median of each.
-    for (size_t i = 1; i < sides.size(); ++i) {
-      const std::string& n = sides[i].name;
-      if (!r[n].contains("samples_per_s")) continue;
-      const std::string suf = n == "python" ? "" : n.substr(6);  // "", "_onednn"
-      const json& c = r["cpp"];
-      const json& q = r[n];
-      r["ratio" + suf] = c["samples_per_s"].get<double>() / q["samples_per_s"].get<double>();
-      r["ratio_median" + suf] = c["samples_per_s_median"].get<double>() / q["samples_per_s_median"].get<double>();
-      r["ratio_cpu_time" + suf] = c["samples_per_cpu_s"].get<double>() / q["samples_per_cpu_s"].get<double>();
-      r["ratio_cpu_time_median" + suf] =
-          c["samples_per_cpu_s_median"].get<double>() / q["samples_per_cpu_s_median"].get<double>();
-      r["same_param_count" + suf] = c["params"] == q["params"];
-    }
-    thr.push_back(r);
+    out["epochs"] = eps;
   }
-  out["throughput"] = thr;
+
   if (!skip_demo) {
     namespace fs = std::filesystem;
+    const int threads = thread_counts.empty() ? 2 : thread_counts.back();
     gap::trainer_policy::testing::SyntheticSpec spec;
     spec.episodes = demos;
     spec.length = demo_length;
@@ -268,6 +393,7 @@ int main(int argc, char** argv) {
                    {"samples", demos * demo_length},
                    {"image", "2 cameras 96x96 -> 32x32"},
                    {"batch", demo_batch},
+                   {"threads", threads},
                    {"epochs_run", s.epochs_done},
                    {"dataset_build_s", build_s},
                    {"train_s", train_s},

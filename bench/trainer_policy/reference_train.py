@@ -7,7 +7,19 @@ parameter groups) and times the same step on the same synthetic batch shape, so 
 samples/s of the two can be compared as a ratio. Debian's python3-torch 1.13.
 
 usage: reference_train.py --preset cpu-small|paper --batch B --steps N --threads T [--dense blas|onednn]
+       reference_train.py --data DIR --epochs E --workers W [--resize once|per_sample] ...
 prints one JSON object: {"samples_per_s": ..., "params": ..., ...}
+
+Without --data: the step on one random batch held in memory (kernels and per-step overhead).
+With --data: whole epochs over the train split of a gap dataset on disk (docs/dataset-format.md),
+as a PyTorch engineer would write them: a map-style Dataset over numpy.memmap arrays, a
+DataLoader with W persistent worker processes (shuffle, drop_last, batch B), each sample's
+history padded at the episode start, states and the chunk normalised, the chunk relative to the
+current position, and the random-shift augmentation (the same shift for a sample's H frames,
+replicated borders) as gap-train-policy's loader does. Frames are resized to the network
+input once at start-up (--resize once: what gap-train-policy does) or in the workers per
+sample (--resize per_sample: F.interpolate area, the usual transform). Epoch CPU time counts
+the main process and its workers (/proc).
 
 --dense blas (default, the reference): stock nn.Linear and nn.TransformerEncoderLayer, i.e. the
 build's BLAS. --dense onednn: every dense layer as model.cpp's dense() computes it (a 1x1
@@ -17,7 +29,10 @@ model.cpp's encoder_layer_forward, to compare the two languages with the same ke
 import argparse
 import json
 import math
+import os
 import time
+
+import numpy as np
 
 import torch
 import torch.nn as nn
@@ -191,6 +206,115 @@ class Policy(nn.Module):
         return seq(self.head, torch.cat([zv, zs], 1)).reshape(B, self.L, 8)
 
 
+STATE_FLOOR = np.array([0.01, 0.01, 0.01, 0.05, 0.05, 0.05, 0.05], dtype=np.float32)
+ACTION_FLOOR = np.array([0.01, 0.01, 0.01, 0.025, 0.025, 0.025, 0.025, 0.05], dtype=np.float32)
+
+
+class GapDataset(torch.utils.data.Dataset):
+    """The train split of a gap dataset directory: (images u8 [H*C*h*w*3], state [H][7], target [L][8], rho)."""
+
+    def __init__(self, root, size, H, shift, resize):
+        with open(os.path.join(root, "manifest.json")) as f:
+            man = json.load(f)
+        n, L = man["num_samples"], man["horizon"]
+        mm = lambda name, dt, shape: np.memmap(os.path.join(root, name), dtype=dt, mode="r").reshape(shape)
+        self.state = mm("state.f32", "<f4", (n, 7))
+        self.action = mm("action.f32", "<f4", (n, L, 8))
+        self.rho = mm("rho.f32", "<f4", (n,))
+        self.cams = []
+        for c in man["cameras"]:
+            self.cams.append(mm(c["file"], "u1", (n, c["height"], c["width"], 3)))
+        self.start = np.zeros(n, dtype=np.int64)
+        self.index = []
+        for e in man["episodes"]:
+            self.start[e["start"]:e["start"] + e["length"]] = e["start"]
+            if e["split"] == "train":
+                self.index.extend(range(e["start"], e["start"] + e["length"]))
+        self.index = np.array(self.index, dtype=np.int64)
+        self.H, self.L, self.size, self.shift, self.resize = H, L, size, shift, resize
+        tr = self.index
+        self.s_mean = self.state[tr].mean(0)
+        self.s_std = np.maximum(self.state[tr].std(0), STATE_FLOOR)
+        rel = self.action[tr].copy()
+        rel[:, :, :3] -= self.state[tr][:, None, :3]
+        self.q_ref = rel[0, 0, 3:7].copy()
+        rel[:, :, 3:7] *= np.where((rel[:, :, 3:7] * self.q_ref).sum(-1, keepdims=True) < 0, -1.0, 1.0)
+        self.a_mean = rel.reshape(-1, 8).mean(0)
+        self.a_std = np.maximum(rel.reshape(-1, 8).std(0), ACTION_FLOOR)
+        if resize == "once":  # every frame at the network size, once (shared with the workers by fork)
+            self.cams = [self._resize(c, np.arange(n)) for c in self.cams]
+
+    def _resize(self, cam, rows):
+        x = torch.from_numpy(np.ascontiguousarray(cam[rows])).permute(0, 3, 1, 2).float()
+        if x.shape[-1] != self.size:
+            x = F.interpolate(x, size=(self.size, self.size), mode="area")
+        return x.round_().clamp_(0, 255).to(torch.uint8).permute(0, 2, 3, 1).contiguous().numpy()
+
+    def __len__(self):
+        return len(self.index)
+
+    def __getitem__(self, k):
+        i = int(self.index[k])
+        hist = np.maximum(self.start[i], i - (self.H - 1) + np.arange(self.H))
+        state = (self.state[hist] - self.s_mean) / self.s_std
+        a = np.array(self.action[i])
+        a[:, :3] -= self.state[i, :3]
+        a[:, 3:7] *= np.where((a[:, 3:7] * self.q_ref).sum(-1, keepdims=True) < 0, -1.0, 1.0)
+        target = (a - self.a_mean) / self.a_std
+        s, h = self.shift, self.size
+        frames = []
+        for cam in self.cams:
+            f = cam[hist] if self.resize == "once" else self._resize(cam, hist)
+            if s > 0:
+                dy, dx = np.random.randint(-s, s + 1, size=2)
+                f = np.pad(f, ((0, 0), (s, s), (s, s), (0, 0)), mode="edge")[:, s + dy:s + dy + h, s + dx:s + dx + h]
+            frames.append(f)
+        images = np.stack(frames, 1)  # [H][C][h][w][3]
+        return (torch.from_numpy(images.reshape(-1)), torch.from_numpy(state.astype(np.float32)),
+                torch.from_numpy(target.astype(np.float32)), float(self.rho[i]))
+
+
+def children_cpu_seconds():
+    """utime + stime of this process's live children (the DataLoader workers), from /proc."""
+    me, total, tick = os.getpid(), 0.0, os.sysconf("SC_CLK_TCK")
+    for pid in os.listdir("/proc"):
+        if not pid.isdigit():
+            continue
+        try:
+            with open(f"/proc/{pid}/stat") as f:
+                fields = f.read().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == me:
+            total += (int(fields[11]) + int(fields[12])) / tick
+    return total
+
+
+def run_epochs(a, c, net, opt):
+    H, s = 5, c["image"]
+    t0 = time.perf_counter()
+    ds = GapDataset(a.data, s, H, a.shift if a.shift >= 0 else max(1, round(4 * s / 96)), a.resize)
+    loader = torch.utils.data.DataLoader(ds, batch_size=a.batch, shuffle=True, drop_last=True,
+                                         num_workers=a.workers, persistent_workers=a.workers > 0)
+    setup_s = time.perf_counter() - t0
+    epochs = []
+    for _ in range(a.epochs):
+        t0, c0, w0 = time.perf_counter(), time.process_time(), children_cpu_seconds()
+        n = 0
+        for images, state, action, rho in loader:
+            opt.zero_grad()
+            coef = (1.0 - 0.3 * rho.float()).clamp(0.0, 1.0)
+            loss = F.mse_loss(net(images, state, coef), action)
+            loss.backward()
+            opt.step()
+            n += images.shape[0]
+        dt, cpu = time.perf_counter() - t0, time.process_time() - c0
+        wcpu = children_cpu_seconds() - w0
+        epochs.append({"seconds": dt, "cpu_seconds": cpu + wcpu, "main_cpu_seconds": cpu, "worker_cpu_seconds": wcpu,
+                       "samples": n, "samples_per_s": n / dt, "loss_last": loss.item()})
+    return {"setup_s": setup_s, "train_samples": len(ds), "epochs": epochs}
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--preset", default="cpu-small")
@@ -201,6 +325,11 @@ def main():
     ap.add_argument("--cameras", type=int, default=2)
     ap.add_argument("--dense", default="blas", choices=["blas", "onednn"])
     ap.add_argument("--profile", default="", help="chrome trace of the autograd profiler over the steps")
+    ap.add_argument("--data", default="", help="a gap dataset directory: time whole epochs over its train split")
+    ap.add_argument("--epochs", type=int, default=2)
+    ap.add_argument("--workers", type=int, default=2, help="DataLoader worker processes")
+    ap.add_argument("--resize", default="once", choices=["once", "per_sample"])
+    ap.add_argument("--shift", type=int, default=-1, help="random shift [px]; -1: 4 px per 96 px, as gap-train-policy")
     a = ap.parse_args()
     global DENSE
     DENSE = a.dense
@@ -208,10 +337,21 @@ def main():
     torch.manual_seed(0)
     c = PRESETS[a.preset]
     H, L, B, C, s = 5, 9, a.batch, a.cameras, c["image"]
+    if a.data:  # the network's chunk length and cameras are the dataset's
+        with open(os.path.join(a.data, "manifest.json")) as f:
+            man = json.load(f)
+        L, C = man["horizon"], len(man["cameras"])
     net = Policy(c, C, H, L)
     pp = set(id(p) for p in net.proprio_parameters())
     main_params = [p for p in net.parameters() if id(p) not in pp]
     opt = torch.optim.Adam([{"params": main_params}, {"params": net.proprio_parameters()}], lr=3e-4)
+    if a.data:
+        net.train()
+        r = run_epochs(a, c, net, opt)
+        r.update({"preset": a.preset, "batch": B, "threads": a.threads, "workers": a.workers, "resize": a.resize,
+                  "params": sum(p.numel() for p in net.parameters()), "dense": a.dense, "torch": torch.__version__})
+        print(json.dumps(r))
+        return
     g = torch.Generator().manual_seed(1)
     images = torch.randint(0, 256, (B, H * C * s * s * 3), dtype=torch.uint8, generator=g)
     state = torch.randn(B, H, 7, generator=g)

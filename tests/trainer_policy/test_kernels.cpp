@@ -3,9 +3,12 @@
 // Torch first: glog (through torch) defines CHECK, which must give way to Catch's.
 #include "model.hpp"
 #include "small_matmul.hpp"
+#include "fused_adam.hpp"
 
 #undef CHECK
 #include <catch2/catch.hpp>
+
+#include <sstream>
 
 using namespace gap::trainer_policy;
 
@@ -115,4 +118,75 @@ TEST_CASE("dense kernel kAuto resolves to the BLAS when it is OpenBLAS, to oneDN
   if (blas_is_openblas()) CHECK(k == DenseKernel::kBlas);
   else if (at::hasMKLDNN()) CHECK(k == DenseKernel::kOneDnn);
   CHECK_FALSE(blas_library().empty());
+}
+
+TEST_CASE("adam_step equals torch::optim::Adam: two groups, weight decay, and a checkpoint round trip in between") {
+  torch::manual_seed(6);
+  auto make_params = [] {
+    torch::manual_seed(7);
+    return std::vector<torch::Tensor>{torch::randn({33, 17}).requires_grad_(true), torch::randn({40000}).requires_grad_(true),
+                                      torch::randn({5}).requires_grad_(true)};
+  };
+  for (const double wd : {0.0, 0.01}) {
+    INFO("weight decay " << wd);
+    std::vector<torch::Tensor> a = make_params(), b = make_params();
+    auto make_opt = [wd](std::vector<torch::Tensor>& ps) {
+      std::vector<torch::optim::OptimizerParamGroup> groups;
+      groups.emplace_back(std::vector<torch::Tensor>{ps[0], ps[1]},
+                          std::make_unique<torch::optim::AdamOptions>(torch::optim::AdamOptions(3e-3).weight_decay(wd)));
+      groups.emplace_back(std::vector<torch::Tensor>{ps[2]},
+                          std::make_unique<torch::optim::AdamOptions>(torch::optim::AdamOptions(1e-3).weight_decay(wd)));
+      return std::make_unique<torch::optim::Adam>(groups, torch::optim::AdamOptions(3e-3));
+    };
+    auto ref = make_opt(a), ours = make_opt(b);
+    auto set_grads = [](std::vector<torch::Tensor>& ps, int step) {
+      torch::manual_seed(100 + step);
+      for (auto& p : ps) p.mutable_grad() = torch::randn_like(p);
+    };
+    for (int step = 0; step < 6; ++step) {
+      set_grads(a, step);
+      set_grads(b, step);
+      ref->step();
+      adam_step(*ours);
+      if (step == 2) {
+        // Save ours, load into a fresh libtorch Adam over fresh tensors with our values:
+        // the state keys and layout are libtorch's own, so it continues the run.
+        torch::serialize::OutputArchive out;
+        ours->save(out);
+        std::ostringstream ss;
+        out.save_to(ss);
+        std::vector<torch::Tensor> c;
+        for (auto& p : b) c.push_back(p.detach().clone().requires_grad_(true));
+        auto reloaded = make_opt(c);
+        torch::serialize::InputArchive in;
+        std::istringstream is(ss.str());
+        in.load_from(is);
+        reloaded->load(in);
+        b = c;
+        ours = std::move(reloaded);
+      }
+    }
+    for (size_t i = 0; i < a.size(); ++i) {
+      INFO("parameter " << i);
+      CHECK(max_abs_diff(a[i], b[i]) <= 1e-6 * (1.0 + a[i].abs().max().item<double>()));
+    }
+  }
+}
+
+TEST_CASE("adam_step falls back to libtorch's step where it does not apply") {
+  torch::Tensor p = torch::randn({4, 6}).t().requires_grad_(true);  // not contiguous
+  torch::Tensor q = p.detach().clone().requires_grad_(true);
+  torch::optim::Adam o1({p}, torch::optim::AdamOptions(1e-2)), o2({q}, torch::optim::AdamOptions(1e-2));
+  for (int k = 0; k < 3; ++k) {
+    p.mutable_grad() = torch::ones_like(p) * (k + 1);
+    q.mutable_grad() = torch::ones_like(q) * (k + 1);
+    adam_step(o1);
+    o2.step();
+  }
+  CHECK(torch::equal(p, q));
+  torch::Tensor r = torch::randn({3}).requires_grad_(true);
+  torch::optim::Adam o3({r}, torch::optim::AdamOptions(1e-2).amsgrad(true));
+  r.mutable_grad() = torch::ones_like(r);
+  adam_step(o3);  // amsgrad: libtorch's own step, which keeps max_exp_avg_sq
+  CHECK(o3.state().size() == 1);
 }

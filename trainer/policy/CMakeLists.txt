@@ -12,6 +12,7 @@ gap_add_library(trainer_policy
     src/plot.cpp
     src/model.cpp
     src/small_matmul.cpp
+    src/fused_adam.cpp
     src/trainer.cpp
     src/policy.cpp
   PUBLIC_LIBS gap::trainer_data ${TORCH_LIBRARIES}

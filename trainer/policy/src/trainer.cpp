@@ -1,6 +1,7 @@
 // Behaviour cloning with GAP, checkpoints and data-parallel training (train.hpp,
 // trainer_impl.hpp). The one training TU that includes torch and c10d.
 #include "trainer_impl.hpp"
+#include "fused_adam.hpp"
 
 #include <ATen/CPUGeneratorImpl.h>
 #include <torch/csrc/distributed/c10d/ProcessGroupGloo.hpp>
@@ -208,7 +209,7 @@ StepLoss PolicyTrainer::step(const TorchBatch& b, bool gap_on, Collective* coll)
     static_cast<torch::optim::AdamOptions&>(opt_->param_groups()[static_cast<size_t>(proprio_group_)].options()).lr(lr);
     r.lr_proprio = lr;
   }
-  opt_->step();
+  adam_step(*opt_);
   return r;
 }
 
