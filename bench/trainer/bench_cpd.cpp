@@ -4,6 +4,7 @@
 // the O(n^3) brute force on a smaller n (it would take hours at 10,000), with the measured
 // ratio at that n and the brute force extrapolated to 10,000 by n^3 scaling. Every timing is
 // reported as best and median of its repeats (wall-clock and thread CPU), from the same runs.
+#include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
 #include <algorithm>
@@ -87,7 +88,9 @@ double frac(int64_t part, int64_t all) { return static_cast<double>(part) / stat
 
 }  // namespace
 
-int main() {
+int main(int argc, char** argv) {
+  CLI::App app{"gap-bench cpd: exact CPD on 10000-step trajectories (bounds, threads) vs brute force at n = 400 (JSON on stdout)", "gap-bench cpd"};
+  CLI11_PARSE(app, argc, argv);
   const int n = 10000, n_small = 400;
   constexpr double kLimitMs = 50.0;
   CpdParams p;  // the defaults: prune and float filter on, 1 thread, AVX-512 where present

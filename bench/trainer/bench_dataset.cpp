@@ -1,6 +1,7 @@
 // gap-bench dataset: dataset building throughput in MB/s of log, on a synthetic log shaped
 // like gap-collect's (ARM_STATE at 1 kHz, two rgb8 cameras at 30 Hz, 10 Hz chunks).
 // Optional argument: number of episodes (default 20).
+#include <CLI/CLI.hpp>
 #include <unistd.h>
 
 #include <nlohmann/json.hpp>
@@ -18,10 +19,14 @@ namespace fs = std::filesystem;
 using namespace gap::trainer;
 
 int main(int argc, char** argv) {
+  CLI::App app{"gap-bench dataset: gap-train dataset build speed on a synthetic lcm-logger log (JSON on stdout)", "gap-bench dataset"};
+  int episodes = 20;
+  app.add_option("episodes", episodes, "episodes in the synthetic log")->capture_default_str()->check(CLI::Range(1, 100000));
+  CLI11_PARSE(app, argc, argv);
   const fs::path dir = fs::temp_directory_path() / ("gap-bench-dataset-" + std::to_string(::getpid()));
   fs::create_directories(dir);
   SyntheticLogSpec spec;
-  spec.episodes = argc > 1 ? std::atoi(argv[1]) : 20;
+  spec.episodes = episodes;
   spec.min_ticks = 150;
   spec.max_ticks = 200;
   spec.state_rate_hz = 1000;

@@ -1,6 +1,7 @@
 // gap-bench phase_lstm: training time of the phase LSTM on 100 episodes x 200 steps with
 // 2 torch threads (default options: hidden 64, 2 layers), against a 60 s budget.
 // Optional argument: number of epochs (default 0: from LstmTrainOptions::steps).
+#include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
 #include <cmath>
@@ -15,6 +16,10 @@
 using namespace gap::trainer;
 
 int main(int argc, char** argv) {
+  CLI::App app{"gap-bench phase_lstm: training time and accuracy of the rho LSTM on 100 synthetic episodes (JSON on stdout)", "gap-bench phase_lstm"};
+  int epochs = 0;
+  app.add_option("epochs", epochs, "training epochs (0: the trainer's default)")->capture_default_str()->check(CLI::Range(0, 100000));
+  CLI11_PARSE(app, argc, argv);
   std::mt19937 rng(11);
   std::normal_distribution<double> g(0.0, 1.0);
   std::uniform_int_distribution<int> seglen(15, 45);
@@ -39,7 +44,7 @@ int main(int argc, char** argv) {
   st.std.assign(7, 0.005f);
   LstmTrainOptions o;
   o.threads = 2;
-  if (argc > 1) o.epochs = std::atoi(argv[1]);
+  if (epochs > 0) o.epochs = epochs;
   LstmTrainLog log;
   const std::clock_t c0 = std::clock();
   train_phase_lstm(seqs, st, o, &log);
