@@ -197,7 +197,7 @@ int main(int argc, char** argv) {
   std::vector<int> thread_counts = {1, 2};
   int batch_small = 64, batch_paper = 8, steps_small = 10, steps_paper = 2, warmup = 2;
   int repeats = 3, epochs = 2, workers = 2;
-  int epoch_demos_small = 50, epoch_demos_paper = 6, epoch_length = 80;
+  int epoch_demos_small = 50, epoch_demos_paper = 2, epoch_length_small = 80, epoch_length_paper = 40;
   int demos = 50, demo_length = 80, demo_epochs = 2, demo_batch = 64, demo_full_epochs = 100;
   std::string python = "/usr/bin/python3", scratch = "/tmp/gap-bench-train";
   bool skip_python = false, skip_paper = false, skip_demo = false, skip_kernels = false, skip_epochs = false;
@@ -216,7 +216,9 @@ int main(int argc, char** argv) {
                  "the workers")->check(CLI::IsMember({"once", "per_sample"}))->capture_default_str();
   app.add_option("--epoch-demos-small", epoch_demos_small, "episodes of the epoch dataset, cpu-small")->capture_default_str();
   app.add_option("--epoch-demos-paper", epoch_demos_paper, "episodes of the epoch dataset, paper")->capture_default_str();
-  app.add_option("--epoch-length", epoch_length, "steps per episode of the epoch datasets")->capture_default_str();
+  app.add_option("--epoch-length-small", epoch_length_small, "steps per episode, cpu-small")->capture_default_str();
+  app.add_option("--epoch-length-paper", epoch_length_paper, "steps per episode, paper (one epoch of its train "
+                 "split: 5 steps of 8 at the defaults, ~15 s at 1 thread)")->capture_default_str();
   app.add_option("--python", python, "Python with Debian's python3-torch")->capture_default_str();
   app.add_option("--demos", demos)->capture_default_str();
   app.add_option("--demo-length", demo_length, "steps per demonstration")->capture_default_str();
@@ -249,10 +251,10 @@ int main(int argc, char** argv) {
       "ratio = cpp speed / python speed (best runs), ratio_median of the medians, ratio_cpu per CPU-second.";
   struct P {
     std::string name;
-    int batch, steps, epoch_demos;
+    int batch, steps, epoch_demos, epoch_length;
   };
-  std::vector<P> presets = {{"cpu-small", batch_small, steps_small, epoch_demos_small}};
-  if (!skip_paper) presets.push_back({"paper", batch_paper, steps_paper, epoch_demos_paper});
+  std::vector<P> presets = {{"cpu-small", batch_small, steps_small, epoch_demos_small, epoch_length_small}};
+  if (!skip_paper) presets.push_back({"paper", batch_paper, steps_paper, epoch_demos_paper, epoch_length_paper});
 
   // One side's runs -> best / median summary; `speed` is samples per second.
   struct Runs {
@@ -324,7 +326,7 @@ int main(int argc, char** argv) {
     for (const auto& p : presets) {
       gap::trainer_policy::testing::SyntheticSpec spec;
       spec.episodes = p.epoch_demos;
-      spec.length = epoch_length;
+      spec.length = p.epoch_length;
       spec.size = 96;  // gap-train dataset's default resolution
       spec.cameras = 2;
       const std::string data =
@@ -352,7 +354,7 @@ int main(int argc, char** argv) {
             }
           }
         json row{{"preset", p.name}, {"threads", threads}, {"batch", p.batch}, {"repeats", repeats},
-                 {"epochs_per_run", epochs}, {"episodes", p.epoch_demos}, {"episode_length", epoch_length}};
+                 {"epochs_per_run", epochs}, {"episodes", p.epoch_demos}, {"episode_length", p.epoch_length}};
         if (!skip_python) row["python_workers"] = workers, row["python_resize"] = resize;
         for (const auto& sd : sides) row[sd] = summarize(runs[sd]);
         if (!skip_python) ratios(row, "", row["cpp"], row["python"]);
