@@ -5,4 +5,5 @@ if(GAP_WITH_TORCH AND TARGET gap::trainer_policy)
   target_include_directories(gap-bench-train PRIVATE ${CMAKE_SOURCE_DIR}/trainer/policy/src
                                                      ${CMAKE_SOURCE_DIR}/tests/trainer_policy)
   target_compile_definitions(gap-bench-train PRIVATE GAP_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+  add_dependencies(gap-bench-train gap-train-policy)  # the epochs section runs it
 endif()

@@ -126,38 +126,100 @@ json bench_python(const std::string& python, const std::string& preset, int batc
                                 (profile.empty() ? std::string() : " --profile " + profile));
 }
 
-// Whole epochs with gap-train-policy's own loop (train_policy): per epoch the training pass's
-// wall and CPU time (loader threads included); the first epoch also starts the loader.
+// Whole epochs with gap-train-policy itself, a fresh process like the Python side's (in this
+// process, after the other sections, the same epochs ran up to 8% slower): per epoch the
+// training pass's wall and CPU time (loader threads included) from its JSONL.
 json epochs_cpp(const std::string& data, const std::string& preset, int batch, int epochs, int threads,
                 const std::string& scratch) {
-  TrainOptions o;
-  o.data = data;
-  o.out = scratch + "/epochs-" + preset + ".pt";
-  std::filesystem::remove(o.out);
-  o.model = preset_config(preset);
-  o.model.method = Method::kGap;
-  o.model.fusion = Fusion::kConcat;
-  o.epochs = epochs;
-  o.batch = batch;
-  o.threads = threads;
-  o.diag_batches = 0;
-  o.progress = false;
+  const std::string exe = (std::filesystem::canonical("/proc/self/exe").parent_path() / "gap-train-policy").string();
+  const std::string ckpt = scratch + "/epochs-" + preset + ".pt";
+  std::filesystem::remove(ckpt);
+  const std::string cmd = exe + " --data " + data + " --out " + ckpt + " --preset " + preset +
+                          " --method gap --fusion concat --batch " + std::to_string(batch) + " --epochs " +
+                          std::to_string(epochs) + " --threads " + std::to_string(threads) + " --no-progress 2>&1";
   const auto t0 = std::chrono::steady_clock::now();
-  const TrainSummary s = train_policy(o);
+  std::unique_ptr<FILE, int (*)(FILE*)> p(popen(cmd.c_str(), "r"), pclose);
+  if (!p) return {{"error", "cannot run " + exe}};
+  std::string log;
+  char buf[4096];
+  while (size_t n = std::fread(buf, 1, sizeof buf, p.get())) log.append(buf, n);
+  const int rc = pclose(p.release());
   json ep = json::array();
-  for (const auto& r : s.records) {
-    const double n = r.samples_per_s * r.seconds;
-    ep.push_back({{"seconds", r.seconds}, {"cpu_seconds", r.cpu_seconds}, {"samples", n},
-                  {"samples_per_s", r.samples_per_s}, {"loss_last", r.train_loss}});
+  std::ifstream f(ckpt + ".jsonl");
+  for (std::string line; std::getline(f, line);) {
+    const json r = json::parse(line, nullptr, false);
+    if (!r.is_object() || r.value("type", "") == "header") continue;
+    const double sec = r.value("seconds", 0.0), sps = r.value("samples_per_s", 0.0);
+    ep.push_back({{"seconds", sec}, {"cpu_seconds", r.value("cpu_seconds", 0.0)}, {"samples", sps * sec},
+                  {"samples_per_s", sps}, {"loss_last", r.value("train_loss", 0.0)}});
   }
+  if (rc != 0 || ep.empty()) return {{"error", log.substr(0, 2000)}};
   return {{"epochs", ep}, {"run_s", seconds_since(t0)}};
 }
 
 json epochs_python(const std::string& python, const std::string& data, const std::string& preset, int batch,
-                   int epochs, int threads, int workers, const std::string& resize) {
+                   int epochs, int threads, int workers, const std::string& resize, const std::string& scratch) {
+  // A checkpoint per epoch like train_policy's (its page-cache writeback overlaps the next epoch on both sides).
   return run_python(python, "--data " + data + " --preset " + preset + " --batch " + std::to_string(batch) +
                                 " --epochs " + std::to_string(epochs) + " --threads " + std::to_string(threads) +
-                                " --workers " + std::to_string(workers) + " --resize " + resize);
+                                " --workers " + std::to_string(workers) + " --resize " + resize + " --save " +
+                                scratch + "/epochs-" + preset + "-python.pt");
+}
+
+// dense()'s two kernels, torch::linear (the BLAS) and the 1x1 oneDNN convolution, forward +
+// backward at every dense shape of the preset's network (rows of a batch of `batch`): the
+// measurement behind DenseKernel::kAuto. Best of 3 blocks of `iters` calls, microseconds.
+json bench_dense_shapes(const std::string& preset, int batch, int iters) {
+  const ModelConfig c = preset_config(preset);
+  const int64_t B = batch, H = c.history, C = 2, L = 9, d = c.d_model;
+  int64_t flat = 512;
+  if (c.encoder == "convnet") {
+    int64_t h = c.image_height, w = c.image_width;
+    for (size_t i = 0; i < c.conv_channels.size(); ++i) h = (h + 1) / 2, w = (w + 1) / 2;
+    flat = c.conv_channels.back() * h * w;
+  }
+  struct Shape {
+    std::string where;
+    int64_t rows, in, out;
+  };
+  const int64_t fr = B * H * C, pr = B * H;
+  const std::vector<Shape> shapes = {
+      {"encoder.out", fr, flat, c.feature_dim}, {"vproj", fr, c.feature_dim, d},
+      {"vtrans.in_proj", fr, d, 3 * d},        {"vtrans.out_proj", fr, d, d},
+      {"vtrans.linear1", fr, d, c.ff_dim},     {"vtrans.linear2", fr, c.ff_dim, d},
+      {"pmlp.0", pr, 7, c.proprio_hidden},     {"pmlp.2", pr, c.proprio_hidden, c.proprio_hidden},
+      {"pmlp.4", pr, c.proprio_hidden, d},     {"ptrans.in_proj", pr, d, 3 * d},
+      {"ptrans.linear1", pr, d, c.ff_dim},     {"ptrans.linear2", pr, c.ff_dim, d},
+      {"head.0", B, 2 * d, c.head_hidden},     {"head.2", B, c.head_hidden, c.head_hidden},
+      {"head.4", B, c.head_hidden, L * 8}};
+  json rows = json::array();
+  int blas_wins = 0;
+  for (const auto& sh : shapes) {
+    torch::manual_seed(0);
+    const torch::Tensor x = torch::randn({sh.rows, sh.in}).requires_grad_(true);
+    const torch::Tensor w = torch::randn({sh.out, sh.in}).requires_grad_(true);
+    const torch::Tensor b = torch::randn({sh.out}).requires_grad_(true);
+    const torch::Tensor g = torch::randn({sh.rows, sh.out});
+    auto time_us = [&](DenseKernel k) {
+      set_dense_kernel(k);
+      auto once = [&] { dense(x, w, b).backward(g); };
+      for (int i = 0; i < 3; ++i) once();
+      double best = 1e30;
+      for (int blk = 0; blk < 3; ++blk) {
+        const auto t0 = std::chrono::steady_clock::now();
+        for (int i = 0; i < iters; ++i) once();
+        best = std::min(best, seconds_since(t0) / iters * 1e6);
+      }
+      set_dense_kernel(DenseKernel::kAuto);
+      return best;
+    };
+    const double tb = time_us(DenseKernel::kBlas), to = time_us(DenseKernel::kOneDnn);
+    blas_wins += tb < to ? 1 : 0;
+    rows.push_back({{"where", sh.where}, {"rows", sh.rows}, {"in", sh.in}, {"out", sh.out}, {"linear_us", tb},
+                    {"onednn_conv_us", to}, {"linear_over_conv", tb / to}});
+  }
+  return {{"preset", preset}, {"batch", batch}, {"shapes", rows},
+          {"linear_faster_at", blas_wins}, {"of", static_cast<int>(shapes.size())}};
 }
 
 double median_of(std::vector<double> v) {
@@ -201,6 +263,8 @@ int main(int argc, char** argv) {
   int demos = 50, demo_length = 80, demo_epochs = 2, demo_batch = 64, demo_full_epochs = 100;
   std::string python = "/usr/bin/python3", scratch = "/tmp/gap-bench-train";
   bool skip_python = false, skip_paper = false, skip_demo = false, skip_kernels = false, skip_epochs = false;
+  bool skip_dense = false;
+  int dense_iters = 20;
   std::string profile_dir, resize = "once";
   app.add_option("--threads", thread_counts, "intra-op thread counts, each measured for both sides")
       ->delimiter(',')->capture_default_str();
@@ -231,6 +295,8 @@ int main(int argc, char** argv) {
   app.add_flag("--skip-demo", skip_demo);
   app.add_flag("--skip-kernels", skip_kernels);
   app.add_flag("--skip-epochs", skip_epochs);
+  app.add_flag("--skip-dense", skip_dense, "skip the dense-kernel comparison per shape");
+  app.add_option("--dense-iters", dense_iters, "dense: calls per timing block")->capture_default_str();
   app.add_option("--profile-dir", profile_dir,
                  "write autograd-profiler chrome traces of the first kernels repeat (SIDE-PRESET-tT.trace; compare two "
                  "with bench/trainer_policy/compare_profiles.py)");
@@ -246,9 +312,10 @@ int main(int argc, char** argv) {
       "memory; sides: cpp (as gap-train-policy trains: dense kernel by BLAS, small_bmm attention, adam_step), cpp_aten (ATen's "
       "kernels only: torch::linear, bmm, torch::optim::Adam, what Python runs), python (stock nn.Linear / nn.TransformerEncoderLayer). "
       "epochs: whole training epochs over the train split of a synthetic dataset on disk (96x96 frames, 2 cameras): "
-      "cpp = train_policy (mmap'd dataset, frames resized once, loader threads), python = DataLoader with worker "
+      "cpp = gap-train-policy (mmap'd dataset, frames resized once, loader threads), python = DataLoader with worker "
       "processes; epoch_s = mean of a run's epochs after the first; best / median over the alternating repeats. "
-      "ratio = cpp speed / python speed (best runs), ratio_median of the medians, ratio_cpu per CPU-second.";
+      "ratio = cpp speed / python speed (best runs), ratio_median of the medians, ratio_cpu per CPU-second. "
+      "dense: dense()'s kernels per shape of the network, forward + backward, best of 3 blocks.";
   struct P {
     std::string name;
     int batch, steps, epoch_demos, epoch_length;
@@ -277,6 +344,19 @@ int main(int argc, char** argv) {
     into["ratio_median" + suffix] = a["samples_per_s_median"].get<double>() / b["samples_per_s_median"].get<double>();
     into["ratio_cpu" + suffix] = a["samples_per_cpu_s_median"].get<double>() / b["samples_per_cpu_s_median"].get<double>();
   };
+
+  if (!skip_dense) {
+    json dn = json::array();
+    for (int threads : thread_counts) {
+      set_compute_threads(threads);
+      for (const auto& p : presets) {
+        json r = bench_dense_shapes(p.name, p.batch, p.name == "paper" ? dense_iters / 2 : dense_iters);
+        r["threads"] = threads;
+        dn.push_back(r);
+      }
+    }
+    out["dense"] = dn;
+  }
 
   if (!skip_kernels) {
     json kern = json::array();
@@ -338,7 +418,7 @@ int main(int argc, char** argv) {
         for (int k = 0; k < repeats; ++k)
           for (const auto& sd : sides) {
             const json x = sd == "cpp" ? epochs_cpp(data, p.name, p.batch, epochs, threads, scratch)
-                                       : epochs_python(python, data, p.name, p.batch, epochs, threads, workers, resize);
+                                       : epochs_python(python, data, p.name, p.batch, epochs, threads, workers, resize, scratch);
             const EpochStats st = steady(x);
             Runs& r = runs[sd];
             const double sp = st.seconds > 0 ? st.samples / st.seconds : -1.0;

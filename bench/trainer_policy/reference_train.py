@@ -312,6 +312,9 @@ def run_epochs(a, c, net, opt):
         wcpu = children_cpu_seconds() - w0
         epochs.append({"seconds": dt, "cpu_seconds": cpu + wcpu, "main_cpu_seconds": cpu, "worker_cpu_seconds": wcpu,
                        "samples": n, "samples_per_s": n / dt, "loss_last": loss.item()})
+        if a.save:  # a checkpoint per epoch, as gap-train-policy writes one (not timed on either side)
+            torch.save({"model": net.state_dict(), "optim": opt.state_dict()}, a.save + ".tmp")
+            os.replace(a.save + ".tmp", a.save)
     return {"setup_s": setup_s, "train_samples": len(ds), "epochs": epochs}
 
 
@@ -329,6 +332,7 @@ def main():
     ap.add_argument("--epochs", type=int, default=2)
     ap.add_argument("--workers", type=int, default=2, help="DataLoader worker processes")
     ap.add_argument("--resize", default="once", choices=["once", "per_sample"])
+    ap.add_argument("--save", default="", help="epochs: write model + optimiser state here after each epoch")
     ap.add_argument("--shift", type=int, default=-1, help="random shift [px]; -1: 4 px per 96 px, as gap-train-policy")
     a = ap.parse_args()
     global DENSE
