@@ -165,6 +165,7 @@ void ArmDriver::begin_stop(DriverState final_state) noexcept {
   if (phase_ == Phase::kProbe) {  // limp anyway (zero gains): switch off right away
     BusReport r;
     backend_->power_off(fb_.data(), &r);
+    bus_.absorb(r);
     powered_ = false;
     phase_ = Phase::kOff;
     if (mode_ != DriverState::kFault) mode_ = final_state;
@@ -192,8 +193,7 @@ void ArmDriver::enter_fault(int32_t flags) noexcept {
 void ArmDriver::start_probe() noexcept {
   BusReport r;
   backend_->power_on(fb_.data(), &r);
-  tx_ += r.tx_frames;
-  rx_ += r.rx_frames;
+  bus_.absorb(r);
   powered_ = true;
   phase_ = Phase::kProbe;
   mode_ = DriverState::kEnabling;
@@ -358,8 +358,7 @@ void ArmDriver::cycle(int64_t now_us) noexcept {
     } else if (!stop_requested_) {
       BusReport r;
       backend_->clear_errors(&r);
-      tx_ += r.tx_frames;
-      rx_ += r.rx_frames;
+      bus_.absorb(r);
       latched_ = 0;
       last_command_rejected_ = false;
       missing_.fill(0);
@@ -393,11 +392,7 @@ void ArmDriver::cycle(int64_t now_us) noexcept {
   const bool powered_now = powered_;
   backend_->exchange(cmd_.data(), powered_now, fb_.data(), &rep);
   last_wait_us_ = rep.wait_us;
-  tx_ += rep.tx_frames;
-  rx_ += rep.rx_frames;
-  crc_ += rep.crc_errors;
-  retries_ += rep.retries;
-  error_frames_ += rep.error_frames;
+  bus_.absorb(rep);
 
   update_state(now_us);
   if (rep.error_frames > 0) cycle_flags_ |= arm_state_t::FAULT_BUS;
@@ -437,8 +432,7 @@ void ArmDriver::cycle(int64_t now_us) noexcept {
           }
           BusReport r;
           backend_->engage(hold, &r);
-          tx_ += r.tx_frames;
-          rx_ += r.rx_frames;
+          bus_.absorb(r);
           phase_ = Phase::kRamp;
           phase_start_us_ = now_us;
           rt_log(LogLevel::kInfo, "safe start: positions read, ramping gains over %.2f s", s_.ramp_s);
@@ -460,8 +454,7 @@ void ArmDriver::cycle(int64_t now_us) noexcept {
       if (static_cast<double>(now_us - phase_start_us_) * 1e-6 >= s_.stop_damping_s) {
         BusReport r;
         backend_->power_off(fb_.data(), &r);
-        tx_ += r.tx_frames;
-        rx_ += r.rx_frames;
+        bus_.absorb(r);
         powered_ = false;
         phase_ = Phase::kOff;
         mode_ = after_stop_;
@@ -557,12 +550,12 @@ driver_status_t& ArmDriver::status(int64_t now_us) noexcept {
   status_.cycle_us_p99 = cycle_stats_.percentile(0.99);
   status_.cycle_us_max = cycle_stats_.max();
   status_.cycles = cycles_;
-  status_.tx_frames = tx_;
-  status_.rx_frames = rx_;
+  status_.tx_frames = bus_.tx_frames;
+  status_.rx_frames = bus_.rx_frames;
   status_.missing_replies = missing_total_;
-  status_.crc_errors = crc_;
-  status_.retries = retries_;
-  status_.error_frames = error_frames_;
+  status_.crc_errors = bus_.crc_errors;
+  status_.retries = bus_.retries;
+  status_.error_frames = bus_.error_frames;
   status_.commands_clamped = commands_clamped_;
   status_.commands_expired = commands_expired_;
   for (int i = 0; i < na_; ++i) {

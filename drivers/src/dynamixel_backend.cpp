@@ -1,5 +1,7 @@
 #include "gap/drivers/dynamixel_backend.hpp"
 
+#include <gap/arm_command_t.hpp>
+
 #include <cmath>
 #include <limits>
 #include <stdexcept>
@@ -43,26 +45,37 @@ DynamixelBackend::DynamixelBackend(std::unique_ptr<SerialPort> port, DynamixelBa
   }
 }
 
-bool DynamixelBackend::transact(const uint8_t* packet, size_t size, uint8_t id, int64_t timeout_us,
-                                dxl::Packet* out, BusReport* r) noexcept {
-  port_->flush_input();
+bool DynamixelBackend::send_packet(const uint8_t* packet, size_t size, BusReport* r) noexcept {
+  port_->flush_input();  // late bytes of an earlier exchange must not pass for this one
   parser_.reset();
   if (port_->write(packet, size) != IoResult::kOk) {
     r->io_error = true;
     return false;
   }
   ++r->tx_frames;
+  return true;
+}
+
+DynamixelBackend::Wait DynamixelBackend::wait_bytes(int64_t deadline, size_t* got, BusReport* r) noexcept {
+  const int64_t now = monotonic_us();
+  if (now >= deadline) return Wait::kDeadline;
+  *got = 0;
+  const IoResult res = port_->read(rx_, sizeof rx_, deadline - now, got);
+  r->wait_us += static_cast<double>(monotonic_us() - now);
+  if (res == IoResult::kClosed || res == IoResult::kError) {
+    r->io_error = true;
+    return Wait::kIoError;
+  }
+  return Wait::kBytes;
+}
+
+bool DynamixelBackend::transact(const uint8_t* packet, size_t size, uint8_t id, int64_t timeout_us,
+                                dxl::Packet* out, BusReport* r) noexcept {
+  if (!send_packet(packet, size, r)) return false;
   const int64_t deadline = monotonic_us() + timeout_us;
-  for (;;) {
-    const int64_t now = monotonic_us();
-    if (now >= deadline) break;
-    size_t got = 0;
-    const IoResult res = port_->read(rx_, sizeof rx_, deadline - now, &got);
-    r->wait_us += static_cast<double>(monotonic_us() - now);
-    if (res == IoResult::kClosed || res == IoResult::kError) {
-      r->io_error = true;
-      return false;
-    }
+  size_t got = 0;
+  for (Wait w; (w = wait_bytes(deadline, &got, r)) != Wait::kDeadline;) {
+    if (w == Wait::kIoError) return false;
     for (size_t b = 0; b < got; ++b) {
       const auto ev = parser_.feed(rx_[b]);
       if (ev == dxl::PacketParser::Event::kCrcError) {
@@ -81,6 +94,48 @@ bool DynamixelBackend::transact(const uint8_t* packet, size_t size, uint8_t id, 
   }
   ++r->timeouts;
   return false;
+}
+
+template <class Accept>
+bool DynamixelBackend::sync_read(uint16_t address, uint16_t length, bool* got, BusReport* r,
+                                 Accept accept) noexcept {
+  for (int i = 0; i < n_; ++i) got[i] = false;
+  const size_t size = dxl::build_sync_read(address, length, ids_, static_cast<size_t>(n_), tx_, sizeof tx_);
+  if (!send_packet(tx_, size, r)) return false;
+  int remaining = n_;
+  const int64_t deadline = monotonic_us() + config_.reply_timeout_us;
+  size_t count = 0;
+  while (remaining > 0) {
+    const Wait w = wait_bytes(deadline, &count, r);
+    if (w == Wait::kIoError) return false;
+    if (w == Wait::kDeadline) break;
+    for (size_t b = 0; b < count; ++b) {
+      const auto ev = parser_.feed(rx_[b]);
+      if (ev == dxl::PacketParser::Event::kCrcError) ++r->crc_errors;
+      if (ev != dxl::PacketParser::Event::kPacket) continue;
+      const dxl::Packet& p = parser_.packet();
+      if (p.instruction != dxl::kStatus) continue;
+      const int i = index_of(p.id);
+      if (i < 0 || got[i] || !accept(i, p)) continue;
+      got[i] = true;
+      ++r->rx_frames;
+      --remaining;
+    }
+  }
+  return true;
+}
+
+int DynamixelBackend::index_of(uint8_t id) const noexcept {
+  for (int i = 0; i < n_; ++i)
+    if (ids_[i] == id) return i;
+  return -1;
+}
+
+bool DynamixelBackend::take_state(int i, const dxl::Packet& p, ActuatorFeedback* fb) noexcept {
+  if (p.size < x::kStateBlockLength || (p.error & 0x7F) != 0) return false;
+  decode_state(i, p.params, fb);
+  alert_[i] = (p.error & dxl::kErrorAlert) != 0;
+  return true;
 }
 
 bool DynamixelBackend::ensure(uint8_t id, uint16_t address, uint32_t value, size_t bytes,
@@ -134,67 +189,29 @@ void DynamixelBackend::read_state(ActuatorFeedback* fb, BusReport* r) noexcept {
   for (int i = 0; i < n_; ++i) {
     fb[i].valid = false;
     fb[i].error = 0;
-    got_[i] = false;
     alert_[i] = false;
   }
-  port_->flush_input();  // late bytes of an earlier exchange must not pass for this one
-  const size_t size = dxl::build_sync_read(x::kStateBlockAddress, x::kStateBlockLength, ids_,
-                                           static_cast<size_t>(n_), tx_, sizeof tx_);
-  parser_.reset();
-  if (port_->write(tx_, size) != IoResult::kOk) {
-    r->io_error = true;
+  if (!sync_read(x::kStateBlockAddress, x::kStateBlockLength, got_, r,
+                 [&](int i, const dxl::Packet& p) noexcept { return take_state(i, p, fb); }))
     return;
-  }
-  ++r->tx_frames;
-  int remaining = n_;
-  const int64_t deadline = monotonic_us() + config_.reply_timeout_us;
-  while (remaining > 0) {
-    const int64_t now = monotonic_us();
-    if (now >= deadline) break;
-    size_t got = 0;
-    const IoResult res = port_->read(rx_, sizeof rx_, deadline - now, &got);
-    r->wait_us += static_cast<double>(monotonic_us() - now);
-    if (res == IoResult::kClosed || res == IoResult::kError) {
-      r->io_error = true;
-      return;
-    }
-    for (size_t b = 0; b < got; ++b) {
-      const auto ev = parser_.feed(rx_[b]);
-      if (ev == dxl::PacketParser::Event::kCrcError) {
-        ++r->crc_errors;
-        continue;
-      }
-      if (ev != dxl::PacketParser::Event::kPacket) continue;
-      const dxl::Packet& p = parser_.packet();
-      if (p.instruction != dxl::kStatus) continue;
-      for (int i = 0; i < n_; ++i) {
-        if (ids_[i] != p.id || got_[i]) continue;
-        if (p.size >= x::kStateBlockLength && (p.error & 0x7F) == 0) {
-          decode_state(i, p.params, fb);
-          got_[i] = true;
-          alert_[i] = (p.error & dxl::kErrorAlert) != 0;
-          ++r->rx_frames;
-          --remaining;
-        }
-        break;
-      }
-    }
-  }
-  // Retries: one servo at a time (a lost or corrupt status packet).
+  retry_missing(fb, r);
+  read_alerts(fb, r);
+}
+
+void DynamixelBackend::retry_missing(ActuatorFeedback* fb, BusReport* r) noexcept {
+  // One servo at a time (a lost or corrupt status packet).
   for (int i = 0; i < n_; ++i) {
     for (int attempt = 0; !got_[i] && attempt < config_.retries; ++attempt) {
       ++r->retries;
       const size_t s = dxl::build_read(ids_[i], x::kStateBlockAddress, x::kStateBlockLength, tx_, sizeof tx_);
       dxl::Packet p;
-      if (transact(tx_, s, ids_[i], config_.retry_timeout_us, &p, r) &&
-          p.size >= x::kStateBlockLength && (p.error & 0x7F) == 0) {
-        decode_state(i, p.params, fb);
-        got_[i] = true;
-        alert_[i] = (p.error & dxl::kErrorAlert) != 0;
-      }
+      if (transact(tx_, s, ids_[i], config_.retry_timeout_us, &p, r) && take_state(i, p, fb)) got_[i] = true;
     }
     if (!got_[i]) ++r->timeouts;
   }
+}
+
+void DynamixelBackend::read_alerts(ActuatorFeedback* fb, BusReport* r) noexcept {
   // Alert bit: read what the hardware error is.
   for (int i = 0; i < n_; ++i) {
     if (!alert_[i]) {
@@ -308,40 +325,12 @@ void DynamixelBackend::exchange(const ActuatorCommand* cmd, bool powered, Actuat
 }
 
 void DynamixelBackend::read_temperatures(BusReport* r) noexcept {
-  port_->flush_input();
-  const size_t size = dxl::build_sync_read(x::kPresentTemperature, 1, ids_, static_cast<size_t>(n_), tx_, sizeof tx_);
-  parser_.reset();
-  if (port_->write(tx_, size) != IoResult::kOk) {
-    r->io_error = true;
-    return;
-  }
-  ++r->tx_frames;
-  int remaining = n_;
-  const int64_t deadline = monotonic_us() + config_.reply_timeout_us;
-  while (remaining > 0) {
-    const int64_t now = monotonic_us();
-    if (now >= deadline) break;
-    size_t got = 0;
-    const IoResult res = port_->read(rx_, sizeof rx_, deadline - now, &got);
-    r->wait_us += static_cast<double>(monotonic_us() - now);
-    if (res == IoResult::kClosed || res == IoResult::kError) {
-      r->io_error = true;
-      return;
-    }
-    for (size_t b = 0; b < got; ++b) {
-      const auto ev = parser_.feed(rx_[b]);
-      if (ev == dxl::PacketParser::Event::kCrcError) ++r->crc_errors;
-      if (ev != dxl::PacketParser::Event::kPacket) continue;
-      const dxl::Packet& p = parser_.packet();
-      for (int i = 0; i < n_; ++i) {
-        if (ids_[i] != p.id || p.instruction != dxl::kStatus || p.size < 1) continue;
-        temperature_[i] = static_cast<double>(p.params[0]);
-        ++r->rx_frames;
-        --remaining;
-        break;
-      }
-    }
-  }
+  bool got[kMaxActuators];
+  sync_read(x::kPresentTemperature, 1, got, r, [this](int i, const dxl::Packet& p) noexcept {
+    if (p.size < 1) return false;
+    temperature_[i] = static_cast<double>(p.params[0]);
+    return true;
+  });
 }
 
 bool DynamixelBackend::supports_mode(int8_t mode) const noexcept {

@@ -2,7 +2,8 @@
 /// @file arm_driver.hpp
 /// The bus-independent part of gap-driver-can and gap-driver-serial: the safety state
 /// machine, command checking and clamping, fault latching, and the ARM_STATE /
-/// DRIVER_STATUS messages. A Backend (CanBackend, DynamixelBackend) does the bus work.
+/// DRIVER_STATUS messages. A Backend (backend.hpp: CanBackend, DynamixelBackend) does the
+/// bus work.
 ///
 /// States (driver_status_t.STATE_*):
 /// - DISABLED: power stage off (CAN: not in motor mode; Dynamixel: torque off).
@@ -37,11 +38,9 @@
 #include "gap/common/kinematics.hpp"
 #include "gap/common/robot_model.hpp"
 #include "gap/common/stats.hpp"
+#include "gap/drivers/backend.hpp"
 
 namespace gap::drivers {
-
-/// Most actuators one driver handles (joints + gripper).
-inline constexpr int kMaxActuators = kMaxJoints + 1;
 
 /// driver_status_t.STATE_* values.
 enum class DriverState : int8_t {
@@ -56,71 +55,6 @@ const char* to_string(DriverState s) noexcept;
 /// Driver-defined motor_error code (beyond the actuators' own): the joint did not follow its
 /// target for `stall_s` (a stuck actuator or a blocked joint).
 inline constexpr int32_t kMotorErrorStall = 0x10000;
-
-/// What one actuator reported in one cycle, in the actuator's frame (SI units).
-struct ActuatorFeedback {
-  bool valid = false;   ///< a reply arrived and decoded this cycle
-  double q = 0.0;       ///< [rad]
-  double dq = 0.0;      ///< [rad/s]
-  double tau = 0.0;     ///< [N m]
-  int32_t error = 0;    ///< actuator's own error code (0 = none)
-  double temperature = std::numeric_limits<double>::quiet_NaN();  ///< [deg C]
-};
-
-/// One actuator command in the actuator's frame, MIT semantics:
-/// tau = kp (q - q_meas) + kd (dq - dq_meas) + tau_ff. Backends that run position control
-/// in the servo (Dynamixel position mode) use q as the goal.
-struct ActuatorCommand {
-  double q = 0.0;
-  double dq = 0.0;
-  double kp = 0.0;
-  double kd = 0.0;
-  double tau = 0.0;
-};
-
-/// What happened on the bus in one backend call (counts of this call only).
-struct BusReport {
-  int tx_frames = 0;     ///< frames / packets sent
-  int rx_frames = 0;     ///< frames / packets received
-  int error_frames = 0;  ///< CAN error frames
-  int crc_errors = 0;    ///< serial packets with a bad CRC (or corrupt CAN payload)
-  int retries = 0;       ///< serial re-reads after a timeout or CRC error
-  int timeouts = 0;      ///< replies that did not come
-  bool bus_off = false;  ///< controller went bus-off
-  bool io_error = false; ///< transport failed (peer gone, device unplugged)
-  double wait_us = 0.0;  ///< time spent blocked waiting for replies (bench: driver share)
-};
-
-/// The bus work of one driver. All calls happen in the driver's cycle thread and must not
-/// allocate, block beyond their deadlines, or throw.
-class Backend {
- public:
-  virtual ~Backend() = default;
-  /// Number of actuators (joints, then the gripper if any).
-  virtual int num_actuators() const noexcept = 0;
-  /// Make the actuators answer while staying limp under zero-gain commands (CAN: enter motor
-  /// mode; Dynamixel: torque stays off, the state is read anyway). Feedback of the switching
-  /// replies (if any) goes to fb.
-  virtual void power_on(ActuatorFeedback* fb, BusReport* report) noexcept = 0;
-  /// About to apply gains for the first time since power_on(): hold at hold[0..n) (actuator
-  /// frame). Dynamixel: goal position = hold, then torque on. CAN: nothing to do.
-  virtual void engage(const ActuatorCommand* hold, BusReport* report) noexcept = 0;
-  /// Switch the power stage off (best effort; the bus may be gone).
-  virtual void power_off(ActuatorFeedback* fb, BusReport* report) noexcept = 0;
-  /// One bus cycle: if powered, send cmd[0..n); collect every actuator's state into fb
-  /// (fb[i].valid = false where nothing arrived before the reply deadline).
-  virtual void exchange(const ActuatorCommand* cmd, bool powered, ActuatorFeedback* fb,
-                        BusReport* report) noexcept = 0;
-  /// Clear actuator-side latched errors (Damiao clear-error frame, Dynamixel reboot).
-  virtual void clear_errors(BusReport* report) noexcept = 0;
-  /// "can" or "serial" (driver_status_t.driver).
-  virtual const char* kind() const noexcept = 0;
-  /// Whether the actuators can carry out an arm_command_t mode (MODE_*): commands in other
-  /// modes are rejected, not silently reinterpreted. Default: all of them.
-  virtual bool supports_mode(int8_t /*mode*/) const noexcept { return true; }
-  /// Bus name for DRIVER_STATUS ("can0", "unix:/tmp/x.sock", "/dev/ttyUSB0").
-  virtual std::string bus_name() const = 0;
-};
 
 /// Per-joint settings of the safety layer (joint frame).
 struct JointSettings {
@@ -273,7 +207,8 @@ class ArmDriver {
   int64_t window_start_us_ = 0;
   int64_t window_cycles_ = 0;
   int64_t cycles_ = 0;
-  int64_t tx_ = 0, rx_ = 0, missing_total_ = 0, crc_ = 0, error_frames_ = 0, retries_ = 0;
+  BusTotals bus_;
+  int64_t missing_total_ = 0;
   int64_t commands_clamped_ = 0, commands_rejected_ = 0, commands_expired_ = 0;
   double last_wait_us_ = 0.0;
 };

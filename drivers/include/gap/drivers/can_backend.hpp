@@ -13,7 +13,7 @@
 #include <string>
 #include <vector>
 
-#include "gap/drivers/arm_driver.hpp"
+#include "gap/drivers/backend.hpp"
 #include "gap/drivers/mit_protocol.hpp"
 #include "gap/drivers/transport.hpp"
 

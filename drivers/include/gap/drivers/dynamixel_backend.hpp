@@ -18,7 +18,7 @@
 #include <string>
 #include <vector>
 
-#include "gap/drivers/arm_driver.hpp"
+#include "gap/drivers/backend.hpp"
 #include "gap/drivers/dynamixel_protocol.hpp"
 #include "gap/drivers/transport.hpp"
 
@@ -73,6 +73,11 @@ class DynamixelBackend final : public Backend {
   size_t cycle_wire_bytes() const noexcept;
 
  private:
+  enum class Wait : uint8_t { kBytes, kDeadline, kIoError };
+  /// Flush stale input, reset the parser, write one packet. @return false on an I/O error.
+  bool send_packet(const uint8_t* packet, size_t size, BusReport* r) noexcept;
+  /// Read what arrives before `deadline` into rx_ (*got bytes; time blocked -> wait_us).
+  Wait wait_bytes(int64_t deadline, size_t* got, BusReport* r) noexcept;
   /// Send `size` bytes and wait for one status packet from `id`. @return true with *out set.
   bool transact(const uint8_t* packet, size_t size, uint8_t id, int64_t timeout_us,
                 dxl::Packet* out, BusReport* r) noexcept;
@@ -82,8 +87,19 @@ class DynamixelBackend final : public Backend {
   void read_temperatures(BusReport* r) noexcept;
   void sync_write(uint16_t address, uint16_t length, const uint8_t* data, size_t count,
                   size_t first, BusReport* r) noexcept;
+  /// The one sync-read routine: SYNC READ `length` bytes at `address` of every servo and
+  /// collect their status packets until all came or reply_timeout_us passed. accept(i, packet)
+  /// takes servo i's status (false: not usable, e.g. too short); got[i] says who answered.
+  /// @return false on an I/O error.
+  template <class Accept>
+  bool sync_read(uint16_t address, uint16_t length, bool* got, BusReport* r, Accept accept) noexcept;
+  int index_of(uint8_t id) const noexcept;
   void decode_state(int index, const uint8_t* p, ActuatorFeedback* fb) noexcept;
+  /// Servo i's state block (present current, velocity, position) into fb[i], if usable.
+  bool take_state(int i, const dxl::Packet& p, ActuatorFeedback* fb) noexcept;
   void read_state(ActuatorFeedback* fb, BusReport* r) noexcept;
+  void retry_missing(ActuatorFeedback* fb, BusReport* r) noexcept;
+  void read_alerts(ActuatorFeedback* fb, BusReport* r) noexcept;
 
   std::unique_ptr<SerialPort> port_;
   DynamixelBackendConfig config_;
