@@ -3,6 +3,8 @@
 #include <catch2/catch.hpp>
 
 #include <cmath>
+#include <random>
+#include <vector>
 
 #include <cstdio>
 #include <filesystem>
@@ -11,6 +13,7 @@
 #include "gap/trainer/dataset.hpp"
 #include "gap/trainer/dataset_builder.hpp"
 #include "gap/trainer/lcm_log.hpp"
+#include "gap/trainer/messages.hpp"
 #include "gap/trainer/synthetic_log.hpp"
 
 namespace fs = std::filesystem;
@@ -337,4 +340,87 @@ TEST_CASE("dataset format: the current orientation round-trips, its length is ch
   CHECK(ds.ee_quat()[3 * 4 + 3] == Approx(std::sin(0.3f)));
   fs::resize_file(dir / "ds" / "ee_quat.f32", 8);
   CHECK_THROWS_AS(Dataset::open((dir / "ds").string()), std::runtime_error);
+}
+
+namespace {
+template <class T>
+std::vector<uint8_t> encoded(const T& m) {
+  std::vector<uint8_t> b(static_cast<size_t>(m.getEncodedSize()));
+  REQUIRE(m.encode(b.data(), 0, static_cast<int>(b.size())) == static_cast<int>(b.size()));
+  return b;
+}
+}  // namespace
+
+TEST_CASE("decode_message: the generated decode, hardened: round trips, every truncation, huge counts, flipped bytes") {
+  gap::arm_state_t s{};
+  s.utime = 123456;
+  s.num_joints = 6;
+  s.q.assign(6, 0.5);
+  s.dq.assign(6, -0.25);
+  s.tau.assign(6, 1.0);
+  s.ee_orientation[0] = 1.0;
+  gap::image_t img{};
+  img.utime = 987654321;
+  img.camera = "wrist";
+  img.width = img.height = 4;
+  img.row_stride = 12;
+  img.size = 48;
+  img.data.assign(48, 7);
+  gap::action_chunk_t a{};
+  a.utime = 5;
+  a.source = "expert";
+  a.dt = 0.1;
+  a.horizon = 3;
+  a.position.assign(3, {0.1, 0.2, 0.3});
+  a.orientation.assign(3, {1.0, 0.0, 0.0, 0.0});
+  a.gripper.assign(3, 1.0);
+  a.num_joints = 2;
+  a.joint_q.assign(3, std::vector<double>(2, 0.0));
+  const auto bs = encoded(s), bi = encoded(img), ba = encoded(a);
+
+  gap::arm_state_t s2;
+  gap::image_t i2;
+  gap::action_chunk_t a2;
+  REQUIRE(decode_message(bs.data(), bs.size(), &s2));
+  CHECK(s2.q == s.q);
+  CHECK(s2.utime == s.utime);
+  REQUIRE(decode_message(bi.data(), bi.size(), &i2));
+  CHECK(i2.data == img.data);
+  CHECK(i2.camera == "wrist");
+  REQUIRE(decode_message(ba.data(), ba.size(), &a2));
+  CHECK(a2.joint_q == a.joint_q);
+
+  // peek_image_utime reads what the generated decode reads, and only from an image_t.
+  int64_t t = 0;
+  REQUIRE(peek_image_utime(bi.data(), bi.size(), &t));
+  CHECK(t == img.utime);
+  CHECK_FALSE(peek_image_utime(bs.data(), bs.size(), &t));
+  CHECK_FALSE(peek_image_utime(bi.data(), 15, &t));
+
+  // Every truncation is refused, and a wrong type is refused.
+  for (size_t n = 0; n < bs.size(); ++n) CHECK_FALSE(decode_message(bs.data(), n, &s2));
+  for (size_t n = 0; n < bi.size(); ++n) CHECK_FALSE(decode_message(bi.data(), n, &i2));
+  for (size_t n = 0; n < ba.size(); ++n) CHECK_FALSE(decode_message(ba.data(), n, &a2));
+  CHECK_FALSE(decode_message(bi.data(), bi.size(), &s2));
+
+  // A count of 2^31 - 1 in a short payload must not allocate it (it would take 16 GB).
+  auto huge = bs;
+  const size_t count_at = 8 + 24;  // fingerprint, utime, seq, command_seq
+  huge[count_at] = 0x7f;
+  huge[count_at + 1] = huge[count_at + 2] = huge[count_at + 3] = 0xff;
+  CHECK_FALSE(decode_message(huge.data(), huge.size(), &s2));
+  auto neg = bs;
+  neg[count_at] = 0x80;
+  CHECK_FALSE(decode_message(neg.data(), neg.size(), &s2));
+
+  // Random byte flips: never a crash, never an exception (decode_message is noexcept).
+  std::mt19937 rng(3);
+  for (int k = 0; k < 3000; ++k) {
+    auto m = k % 3 == 0 ? bs : k % 3 == 1 ? bi : ba;
+    const int flips = 1 + static_cast<int>(rng() % 4);
+    for (int f = 0; f < flips; ++f) m[rng() % m.size()] = static_cast<uint8_t>(rng());
+    if (k % 3 == 0) (void)decode_message(m.data(), m.size(), &s2);
+    if (k % 3 == 1) (void)decode_message(m.data(), m.size(), &i2);
+    if (k % 3 == 2) (void)decode_message(m.data(), m.size(), &a2);
+  }
 }

@@ -1,9 +1,9 @@
 #pragma once
 /// @file messages.hpp
-/// Decoding of hostile LCM payloads. The generated decode() resizes arrays to the count
-/// found in the payload *before* it checks the payload length, so a corrupted count can
-/// ask for gigabytes; these wrappers check every array count against the bytes left first,
-/// then decode, and never throw.
+/// Decoding of hostile LCM payloads with the generated code: lcm-gen's decode() resizes an
+/// array to the count found in the payload before it reads it, so the build bounds every
+/// count by the payload's length first (cmake/HardenLcmDecode.cmake); these wrappers add the
+/// size limit of decode()'s int length and turn any exception into false.
 
 #include <cstddef>
 #include <cstdint>
