@@ -88,8 +88,8 @@ ArmDriver::ArmDriver(const RobotModel& model, DriverSettings settings,
   status_.motor_temperature.assign(static_cast<size_t>(na_), 0.0);
   temperature_.fill(std::numeric_limits<double>::quiet_NaN());
   // auto_enable = false: read limp (the zero-gain probe) until an explicit enable / recovery.
-  enable_requested_ = true;
-  probe_only_ = !s_.auto_enable;
+  requests_.enable = true;
+  requests_.probe_only = !s_.auto_enable;
 }
 
 ArmDriver::~ArmDriver() = default;
@@ -122,88 +122,161 @@ void ArmDriver::set_command(const arm_command_t& c, int64_t receive_us) noexcept
   command_.gripper = c.gripper;
 }
 
-void ArmDriver::request_enable() noexcept {
-  enable_requested_ = true;
-  probe_only_ = false;
+DriverState ArmDriver::reported(Phase p) noexcept {
+  switch (p) {
+    case Phase::kDisabled: return DriverState::kDisabled;
+    case Phase::kProbe:
+    case Phase::kRamp: return DriverState::kEnabling;
+    case Phase::kRun: return DriverState::kEnabled;
+    case Phase::kDamp:
+    case Phase::kStopping: return DriverState::kDamping;
+    case Phase::kFaultStopping:
+    case Phase::kFault: return DriverState::kFault;
+  }
+  return DriverState::kFault;
 }
-void ArmDriver::request_recover() noexcept { recover_requested_ = true; }
+
+void ArmDriver::request_enable() noexcept {
+  requests_.enable = true;
+  requests_.probe_only = false;
+}
+void ArmDriver::request_recover() noexcept { requests_.recover = true; }
 
 void ArmDriver::set_estop(bool engaged) noexcept {
-  if (engaged && !estop_) {
-    estop_ = true;
-    enable_requested_ = false;
+  if (engaged && !requests_.estop) {
+    requests_.estop = true;
+    requests_.enable = false;
     rt_log(LogLevel::kWarn, "ESTOP engaged: damping, then power off");
-    begin_stop(DriverState::kDisabled);
+    begin_stop(Phase::kDisabled);
   } else if (!engaged) {
-    estop_ = false;
+    requests_.estop = false;
   }
 }
 
 void ArmDriver::request_stop() noexcept {
-  stop_requested_ = true;
-  enable_requested_ = false;
-  if (!powered_) {
-    stopped_ = true;
-    return;
-  }
-  if (phase_ != Phase::kStopping) begin_stop(mode_ == DriverState::kFault ? DriverState::kFault
-                                                                           : DriverState::kDisabled);
+  requests_.stop = true;
+  requests_.enable = false;
+  if (!powered()) return;  // stopped() already
+  if (!stopping()) begin_stop(Phase::kDisabled);
 }
 
 void ArmDriver::hold_here() noexcept {
   for (int i = 0; i < na_; ++i) hold_q_[static_cast<size_t>(i)] = q_[static_cast<size_t>(i)];
 }
 
-void ArmDriver::begin_stop(DriverState final_state) noexcept {
-  after_stop_ = final_state;
-  if (!powered_) {
-    phase_ = Phase::kOff;
-    if (mode_ != DriverState::kFault) mode_ = final_state;
-    if (stop_requested_) stopped_ = true;
+// ---- transitions -------------------------------------------------------------------------
+
+void ArmDriver::begin_stop(Phase end) noexcept {
+  stop_target_ = end;
+  if (!powered()) {
+    if (phase_ != Phase::kFault) phase_ = end;
     return;
   }
   if (phase_ == Phase::kProbe) {  // limp anyway (zero gains): switch off right away
     BusReport r;
     backend_->power_off(fb_.data(), &r);
     bus_.absorb(r);
-    powered_ = false;
-    phase_ = Phase::kOff;
-    if (mode_ != DriverState::kFault) mode_ = final_state;
-    if (stop_requested_) stopped_ = true;
+    phase_ = end;
     return;
   }
-  if (phase_ != Phase::kStopping) {
+  if (!stopping()) {
     hold_here();
-    phase_ = Phase::kStopping;
     phase_start_us_ = now_us_;
+    phase_ = end == Phase::kFault ? Phase::kFaultStopping : Phase::kStopping;
+  } else if (end == Phase::kFault) {
+    phase_ = Phase::kFaultStopping;  // a fault during a safe stop: the damping goes on
   }
-  if (mode_ != DriverState::kFault) mode_ = DriverState::kDamping;
+}
+
+void ArmDriver::finish_stop() noexcept {
+  BusReport r;
+  backend_->power_off(fb_.data(), &r);
+  bus_.absorb(r);
+  phase_ = stop_target_;
+  rt_log(LogLevel::kInfo, "power stage off (%s)", to_string(driver_state()));
 }
 
 void ArmDriver::enter_fault(int32_t flags) noexcept {
   const bool first = (latched_ & flags) != flags;
   latched_ |= flags;
   if (first) rt_log(LogLevel::kError, "fault 0x%x (latched 0x%x): damping, then power off", flags, latched_);
-  if (mode_ == DriverState::kFault && phase_ == Phase::kStopping) return;
-  mode_ = DriverState::kFault;
-  enable_requested_ = false;
-  begin_stop(DriverState::kFault);
+  if (phase_ == Phase::kFaultStopping) return;
+  requests_.enable = false;
+  begin_stop(Phase::kFault);
 }
 
 void ArmDriver::start_probe() noexcept {
   BusReport r;
   backend_->power_on(fb_.data(), &r);
   bus_.absorb(r);
-  powered_ = true;
   phase_ = Phase::kProbe;
-  mode_ = DriverState::kEnabling;
-  phase_cycles_ = 0;
-  probe_incomplete_ = 0;
-  probe_answered_ = false;
+  probe_ = ProbeProgress{};
   phase_start_us_ = now_us_;
   enabled_since_us_ = now_us_;
   rt_log(LogLevel::kInfo, "safe start: reading positions with zero gains");
 }
+
+void ArmDriver::start_ramp(int64_t now_us) noexcept {
+  hold_here();
+  phase_ = Phase::kRamp;
+  phase_start_us_ = now_us;
+}
+
+void ArmDriver::finish_probe(int64_t now_us) noexcept {
+  for (int i = 0; i < nj_; ++i) {
+    const auto k = static_cast<size_t>(i);
+    if (q_[k] < s_.joints[k].lower || q_[k] > s_.joints[k].upper) {
+      rt_log(LogLevel::kError, "refusing to enable: a joint is outside its limits");
+      enter_fault(arm_state_t::FAULT_JOINT_LIMIT);
+      return;
+    }
+  }
+  start_ramp(now_us);
+  ActuatorCommand hold[kMaxActuators];
+  for (int i = 0; i < na_; ++i) {
+    const auto k = static_cast<size_t>(i);
+    hold[i] = ActuatorCommand{};
+    hold[i].q = i < nj_ ? s_.joints[k].direction * (hold_q_[k] - s_.joints[k].offset) : hold_q_[k];
+  }
+  BusReport r;
+  backend_->engage(hold, &r);
+  bus_.absorb(r);
+  rt_log(LogLevel::kInfo, "safe start: positions read, ramping gains over %.2f s", s_.ramp_s);
+}
+
+void ArmDriver::expire_commands() noexcept {
+  // Commands stopped coming: damping hold, latched until an explicit recovery.
+  ++commands_expired_;
+  latched_ |= arm_state_t::FAULT_COMMAND_TIMEOUT;
+  rt_log(LogLevel::kWarn, "ARM_COMMAND expired (%.0f ms): damping hold until recovery",
+         s_.command_expiry_s * 1e3);
+  hold_here();
+  phase_ = Phase::kDamp;
+}
+
+void ArmDriver::recover(int64_t now_us) noexcept {
+  BusReport r;
+  backend_->clear_errors(&r);
+  bus_.absorb(r);
+  latched_ = 0;
+  last_command_rejected_ = false;
+  missing_.fill(0);
+  motor_error_.fill(0);
+  stall_cycles_.fill(0);
+  rt_log(LogLevel::kInfo, "recovery requested: safe start");
+  requests_.probe_only = false;
+  if (phase_ == Phase::kProbe) {
+    // Already reading with zero gains: the probe goes on to the ramp when it is done.
+  } else if (phase_ == Phase::kDamp || phase_ == Phase::kRun || phase_ == Phase::kRamp) {
+    start_ramp(now_us);
+    enabled_since_us_ = now_us;
+  } else {  // off (disabled or fault): the safe start from the beginning
+    phase_ = Phase::kDisabled;
+    requests_.enable = true;
+  }
+}
+
+// ---- commands ----------------------------------------------------------------------------
 
 bool ArmDriver::command_fresh(int64_t now_us) const noexcept {
   if (!command_.have || command_.receive_us < enabled_since_us_) return false;
@@ -212,8 +285,6 @@ bool ArmDriver::command_fresh(int64_t now_us) const noexcept {
 }
 
 void ArmDriver::build_commands(int64_t now_us) noexcept {
-  bool clamped = false;
-  const double period_s = 1.0 / s_.rate_hz;
   // Default for every phase: zero gains at the last known position.
   for (int i = 0; i < na_; ++i) {
     const auto k = static_cast<size_t>(i);
@@ -221,119 +292,133 @@ void ArmDriver::build_commands(int64_t now_us) noexcept {
     cmd_[k].q = q_[k];
   }
   switch (phase_) {
-    case Phase::kOff:
+    case Phase::kDisabled:
+    case Phase::kFault:
     case Phase::kProbe:
       break;
-    case Phase::kRamp: {
-      const double alpha = s_.ramp_s > 0.0
-                               ? clampd(static_cast<double>(now_us - phase_start_us_) * 1e-6 / s_.ramp_s, 0.0, 1.0)
-                               : 1.0;
-      for (int i = 0; i < nj_; ++i) {
-        const auto k = static_cast<size_t>(i);
-        cmd_[k].q = hold_q_[k];
-        cmd_[k].kp = alpha * s_.joints[k].kp;
-        cmd_[k].kd = alpha * s_.joints[k].kd;
-      }
-      if (s_.has_gripper) {
-        const auto g = static_cast<size_t>(nj_);
-        cmd_[g].q = hold_q_[g];
-        cmd_[g].kp = alpha * s_.gripper_kp;
-        cmd_[g].kd = alpha * s_.gripper_kd;
-      }
+    case Phase::kRamp:
+      ramp_commands(now_us);
       break;
-    }
-    case Phase::kRun: {
-      const bool fresh = command_fresh(now_us);
-      if (!fresh && command_.have && command_.receive_us >= enabled_since_us_) {
-        // Commands stopped coming: damping hold, latched until an explicit recovery.
-        ++commands_expired_;
-        latched_ |= arm_state_t::FAULT_COMMAND_TIMEOUT;
-        rt_log(LogLevel::kWarn, "ARM_COMMAND expired (%.0f ms): damping hold until recovery",
-               s_.command_expiry_s * 1e3);
-        hold_here();
-        phase_ = Phase::kDamp;
-        mode_ = DriverState::kDamping;
-        build_commands(now_us);
+    case Phase::kRun:
+      if (!run_commands(now_us)) {
+        build_commands(now_us);  // expired or stalled: this cycle's commands of the new phase
         return;
       }
-      for (int i = 0; i < nj_; ++i) {
-        const auto k = static_cast<size_t>(i);
-        const JointSettings& j = s_.joints[k];
-        ActuatorCommand& c = cmd_[k];
-        if (!fresh) {  // enabled, no command yet: hold where we started
-          c.q = hold_q_[k];
-          c.kp = j.kp;
-          c.kd = j.kd;
-          continue;
-        }
-        const double qm = q_[k];
-        switch (command_.mode) {
-          case arm_command_t::MODE_POSITION:
-            c = {command_.q[k], command_.dq[k], j.kp, j.kd, 0.0};
-            break;
-          case arm_command_t::MODE_VELOCITY:
-            c = {qm, command_.dq[k], 0.0, j.kd, 0.0};
-            break;
-          case arm_command_t::MODE_TORQUE:
-            c = {qm, 0.0, 0.0, 0.0, command_.tau[k]};
-            break;
-          case arm_command_t::MODE_IMPEDANCE:
-            c = {command_.q[k], command_.dq[k], clamp_note(command_.kp[k], 0.0, j.max_kp, &clamped),
-                 clamp_note(command_.kd[k], 0.0, j.max_kd, &clamped), command_.tau[k]};
-            break;
-          default:  // MODE_DAMPING
-            c = {qm, 0.0, 0.0, command_.kd[k] > 0.0 ? clampd(command_.kd[k], 0.0, j.max_kd) : j.damping_kd,
-                 0.0};
-            break;
-        }
-        // The driver trusts no one: the robot description's limits, again.
-        c.q = clamp_note(c.q, j.lower, j.upper, &clamped);
-        bool far = false;
-        c.q = clamp_note(c.q, qm - s_.max_position_error, qm + s_.max_position_error, &far);
-        if (far) clamped = true;
-        // A joint that does not follow its target (stuck actuator, blocked joint).
-        if (far && c.kp > 0.0) {
-          ++stall_cycles_[k];
-          if (static_cast<double>(stall_cycles_[k]) * period_s >= s_.stall_s) {
-            motor_error_[k] = kMotorErrorStall;
-            enter_fault(arm_state_t::FAULT_MOTOR);
-          }
-        } else {
-          stall_cycles_[k] = 0;
-        }
-        c.dq = clamp_note(c.dq, -j.velocity, j.velocity, &clamped);
-        c.tau = clamp_note(c.tau, -j.effort, j.effort, &clamped);
-      }
-      if (s_.has_gripper) {
-        const auto g = static_cast<size_t>(nj_);
-        const double opening = fresh ? clamp_note(command_.gripper, 0.0, 1.0, &clamped) : -1.0;
-        cmd_[g].q = opening >= 0.0 ? s_.gripper_closed + opening * (s_.gripper_open - s_.gripper_closed)
-                                   : hold_q_[g];
-        cmd_[g].kp = s_.gripper_kp;
-        cmd_[g].kd = s_.gripper_kd;
-      }
-      if (phase_ != Phase::kRun) {  // a stall fault above: damping from this cycle on
-        build_commands(now_us);
-        return;
-      }
-      if (fresh) command_seq_applied_ = command_.seq;
-      if (clamped) {
-        ++commands_clamped_;
-        cycle_flags_ |= arm_state_t::FAULT_COMMAND_CLAMPED;
-      }
       break;
-    }
     case Phase::kDamp:
     case Phase::kStopping:
-      for (int i = 0; i < nj_; ++i) {
-        const auto k = static_cast<size_t>(i);
-        cmd_[k].q = hold_q_[k];
-        cmd_[k].kd = s_.joints[k].damping_kd;
-      }
-      if (s_.has_gripper) cmd_[static_cast<size_t>(nj_)].q = hold_q_[static_cast<size_t>(nj_)];
+    case Phase::kFaultStopping:
+      damping_commands();
       break;
   }
-  // Joint frame -> actuator frame.
+  to_actuator_frame();
+}
+
+void ArmDriver::ramp_commands(int64_t now_us) noexcept {
+  const double alpha = s_.ramp_s > 0.0
+                           ? clampd(static_cast<double>(now_us - phase_start_us_) * 1e-6 / s_.ramp_s, 0.0, 1.0)
+                           : 1.0;
+  for (int i = 0; i < nj_; ++i) {
+    const auto k = static_cast<size_t>(i);
+    cmd_[k].q = hold_q_[k];
+    cmd_[k].kp = alpha * s_.joints[k].kp;
+    cmd_[k].kd = alpha * s_.joints[k].kd;
+  }
+  if (s_.has_gripper) {
+    const auto g = static_cast<size_t>(nj_);
+    cmd_[g].q = hold_q_[g];
+    cmd_[g].kp = alpha * s_.gripper_kp;
+    cmd_[g].kd = alpha * s_.gripper_kd;
+  }
+}
+
+bool ArmDriver::run_commands(int64_t now_us) noexcept {
+  const bool fresh = command_fresh(now_us);
+  if (!fresh && command_.have && command_.receive_us >= enabled_since_us_) {
+    expire_commands();
+    return false;
+  }
+  bool clamped = false;
+  for (int i = 0; i < nj_; ++i) joint_command(static_cast<size_t>(i), fresh, &clamped);
+  if (s_.has_gripper) gripper_command(fresh, &clamped);
+  if (phase_ != Phase::kRun) return false;  // a stall fault: damping from this cycle on
+  if (fresh) command_seq_applied_ = command_.seq;
+  if (clamped) {
+    ++commands_clamped_;
+    cycle_flags_ |= arm_state_t::FAULT_COMMAND_CLAMPED;
+  }
+  return true;
+}
+
+void ArmDriver::joint_command(size_t k, bool fresh, bool* clamped) noexcept {
+  const JointSettings& j = s_.joints[k];
+  ActuatorCommand& c = cmd_[k];
+  if (!fresh) {  // enabled, no command yet: hold where we started
+    c.q = hold_q_[k];
+    c.kp = j.kp;
+    c.kd = j.kd;
+    return;
+  }
+  const double qm = q_[k];
+  switch (command_.mode) {
+    case arm_command_t::MODE_POSITION:
+      c = {command_.q[k], command_.dq[k], j.kp, j.kd, 0.0};
+      break;
+    case arm_command_t::MODE_VELOCITY:
+      c = {qm, command_.dq[k], 0.0, j.kd, 0.0};
+      break;
+    case arm_command_t::MODE_TORQUE:
+      c = {qm, 0.0, 0.0, 0.0, command_.tau[k]};
+      break;
+    case arm_command_t::MODE_IMPEDANCE:
+      c = {command_.q[k], command_.dq[k], clamp_note(command_.kp[k], 0.0, j.max_kp, clamped),
+           clamp_note(command_.kd[k], 0.0, j.max_kd, clamped), command_.tau[k]};
+      break;
+    default:  // MODE_DAMPING
+      c = {qm, 0.0, 0.0, command_.kd[k] > 0.0 ? clampd(command_.kd[k], 0.0, j.max_kd) : j.damping_kd, 0.0};
+      break;
+  }
+  // The driver trusts no one: the robot description's limits, again.
+  c.q = clamp_note(c.q, j.lower, j.upper, clamped);
+  bool far = false;
+  c.q = clamp_note(c.q, qm - s_.max_position_error, qm + s_.max_position_error, &far);
+  if (far) *clamped = true;
+  check_stall(k, far, c);
+  c.dq = clamp_note(c.dq, -j.velocity, j.velocity, clamped);
+  c.tau = clamp_note(c.tau, -j.effort, j.effort, clamped);
+}
+
+void ArmDriver::check_stall(size_t k, bool far, const ActuatorCommand& c) noexcept {
+  // A joint that does not follow its target (stuck actuator, blocked joint).
+  if (!far || !(c.kp > 0.0)) {
+    stall_cycles_[k] = 0;
+    return;
+  }
+  ++stall_cycles_[k];
+  if (static_cast<double>(stall_cycles_[k]) / s_.rate_hz >= s_.stall_s) {
+    motor_error_[k] = kMotorErrorStall;
+    enter_fault(arm_state_t::FAULT_MOTOR);
+  }
+}
+
+void ArmDriver::gripper_command(bool fresh, bool* clamped) noexcept {
+  const auto g = static_cast<size_t>(nj_);
+  const double opening = fresh ? clamp_note(command_.gripper, 0.0, 1.0, clamped) : -1.0;
+  cmd_[g].q = opening >= 0.0 ? s_.gripper_closed + opening * (s_.gripper_open - s_.gripper_closed) : hold_q_[g];
+  cmd_[g].kp = s_.gripper_kp;
+  cmd_[g].kd = s_.gripper_kd;
+}
+
+void ArmDriver::damping_commands() noexcept {
+  for (int i = 0; i < nj_; ++i) {
+    const auto k = static_cast<size_t>(i);
+    cmd_[k].q = hold_q_[k];
+    cmd_[k].kd = s_.joints[k].damping_kd;
+  }
+  if (s_.has_gripper) cmd_[static_cast<size_t>(nj_)].q = hold_q_[static_cast<size_t>(nj_)];
+}
+
+void ArmDriver::to_actuator_frame() noexcept {
   for (int i = 0; i < nj_; ++i) {
     const auto k = static_cast<size_t>(i);
     const double d = s_.joints[k].direction;
@@ -343,130 +428,94 @@ void ArmDriver::build_commands(int64_t now_us) noexcept {
   }
 }
 
+// ---- the cycle ---------------------------------------------------------------------------
+
 void ArmDriver::cycle(int64_t now_us) noexcept {
   const int64_t t0 = monotonic_us();
   now_us_ = now_us;
   cycle_flags_ = 0;
   if (window_start_us_ == 0) window_start_us_ = now_us;
+  handle_requests(now_us);
+  build_commands(now_us);
+  exchange();
+  advance(now_us);
+  publish_state(now_us);
+  ++cycles_;
+  ++window_cycles_;
+  cycle_stats_.add(static_cast<double>(monotonic_us() - t0));
+}
 
-  // Requests, in order of precedence: stop / estop, recovery, enable.
+void ArmDriver::handle_requests(int64_t now_us) noexcept {
+  // In order of precedence: stop / estop, recovery, enable.
   // A recovery asked for during a safe stop waits until the power stage is off.
-  if (recover_requested_ && phase_ != Phase::kStopping) {
-    recover_requested_ = false;
-    if (estop_) {
+  if (requests_.recover && !stopping()) {
+    requests_.recover = false;
+    if (requests_.estop) {
       rt_log(LogLevel::kWarn, "recovery refused: ESTOP still engaged");
-    } else if (!stop_requested_) {
-      BusReport r;
-      backend_->clear_errors(&r);
-      bus_.absorb(r);
-      latched_ = 0;
-      last_command_rejected_ = false;
-      missing_.fill(0);
-      motor_error_.fill(0);
-      stall_cycles_.fill(0);
-      rt_log(LogLevel::kInfo, "recovery requested: safe start");
-      probe_only_ = false;
-      if (phase_ == Phase::kProbe) {
-        // Already reading with zero gains: the probe goes on to the ramp when it is done.
-      } else if (powered_ && (phase_ == Phase::kDamp || phase_ == Phase::kRun || phase_ == Phase::kRamp)) {
-        hold_here();
-        phase_ = Phase::kRamp;
-        phase_start_us_ = now_us;
-        enabled_since_us_ = now_us;
-        mode_ = DriverState::kEnabling;
-      } else {
-        mode_ = DriverState::kDisabled;
-        enable_requested_ = true;
-      }
+    } else if (!requests_.stop) {
+      recover(now_us);
     }
   }
-  if (enable_requested_ && !estop_ && !stop_requested_ && phase_ == Phase::kOff &&
-      mode_ == DriverState::kDisabled) {
-    enable_requested_ = false;
+  if (requests_.enable && !requests_.estop && !requests_.stop && phase_ == Phase::kDisabled) {
+    requests_.enable = false;
     start_probe();
   }
+}
 
-  build_commands(now_us);
-
+void ArmDriver::exchange() noexcept {
   BusReport rep;
-  const bool powered_now = powered_;
-  backend_->exchange(cmd_.data(), powered_now, fb_.data(), &rep);
+  backend_->exchange(cmd_.data(), powered(), fb_.data(), &rep);
   last_wait_us_ = rep.wait_us;
   bus_.absorb(rep);
-
-  update_state(now_us);
+  update_state();
   if (rep.error_frames > 0) cycle_flags_ |= arm_state_t::FAULT_BUS;
   if (rep.bus_off || rep.io_error) enter_fault(arm_state_t::FAULT_BUS);
+}
 
+void ArmDriver::advance(int64_t now_us) noexcept {
   // Phase transitions that depend on this cycle's feedback.
+  const double in_phase_s = static_cast<double>(now_us - phase_start_us_) * 1e-6;
   switch (phase_) {
-    case Phase::kProbe: {
-      ++phase_cycles_;
-      bool all = true;
-      for (int i = 0; i < na_; ++i) all = all && fb_[static_cast<size_t>(i)].valid;
-      probe_incomplete_ = all ? 0 : probe_incomplete_ + 1;
-      if (all) probe_answered_ = true;
-      if (probe_only_) {
-        // Limp reading for bring-up: a fault only if replies stay away.
-        if ((!probe_answered_ && phase_cycles_ >= s_.probe_timeout_cycles) ||
-            (probe_answered_ && probe_incomplete_ >= s_.missing_limit)) {
-          rt_log(LogLevel::kError, "not every actuator answers");
-          enter_fault(arm_state_t::FAULT_MISSING_REPLY);
-        }
-      } else if (all && phase_cycles_ >= s_.probe_cycles) {
-        bool inside = true;
-        for (int i = 0; i < nj_; ++i) {
-          const auto k = static_cast<size_t>(i);
-          inside = inside && q_[k] >= s_.joints[k].lower && q_[k] <= s_.joints[k].upper;
-        }
-        if (!inside) {
-          rt_log(LogLevel::kError, "refusing to enable: a joint is outside its limits");
-          enter_fault(arm_state_t::FAULT_JOINT_LIMIT);
-        } else {
-          hold_here();
-          ActuatorCommand hold[kMaxActuators];
-          for (int i = 0; i < na_; ++i) {
-            const auto k = static_cast<size_t>(i);
-            hold[i] = ActuatorCommand{};
-            hold[i].q = i < nj_ ? s_.joints[k].direction * (hold_q_[k] - s_.joints[k].offset) : hold_q_[k];
-          }
-          BusReport r;
-          backend_->engage(hold, &r);
-          bus_.absorb(r);
-          phase_ = Phase::kRamp;
-          phase_start_us_ = now_us;
-          rt_log(LogLevel::kInfo, "safe start: positions read, ramping gains over %.2f s", s_.ramp_s);
-        }
-      } else if (phase_cycles_ >= s_.probe_timeout_cycles) {
-        rt_log(LogLevel::kError, "refusing to enable: not every actuator answers");
-        enter_fault(arm_state_t::FAULT_MISSING_REPLY);
-      }
+    case Phase::kProbe:
+      step_probe(now_us);
       break;
-    }
     case Phase::kRamp:
-      if (static_cast<double>(now_us - phase_start_us_) * 1e-6 >= s_.ramp_s) {
+      if (in_phase_s >= s_.ramp_s) {
         phase_ = Phase::kRun;
-        mode_ = DriverState::kEnabled;
         rt_log(LogLevel::kInfo, "enabled");
       }
       break;
     case Phase::kStopping:
-      if (static_cast<double>(now_us - phase_start_us_) * 1e-6 >= s_.stop_damping_s) {
-        BusReport r;
-        backend_->power_off(fb_.data(), &r);
-        bus_.absorb(r);
-        powered_ = false;
-        phase_ = Phase::kOff;
-        mode_ = after_stop_;
-        if (stop_requested_) stopped_ = true;
-        rt_log(LogLevel::kInfo, "power stage off (%s)", to_string(mode_));
-      }
+    case Phase::kFaultStopping:
+      if (in_phase_s >= s_.stop_damping_s) finish_stop();
       break;
     default:
       break;
   }
+}
 
-  // ARM_STATE.
+void ArmDriver::step_probe(int64_t now_us) noexcept {
+  ++probe_.cycles;
+  bool all = true;
+  for (int i = 0; i < na_; ++i) all = all && fb_[static_cast<size_t>(i)].valid;
+  probe_.incomplete = all ? 0 : probe_.incomplete + 1;
+  if (all) probe_.answered = true;
+  if (requests_.probe_only) {
+    // Limp reading for bring-up: a fault only if replies stay away.
+    if ((!probe_.answered && probe_.cycles >= s_.probe_timeout_cycles) ||
+        (probe_.answered && probe_.incomplete >= s_.missing_limit)) {
+      rt_log(LogLevel::kError, "not every actuator answers");
+      enter_fault(arm_state_t::FAULT_MISSING_REPLY);
+    }
+  } else if (all && probe_.cycles >= s_.probe_cycles) {
+    finish_probe(now_us);
+  } else if (probe_.cycles >= s_.probe_timeout_cycles) {
+    rt_log(LogLevel::kError, "refusing to enable: not every actuator answers");
+    enter_fault(arm_state_t::FAULT_MISSING_REPLY);
+  }
+}
+
+void ArmDriver::publish_state(int64_t now_us) noexcept {
   state_.utime = now_us;
   state_.command_seq = command_seq_applied_;
   JointVector qv(nj_);
@@ -488,18 +537,18 @@ void ArmDriver::cycle(int64_t now_us) noexcept {
   } else {
     state_.gripper = command_.have ? clampd(command_.gripper, 0.0, 1.0) : 0.0;  // no gripper: echo
   }
-  int32_t flags = latched_ | cycle_flags_;
-  if (!powered_ || phase_ == Phase::kProbe) flags |= arm_state_t::FAULT_DISABLED;
-  if (estop_) flags |= arm_state_t::FAULT_ESTOP;
-  if (last_command_rejected_) flags |= arm_state_t::FAULT_COMMAND_REJECTED;
-  state_.fault_flags = flags;
-
-  ++cycles_;
-  ++window_cycles_;
-  cycle_stats_.add(static_cast<double>(monotonic_us() - t0));
+  state_.fault_flags = fault_flags();
 }
 
-void ArmDriver::update_state(int64_t /*now_us*/) noexcept {
+int32_t ArmDriver::fault_flags() const noexcept {
+  int32_t flags = latched_ | cycle_flags_;
+  if (!powered() || phase_ == Phase::kProbe) flags |= arm_state_t::FAULT_DISABLED;
+  if (requests_.estop) flags |= arm_state_t::FAULT_ESTOP;
+  if (last_command_rejected_) flags |= arm_state_t::FAULT_COMMAND_REJECTED;
+  return flags;
+}
+
+void ArmDriver::update_state() noexcept {
   bool beyond = false;
   for (int i = 0; i < na_; ++i) {
     const auto k = static_cast<size_t>(i);
@@ -523,9 +572,9 @@ void ArmDriver::update_state(int64_t /*now_us*/) noexcept {
         if (motor_error_[k] != f.error)
           rt_log(LogLevel::kError, "actuator %d reports error 0x%x", i, static_cast<unsigned>(f.error));
         motor_error_[k] = f.error;
-        if (powered_) enter_fault(arm_state_t::FAULT_MOTOR);
+        if (powered()) enter_fault(arm_state_t::FAULT_MOTOR);
       }
-    } else if (powered_) {
+    } else if (powered()) {
       ++missing_[k];
       ++missing_total_;
       cycle_flags_ |= arm_state_t::FAULT_MISSING_REPLY;
@@ -542,7 +591,7 @@ void ArmDriver::update_state(int64_t /*now_us*/) noexcept {
 
 driver_status_t& ArmDriver::status(int64_t now_us) noexcept {
   status_.utime = now_us;
-  status_.state = static_cast<int8_t>(mode_);
+  status_.state = static_cast<int8_t>(driver_state());
   status_.fault_flags = state_.fault_flags;
   const double window_s = static_cast<double>(now_us - window_start_us_) * 1e-6;
   status_.cycle_hz = window_s > 0.0 ? static_cast<double>(window_cycles_) / window_s : 0.0;

@@ -16,9 +16,6 @@ target_include_directories(test_trainer_config PRIVATE ${CMAKE_SOURCE_DIR}/train
 if(TARGET gap-train)
   target_compile_definitions(test_trainer_config PRIVATE GAP_HAVE_GAP_TRAIN=1)
 endif()
-# The float filter's bound verified tile by tile: a private copy of cpd.cpp with the check on.
-gap_add_test(test_trainer_cpd_bound SOURCES test_cpd_bound.cpp ${CMAKE_SOURCE_DIR}/trainer/src/cpd.cpp LIBS Threads::Threads)
-target_include_directories(test_trainer_cpd_bound PRIVATE ${CMAKE_SOURCE_DIR}/trainer/include)
-target_compile_definitions(test_trainer_cpd_bound PRIVATE GAP_CPD_VERIFY_FLOAT_BOUND=1)
-set_source_files_properties(${CMAKE_SOURCE_DIR}/trainer/src/cpd.cpp TARGET_DIRECTORY test_trainer_cpd_bound
-                            PROPERTIES COMPILE_OPTIONS "-O3;-fno-math-errno;-fopenmp-simd")
+# The float filter's bound verified tile by tile, through the CPD's internal header.
+gap_add_test(test_trainer_cpd_bound SOURCES test_cpd_bound.cpp LIBS gap::trainer_data)
+target_include_directories(test_trainer_cpd_bound PRIVATE ${CMAKE_SOURCE_DIR}/trainer/src)

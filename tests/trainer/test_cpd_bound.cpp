@@ -1,12 +1,35 @@
-// The float32 filter's bound, checked tile by tile: this test links its own copy of cpd.cpp
-// built with GAP_CPD_VERIFY_FLOAT_BOUND, which evaluates every float-bounded tile in double
-// too and aborts if the bound exceeds any candidate's double value (not only the chosen ones).
+// The float32 filter's bound, checked tile by tile: cpd_exact_checked (the CPD's internal
+// header) hands this test every tile that the filter bounds, evaluated in double too, and the
+// bound must not exceed any candidate's double value (not only the chosen ones). Only where
+// the CPU has AVX-512: elsewhere the filter is off and this checks the results alone.
 #include <catch2/catch.hpp>
 
+#include <atomic>
 #include <cmath>
+#include <cstdio>
 #include <random>
 
+#include "cpd_kernels.hpp"
 #include "gap/trainer/cpd.hpp"
+
+namespace {
+
+struct BoundCheck {
+  std::atomic<int64_t> tiles{0}, violations{0};
+};
+
+// May run on two threads at once (CpdParams::threads): atomics only, and stderr.
+void check_bound(void* ctx, double fb, const double* v, int t0, int t1, int b) {
+  auto* c = static_cast<BoundCheck*>(ctx);
+  c->tiles.fetch_add(1, std::memory_order_relaxed);
+  for (int a = t0; a < t1; ++a)
+    if (std::isfinite(v[a - t0]) && fb > v[a - t0]) {
+      if (c->violations.fetch_add(1, std::memory_order_relaxed) == 0)
+        std::fprintf(stderr, "float bound %.17g > %.17g (a %d b %d)\n", fb, v[a - t0], a, b);
+    }
+}
+
+}  // namespace
 
 using gap::trainer::CpdParams;
 using gap::trainer::Step7;
@@ -16,6 +39,7 @@ TEST_CASE("the float filter's bound holds for every tile and end (regimes near i
   std::normal_distribution<double> g(0, 1);
   std::uniform_int_distribution<int> len(300, 1200), seglen(2, 80);
   std::uniform_real_distribution<double> u(0, 1);
+  int64_t float_tiles = 0;
   for (int t = 0; t < 120; ++t) {
     const int n = len(rng), kind = t % 5;
     const double scale = std::pow(10.0, t % 5 - 2);  // 0.01 .. 100 x
@@ -49,9 +73,15 @@ TEST_CASE("the float filter's bound holds for every tile and end (regimes near i
     ref.prune = false;
     ref.float_filter = false;
     INFO("trial " << t << " kind " << kind);
-    const auto a = gap::trainer::cpd_exact(s, p);  // aborts on a violated bound
+    BoundCheck check;
+    const auto a = gap::trainer::cpd_detail::cpd_exact_checked(s, p, &check_bound, &check);
     const auto b = gap::trainer::cpd_exact(s, ref);
+    REQUIRE(check.violations.load() == 0);
+    REQUIRE(check.tiles.load() == a.candidates_float / 128);  // every tile the filter bounded was checked
     REQUIRE(a.change_points == b.change_points);
     REQUIRE(a.cost == b.cost);
+    float_tiles += check.tiles.load();
   }
+  // Where the CPU has AVX-512 the filter ran, so the check above was not vacuous.
+  if (gap::trainer::cpd_detail::avx512_kernels() != nullptr) CHECK(float_tiles > 0);
 }

@@ -1,7 +1,7 @@
 // gap-train: offline training from LCM logs.
 //   gap-train dataset --logs PATH... --out DS     logs -> dataset (docs/dataset-format.md)
 //   gap-train phases  --data DS [...]             CPD + transition probability rho
-//   gap-train policy  --data DS --out CKPT [...]  runs gap-train-policy (docs/policy.md)
+//   gap-train policy  --data DS --out CKPT [...]  runs gap-train-policy (docs/policy.md), same options
 // Configuration: --config config/train.toml, --set key=value; flags override the file
 // (train_config.hpp). Exit codes: 0 ok, 1 failure, 2 usage / configuration error.
 #include <unistd.h>
@@ -183,34 +183,13 @@ int run_phases(const PhasesArgs& a) {
 
 }  // namespace
 
-/// `gap-train policy ...` runs gap-train-policy (beside this binary): policy training links
-/// libtorch's training code, which dataset and phases do not need. --config / --set load the
-/// whole train.toml (every section is checked); its [policy] keys become gap-train-policy's
-/// flags unless given on the command line (app::policy_command).
-int exec_policy(int argc, char** argv) {
-  std::vector<std::string> user(argv + 2, argv + argc);
-  gap::trainer::app::TrainConfig cfg;
-  gap::ConfigSchema schema;
-  cfg.bind(schema);
-  std::vector<std::string> forward;
-  gap::trainer::app::ConfigArgs ca;
-  try {
-    ca = gap::trainer::app::split_config_args(user);
-    schema.load(ca.file, ca.overrides);
-  } catch (const gap::ConfigError& e) {
-    std::fprintf(stderr, "gap-train: configuration error: %s\n", e.what());
-    return gap::kExitConfigError;
-  }
-  forward = gap::trainer::app::policy_command(cfg.policy, ca.any(), ca.rest);
+/// `gap-train policy ...` runs gap-train-policy (beside this binary) with the effective
+/// options as flags: policy training links libtorch's training code, which dataset and phases
+/// do not need. The options were checked here (exit 2 before anything runs).
+int exec_policy(const std::vector<std::string>& command) {
   const std::filesystem::path self = std::filesystem::canonical("/proc/self/exe");
   const std::string target = (self.parent_path() / "gap-train-policy").string();
-  if (ca.print_config) {  // the effective configuration and the command it would run
-    std::fputs(schema.to_toml().c_str(), stdout);
-    std::string line = "# gap-train-policy";
-    for (const auto& f : forward) line += " " + f;
-    std::puts(line.c_str());
-    return 0;
-  }
+  std::vector<std::string> forward = command;
   std::vector<char*> args;
   args.push_back(const_cast<char*>(target.c_str()));
   for (auto& f : forward) args.push_back(f.data());
@@ -221,15 +200,12 @@ int exec_policy(int argc, char** argv) {
 }
 
 int main(int argc, char** argv) {
-  if (argc >= 2 && std::string(argv[1]) == "policy") return exec_policy(argc, argv);
   CLI::App app{"gap-train: datasets from LCM logs, phase estimation (CPD + rho), policy training", "gap-train"};
   app.require_subcommand(1);
   std::string log_level = "info";
   app.add_option("--log-level", log_level, "debug | info | warn | error")->check(CLI::IsMember({"debug", "info", "warn", "error"}));
   gap::trainer::app::ConfigArgs ca;
-  app.add_option("--config", ca.file, "Configuration file (TOML, e.g. config/train.toml); flags override it");
-  app.add_option("--set", ca.overrides, "Override one configuration key: --set key=value (repeatable; value in TOML syntax)");
-  app.add_flag("--print-config", ca.print_config, "Print the effective configuration as TOML and exit");
+  gap::trainer::app::add_config_options(app, ca);
 
   // The configuration binds the same fields as the flags: the file is loaded after parsing,
   // then the command line is parsed again so that the flags given win.
@@ -287,9 +263,10 @@ int main(int argc, char** argv) {
   ph->add_option("--plot", pa.plot, "Also write a PNG of this episode (index into the dataset)")->check(CLI::Range(0, 100000000));
   ph->add_option("--plot-out", pa.plot_out, "PNG path (default DS/phases_episode<N>.png)");
 
-  // Listed for --help; `gap-train policy` is dispatched before parsing (see exec_policy).
-  app.add_subcommand("policy", "Train a vision-proprioception policy with GAP or a baseline (gap-train policy --help)")
-      ->allow_extras();
+  // gap-train-policy's options, bound as there (policy_options.hpp); run by exec_policy.
+  CLI::App* po = app.add_subcommand("policy", "Train a vision-proprioception policy with GAP or a baseline (runs gap-train-policy)");
+  po->fallthrough();
+  cfg.policy_options->add_flags(*po);
 
   SyntheticLogSpec sy;
   std::string sy_out;
@@ -308,15 +285,19 @@ int main(int argc, char** argv) {
   app.footer("Configuration keys (--config FILE, --set key=value; config/train.toml):\n" + schema.describe());
 
   return gap::run_main(app, argc, argv, [&]() {
-    schema.load(ca.file, ca.overrides);
-    app.parse(argc, argv);  // the flags given override the file
+    gap::trainer::app::load_then_flags(app, argc, argv, schema, ca, cfg);  // the flags given override the file
     if (no_prune) pa.cpd_prune = false;
     if (no_float_filter) pa.cpd_float_filter = false;
     pa.lstm.seed = static_cast<uint64_t>(pa.lstm_seed);
+    if (po->parsed() && ca.print_config) {  // also the gap-train-policy command it would run
+      std::fputs(gap::trainer::app::policy_print_config(schema, cfg).c_str(), stdout);
+      return 0;
+    }
     if (ca.print_config) {
       std::fputs(schema.to_toml().c_str(), stdout);
       return 0;
     }
+    if (po->parsed()) return exec_policy(cfg.policy_options->command());
     gap::LogLevel level;
     if (gap::parse_log_level(log_level, &level)) gap::set_log_level(level);
     if (ds->parsed()) return run_dataset(da);

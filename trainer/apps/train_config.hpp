@@ -3,23 +3,24 @@
 /// gap-train's configuration: config/train.toml ([dataset], [phases], [phases.cpd],
 /// [phases.lstm], [policy], [policy.gap]) loaded through gap::ConfigSchema with `--config FILE`
 /// and `--set key=value`; command-line flags override the file. Header-only so that the tests
-/// check the schema and the policy pass-through without libtorch.
+/// check the schema and the policy options without libtorch.
 ///
-/// `gap-train policy` runs gap-train-policy: when a configuration is given (`--config` or
-/// `--set`), every [policy] key becomes that program's flag (file value, else the default
-/// below, which equals gap-train-policy's), except the flags given on the command line.
+/// [policy] is gap-train-policy's: TrainConfig::policy is its TrainOptions, bound once by
+/// PolicyOptions (policy_options.hpp) to the keys here and to the flags of both `gap-train
+/// policy` and gap-train-policy, which both load this whole file (every section is checked).
 
 #include <cstdint>
 #include <limits>
-#include <cstdio>
-#include <cstdlib>
+#include <memory>
 #include <string>
-#include <utility>
 #include <vector>
+
+#include <CLI/CLI.hpp>
 
 #include "gap/common/config.hpp"
 #include "gap/trainer/cpd.hpp"
 #include "gap/trainer/phase_lstm.hpp"
+#include "policy_options.hpp"
 
 namespace gap::trainer::app {
 
@@ -55,27 +56,15 @@ struct PhasesArgs {
   std::string plot_out;    ///< command line only
 };
 
-/// The [policy] section: gap-train-policy's training options that are not per run (data, out,
-/// resume, ranks, phase model stay on the command line). Defaults = gap-train-policy's.
-struct PolicyConfig {
-  std::string method = "gap", fusion = "concat", preset = "cpu-small";
-  int epochs = 100, batch = 128;
-  double lr = 3e-4, weight_decay = 0.0;
-  int64_t seed = 0;
-  std::string device = "cpu";
-  int threads = 0, loader_threads = 2, augment_shift = -1;
-  std::string action_frame = "relative";
-  double mask_prob = -1.0;   ///< < 0: the method's default (0.3)
-  double aux_weight = -1.0;  ///< < 0: the method's default (0.1)
-  int max_steps_per_epoch = 0;
-  double gap_lambda = 0.3, gap_fraction = 0.5;
-  std::string gap_formula = "linear", gap_apply = "grad", gap_reduce = "sample";
-};
-
 struct TrainConfig {
   DatasetArgs dataset;
   PhasesArgs phases;
-  PolicyConfig policy;
+  trainer_policy::TrainOptions policy;  ///< [policy], [policy.gap]: gap-train policy, gap-train-policy
+  std::unique_ptr<trainer_policy::PolicyOptions> policy_options;  ///< set by bind()
+
+  TrainConfig() = default;
+  TrainConfig(const TrainConfig&) = delete;  // policy_options points into policy
+  TrainConfig& operator=(const TrainConfig&) = delete;
 
   /// Binds every key; the fields' current values are the defaults.
   void bind(ConfigSchema& s) {
@@ -115,131 +104,39 @@ struct TrainConfig {
     s.add("phases.lstm.lr", &l.lr, 1e-6, 1.0, "Adam learning rate (--lr)");
     s.add("phases.lstm.threads", &l.threads, 1, 256, "torch threads (--threads)");
     s.add("phases.lstm.seed", &p.lstm_seed, int64_t{0}, kMaxSeed, "torch seed (--seed)");
-    PolicyConfig& c = policy;
-    s.add("policy.method", &c.method, {"vision", "concat", "gap", "mask", "aux"}, "--method");
-    s.add("policy.fusion", &c.fusion, {"concat", "sum", "film"}, "--fusion");
-    s.add("policy.preset", &c.preset, {"paper", "cpu-small"}, "--preset");
-    s.add("policy.epochs", &c.epochs, 1, 1000000, "--epochs");
-    s.add("policy.batch", &c.batch, 1, 1000000, "global batch size (--batch)");
-    s.add("policy.lr", &c.lr, 1e-8, 1.0, "Adam learning rate (--lr)");
-    s.add("policy.weight_decay", &c.weight_decay, 0.0, 1.0, "Adam weight decay (--weight-decay)");
-    s.add("policy.seed", &c.seed, int64_t{0}, kMaxSeed, "--seed");
-    s.add("policy.device", &c.device, {}, "cpu | cuda[:N] (--device)");
-    s.add("policy.threads", &c.threads, 0, 1024, "intra-op threads, 0: cores / local ranks (--threads)");
-    s.add("policy.loader_threads", &c.loader_threads, 0, 64, "background batch workers (--loader-threads)");
-    s.add("policy.augment_shift", &c.augment_shift, -1, 64, "random shift [px], 0: off, -1: 4 px per 96 px of input (--augment-shift)");
-    s.add("policy.action_frame", &c.action_frame, {"relative", "relative_pose", "absolute"}, "--action-frame");
-    s.add("policy.mask_prob", &c.mask_prob, -1.0, 1.0, "method mask: drop probability, < 0: default 0.3 (--mask-prob)");
-    s.add("policy.aux_weight", &c.aux_weight, -1.0, 1000.0, "method aux: loss weight, < 0: default 0.1 (--aux-weight)");
-    s.add("policy.max_steps_per_epoch", &c.max_steps_per_epoch, 0, 1000000000, "0: all (--max-steps-per-epoch)");
-    s.add("policy.gap.lambda", &c.gap_lambda, 0.0, 10.0, "GAP lambda (--gap-lambda)");
-    s.add("policy.gap.fraction", &c.gap_fraction, 0.0, 1.0, "fraction of training with GAP active (--gap-fraction)");
-    s.add("policy.gap.formula", &c.gap_formula, {"eq5", "linear"}, "eq5: lambda(1-rho) | linear: 1-lambda rho (--gap-formula)");
-    s.add("policy.gap.apply", &c.gap_apply, {"grad", "lr", "both"}, "--gap-apply");
-    s.add("policy.gap.reduce", &c.gap_reduce, {"sample", "batch"}, "--gap-reduce");
+    policy_options = std::make_unique<trainer_policy::PolicyOptions>(policy, s);  // policy_options.hpp
   }
 };
 
-namespace detail {
-inline std::string num(double v) {  // the shortest text that reads back as v
-  char buf[32];
-  for (int digits = 1; digits <= 17; ++digits) {
-    std::snprintf(buf, sizeof buf, "%.*g", digits, v);
-    if (std::strtod(buf, nullptr) == v) break;
-  }
-  return buf;
-}
-}  // namespace detail
-
-/// gap-train-policy's flags for the [policy] section, in key order.
-inline std::vector<std::pair<std::string, std::string>> policy_flags(const PolicyConfig& c) {
-  using detail::num;
-  std::vector<std::pair<std::string, std::string>> f = {
-      {"--method", c.method},
-      {"--fusion", c.fusion},
-      {"--preset", c.preset},
-      {"--epochs", std::to_string(c.epochs)},
-      {"--batch", std::to_string(c.batch)},
-      {"--lr", num(c.lr)},
-      {"--weight-decay", num(c.weight_decay)},
-      {"--seed", std::to_string(c.seed)},
-      {"--device", c.device},
-      {"--threads", std::to_string(c.threads)},
-      {"--loader-threads", std::to_string(c.loader_threads)},
-      {"--augment-shift", std::to_string(c.augment_shift)},
-      {"--action-frame", c.action_frame}};
-  if (c.mask_prob >= 0) f.emplace_back("--mask-prob", num(c.mask_prob));
-  if (c.aux_weight >= 0) f.emplace_back("--aux-weight", num(c.aux_weight));
-  f.emplace_back("--max-steps-per-epoch", std::to_string(c.max_steps_per_epoch));
-  f.emplace_back("--gap-lambda", num(c.gap_lambda));
-  f.emplace_back("--gap-fraction", num(c.gap_fraction));
-  f.emplace_back("--gap-formula", c.gap_formula);
-  f.emplace_back("--gap-apply", c.gap_apply);
-  f.emplace_back("--gap-reduce", c.gap_reduce);
-  return f;
-}
-
-/// gap-train's own configuration options, taken out of an argument list.
+/// --config / --set / --print-config, shared by gap-train (all subcommands) and gap-train-policy.
 struct ConfigArgs {
   std::string file;                    ///< --config FILE
   std::vector<std::string> overrides;  ///< --set key=value (repeatable)
   bool print_config = false;           ///< --print-config
-  std::vector<std::string> rest;       ///< everything else, in order
-  bool any() const { return !file.empty() || !overrides.empty(); }
 };
 
-/// Splits --config / --set (as `--opt VALUE` or `--opt=VALUE`) and --print-config from `args`.
-/// @throws ConfigError when a value is missing.
-inline ConfigArgs split_config_args(const std::vector<std::string>& args) {
-  ConfigArgs r;
-  for (size_t i = 0; i < args.size(); ++i) {
-    const std::string& a = args[i];
-    if (a == "--print-config") {
-      r.print_config = true;
-      continue;
-    }
-    bool matched = false;
-    for (const char* name : {"--config", "--set"}) {
-      const std::string n = name;
-      std::string value;
-      if (a == n) {
-        if (i + 1 >= args.size()) throw ConfigError("command line", n, "needs a value");
-        value = args[++i];
-      } else if (a.compare(0, n.size() + 1, n + "=") == 0) {
-        value = a.substr(n.size() + 1);
-      } else {
-        continue;
-      }
-      matched = true;
-      if (n == "--config") {
-        if (value.empty()) throw ConfigError("command line", n, "needs a file name");
-        r.file = value;
-      } else {
-        r.overrides.push_back(value);
-      }
-      break;
-    }
-    if (!matched) r.rest.push_back(a);
-  }
-  return r;
+inline void add_config_options(CLI::App& app, ConfigArgs& ca) {
+  app.add_option("--config", ca.file, "Configuration file (TOML, e.g. config/train.toml); flags override it");
+  app.add_option("--set", ca.overrides, "Override one configuration key: --set key=value (repeatable; value in TOML syntax)");
+  app.add_flag("--print-config", ca.print_config, "Print the effective configuration as TOML and exit");
 }
 
-/// gap-train-policy's arguments: the [policy] flags the user did not give (only when a
-/// configuration was given, see the file comment), then the user's arguments.
-inline std::vector<std::string> policy_command(const PolicyConfig& c, bool from_config, const std::vector<std::string>& user) {
-  std::vector<std::string> out;
-  if (from_config) {
-    for (const auto& [flag, value] : policy_flags(c)) {
-      bool given = false;
-      for (const auto& u : user)
-        if (u == flag || u.compare(0, flag.size() + 1, flag + "=") == 0) given = true;
-      if (given) continue;
-      out.push_back(flag);
-      out.push_back(value);
-    }
-  }
-  out.insert(out.end(), user.begin(), user.end());
-  return out;
+/// After a first `app.parse`: loads the configuration (file, then --set) into the fields the
+/// flags are bound to, parses the command line again so that the flags given win, and writes
+/// the spelled policy options back (PolicyOptions::finish). @throws ConfigError, CLI::ParseError
+inline void load_then_flags(CLI::App& app, int argc, char** argv, ConfigSchema& schema, const ConfigArgs& ca,
+                            TrainConfig& cfg) {
+  schema.load(ca.file, ca.overrides);
+  app.parse(argc, argv);
+  cfg.policy_options->finish();
+}
+
+/// The --print-config text of `gap-train policy` and gap-train-policy: the effective
+/// configuration, then the gap-train-policy command line it amounts to.
+inline std::string policy_print_config(const ConfigSchema& schema, const TrainConfig& cfg) {
+  std::string line = "# gap-train-policy";
+  for (const auto& a : cfg.policy_options->command()) line += " " + a;
+  return schema.to_toml() + line + "\n";
 }
 
 }  // namespace gap::trainer::app

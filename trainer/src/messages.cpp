@@ -39,7 +39,7 @@ bool decode_message(const uint8_t* data, size_t size, gap::expert_phase_t* out) 
 
 bool peek_image_utime(const uint8_t* data, size_t size, int64_t* utime) noexcept {
   // The fingerprint and the first field through the generated primitive decoders, so that a
-  // reordered image_t fails test_trainer_messages instead of reading the wrong bytes.
+  // reordered image_t fails test_trainer_dataset's decode_message case, not reads wrong bytes.
   if (size < 16 || size > 0x7fffffff) return false;
   int64_t hash = 0;
   if (__int64_t_decode_array(data, 0, static_cast<int>(size), &hash, 1) < 0 || hash != gap::image_t::getHash())

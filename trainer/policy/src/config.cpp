@@ -13,6 +13,20 @@ using nlohmann::json;
 ModelConfig preset_config(const std::string& name) {
   ModelConfig c;
   c.preset = name;
+  apply_preset(c);
+  return c;
+}
+
+void resolve_model(TrainOptions& o) {
+  apply_preset(o.model);
+  if (o.image_size > 0) {
+    if (o.image_size < 8) throw std::invalid_argument("image_size must be 0 or at least 8");
+    o.model.image_height = o.model.image_width = o.image_size;
+  }
+}
+
+void apply_preset(ModelConfig& c) {
+  const std::string& name = c.preset;
   if (name == "cpu-small") {
     // Same shape as `paper` (per-frame CNN -> features -> 4-layer temporal transformer per
     // chunk, 3-layer MLPs), sized for 2 cores: a batch of 64 samples is 640 frames (5 steps
@@ -47,55 +61,41 @@ ModelConfig preset_config(const std::string& name) {
     c.head_hidden = 512;
     c.group_norm_groups = 32;
   } else {
-    throw std::invalid_argument("unknown preset '" + name + "' (paper | cpu-small)");
+    std::string names;
+    for (const char* n : kPresetNames) names += std::string(names.empty() ? "" : " | ") + n;
+    throw std::invalid_argument("unknown preset '" + name + "' (" + names + ")");
   }
-  return c;
 }
 
 namespace {
-template <typename E>
-E parse_enum(const std::string& s, const std::vector<std::pair<const char*, E>>& table,
-             const char* what) {
+template <typename E, size_t N>
+E parse_enum(const std::string& s, const Spelling<E> (&table)[N], const char* what) {
   for (const auto& [name, value] : table)
     if (s == name) return value;
   std::string names;
   for (const auto& [name, value] : table) names += std::string(names.empty() ? "" : " | ") + name;
   throw std::invalid_argument(std::string("unknown ") + what + " '" + s + "' (" + names + ")");
 }
-template <typename E>
-std::string enum_name(E v, const std::vector<std::pair<const char*, E>>& table) {
+template <typename E, size_t N>
+std::string enum_name(E v, const Spelling<E> (&table)[N]) {
   for (const auto& [name, value] : table)
     if (v == value) return name;
   return "?";
 }
-const std::vector<std::pair<const char*, Method>> kMethods = {
-    {"vision", Method::kVision}, {"concat", Method::kConcat}, {"gap", Method::kGap},
-    {"mask", Method::kMask},     {"aux", Method::kAux}};
-const std::vector<std::pair<const char*, Fusion>> kFusions = {
-    {"concat", Fusion::kConcat}, {"sum", Fusion::kSum}, {"film", Fusion::kFilm}};
-const std::vector<std::pair<const char*, GapFormula>> kFormulas = {
-    {"eq5", GapFormula::kEq5}, {"linear", GapFormula::kLinear}};
-const std::vector<std::pair<const char*, GapApply>> kApplies = {
-    {"grad", GapApply::kGrad}, {"lr", GapApply::kLr}, {"both", GapApply::kBoth}};
-const std::vector<std::pair<const char*, GapReduce>> kReduces = {
-    {"sample", GapReduce::kSample}, {"batch", GapReduce::kBatch}};
-const std::vector<std::pair<const char*, ActionFrame>> kFrames = {
-    {"relative", ActionFrame::kRelative}, {"absolute", ActionFrame::kAbsolute},
-    {"relative_pose", ActionFrame::kRelativePose}};
 }  // namespace
 
-Method parse_method(const std::string& s) { return parse_enum(s, kMethods, "method"); }
-Fusion parse_fusion(const std::string& s) { return parse_enum(s, kFusions, "fusion"); }
-GapFormula parse_gap_formula(const std::string& s) { return parse_enum(s, kFormulas, "GAP formula"); }
-GapApply parse_gap_apply(const std::string& s) { return parse_enum(s, kApplies, "GAP application"); }
-GapReduce parse_gap_reduce(const std::string& s) { return parse_enum(s, kReduces, "GAP reduction"); }
-ActionFrame parse_action_frame(const std::string& s) { return parse_enum(s, kFrames, "action frame"); }
-std::string to_string(Method m) { return enum_name(m, kMethods); }
-std::string to_string(Fusion f) { return enum_name(f, kFusions); }
-std::string to_string(GapFormula f) { return enum_name(f, kFormulas); }
-std::string to_string(GapApply a) { return enum_name(a, kApplies); }
-std::string to_string(GapReduce r) { return enum_name(r, kReduces); }
-std::string to_string(ActionFrame a) { return enum_name(a, kFrames); }
+Method parse_method(const std::string& s) { return parse_enum(s, kMethodSpellings, "method"); }
+Fusion parse_fusion(const std::string& s) { return parse_enum(s, kFusionSpellings, "fusion"); }
+GapFormula parse_gap_formula(const std::string& s) { return parse_enum(s, kGapFormulaSpellings, "GAP formula"); }
+GapApply parse_gap_apply(const std::string& s) { return parse_enum(s, kGapApplySpellings, "GAP application"); }
+GapReduce parse_gap_reduce(const std::string& s) { return parse_enum(s, kGapReduceSpellings, "GAP reduction"); }
+ActionFrame parse_action_frame(const std::string& s) { return parse_enum(s, kActionFrameSpellings, "action frame"); }
+std::string to_string(Method m) { return enum_name(m, kMethodSpellings); }
+std::string to_string(Fusion f) { return enum_name(f, kFusionSpellings); }
+std::string to_string(GapFormula f) { return enum_name(f, kGapFormulaSpellings); }
+std::string to_string(GapApply a) { return enum_name(a, kGapApplySpellings); }
+std::string to_string(GapReduce r) { return enum_name(r, kGapReduceSpellings); }
+std::string to_string(ActionFrame a) { return enum_name(a, kActionFrameSpellings); }
 
 int effective_augment_shift(int augment_shift, const ModelConfig& model) noexcept {
   if (augment_shift >= 0) return augment_shift;

@@ -127,9 +127,9 @@ class ArmDriver {
   arm_state_t& mutable_state() noexcept { return state_; }
   /// DRIVER_STATUS with counters and statistics up to now (resets the timing window).
   driver_status_t& status(int64_t now_us) noexcept;
-  DriverState driver_state() const noexcept { return mode_; }
+  DriverState driver_state() const noexcept { return reported(phase_); }
   /// True after request_stop() once the power stage is off.
-  bool stopped() const noexcept { return stopped_; }
+  bool stopped() const noexcept { return requests_.stop && !powered(); }
   /// Faults latched until request_recover() (arm_state_t.FAULT_* bits).
   int32_t latched_faults() const noexcept { return latched_; }
   /// Commands sent in the last cycle (actuator frame), for tests.
@@ -145,14 +145,54 @@ class ArmDriver {
   Backend& backend() noexcept { return *backend_; }
 
  private:
-  enum class Phase : uint8_t { kOff, kProbe, kRamp, kRun, kDamp, kStopping };
-  void enter_fault(int32_t flags) noexcept;
-  void begin_stop(DriverState final_state) noexcept;
+  /// Where the safety state machine is: the one source of the reported DriverState
+  /// (reported()), of whether the power stage is on (powered()) and of which commands are
+  /// sent (build_commands()).
+  enum class Phase : uint8_t {
+    kDisabled,       ///< power stage off                                   DISABLED
+    kProbe,          ///< safe start 1: zero gains, reading every actuator  ENABLING
+    kRamp,           ///< safe start 2: hold, gains 0 -> kp / kd            ENABLING
+    kRun,            ///< following fresh commands                          ENABLED
+    kDamp,           ///< damping hold after command expiry (latched)       DAMPING
+    kStopping,       ///< safe stop: damping for stop_damping_s, then off   DAMPING
+    kFaultStopping,  ///< the same after a latched fault                    FAULT
+    kFault,          ///< power stage off after a latched fault             FAULT
+  };
+  static DriverState reported(Phase p) noexcept;
+  bool powered() const noexcept { return phase_ != Phase::kDisabled && phase_ != Phase::kFault; }
+  bool stopping() const noexcept { return phase_ == Phase::kStopping || phase_ == Phase::kFaultStopping; }
+
+  // Named transitions.
+  void start_probe() noexcept;                ///< kDisabled -> kProbe (power on, zero gains)
+  void start_ramp(int64_t now_us) noexcept;   ///< -> kRamp from the measured position
+  void finish_probe(int64_t now_us) noexcept; ///< kProbe -> kRamp (engage), or a refusal
+  void expire_commands() noexcept;            ///< kRun -> kDamp
+  void begin_stop(Phase end) noexcept;        ///< -> kStopping / kFaultStopping, then `end`
+  void finish_stop() noexcept;                ///< power off: kStopping -> stop_target_
+  void enter_fault(int32_t flags) noexcept;   ///< latch flags -> kFaultStopping / kFault
+  void recover(int64_t now_us) noexcept;      ///< request_recover(): clear, safe start again
+
+  // The steps of cycle().
+  void handle_requests(int64_t now_us) noexcept;
+  void exchange() noexcept;
+  void advance(int64_t now_us) noexcept;
+  void step_probe(int64_t now_us) noexcept;
+  void update_state() noexcept;
+  void publish_state(int64_t now_us) noexcept;
+  int32_t fault_flags() const noexcept;
+
+  // The steps of build_commands().
   void build_commands(int64_t now_us) noexcept;
-  void update_state(int64_t now_us) noexcept;
+  void ramp_commands(int64_t now_us) noexcept;
+  /// @return false if the phase changed (expiry, stall): build again for the new phase.
+  bool run_commands(int64_t now_us) noexcept;
+  void joint_command(size_t k, bool fresh, bool* clamped) noexcept;
+  void check_stall(size_t k, bool far, const ActuatorCommand& c) noexcept;
+  void gripper_command(bool fresh, bool* clamped) noexcept;
+  void damping_commands() noexcept;
+  void to_actuator_frame() noexcept;
   bool command_fresh(int64_t now_us) const noexcept;
   void hold_here() noexcept;
-  void start_probe() noexcept;
   int64_t now_us_ = 0;
 
   DriverSettings s_;
@@ -174,21 +214,24 @@ class ArmDriver {
   int64_t command_seq_applied_ = -1;
   int64_t enabled_since_us_ = 0;
 
-  DriverState mode_ = DriverState::kDisabled;
-  Phase phase_ = Phase::kOff;
-  DriverState after_stop_ = DriverState::kDisabled;
-  bool powered_ = false;
-  bool stop_requested_ = false;
-  bool stopped_ = false;
-  bool estop_ = false;
-  bool enable_requested_ = false;
-  bool recover_requested_ = false;
-  bool probe_only_ = false;       // auto_enable = false: stay in the probe until asked
-  bool probe_answered_ = false;   // every actuator answered at least once in this probe
-  int probe_incomplete_ = 0;      // consecutive probe cycles with a missing reply
+  Phase phase_ = Phase::kDisabled;
+  Phase stop_target_ = Phase::kDisabled;  ///< where a safe stop ends: kDisabled or kFault
+  /// What was asked from outside; handled by the next cycle (stop and estop stay set).
+  struct Requests {
+    bool enable = false;
+    bool recover = false;
+    bool stop = false;
+    bool estop = false;
+    bool probe_only = false;  ///< auto_enable = false: stay in the probe until asked
+  } requests_;
+  /// Progress of the zero-gain probe (kProbe).
+  struct ProbeProgress {
+    int cycles = 0;
+    int incomplete = 0;     ///< consecutive probe cycles with a missing reply
+    bool answered = false;  ///< every actuator answered at least once in this probe
+  } probe_;
   int32_t latched_ = 0;
   int32_t cycle_flags_ = 0;
-  int phase_cycles_ = 0;
   int64_t phase_start_us_ = 0;
 
   std::array<ActuatorFeedback, kMaxActuators> fb_{};

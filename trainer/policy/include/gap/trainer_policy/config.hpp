@@ -31,11 +31,35 @@ enum class GapReduce { kSample, kBatch };
 /// pose (q_target = q_rel * q_current, base frame; needs the dataset's ee_quat); `kAbsolute`.
 enum class ActionFrame { kRelative, kAbsolute, kRelativePose };
 
+/// The spellings of the enums (command line, train.toml, checkpoints), in the order help
+/// lists them; the parsers and to_string() below and the option binding use these tables.
+template <typename E>
+struct Spelling {
+  const char* name;
+  E value;
+};
+inline constexpr Spelling<Method> kMethodSpellings[] = {{"vision", Method::kVision}, {"concat", Method::kConcat},
+                                                         {"gap", Method::kGap},       {"mask", Method::kMask},
+                                                         {"aux", Method::kAux}};
+inline constexpr Spelling<Fusion> kFusionSpellings[] = {
+    {"concat", Fusion::kConcat}, {"sum", Fusion::kSum}, {"film", Fusion::kFilm}};
+inline constexpr Spelling<GapFormula> kGapFormulaSpellings[] = {{"eq5", GapFormula::kEq5}, {"linear", GapFormula::kLinear}};
+inline constexpr Spelling<GapApply> kGapApplySpellings[] = {
+    {"grad", GapApply::kGrad}, {"lr", GapApply::kLr}, {"both", GapApply::kBoth}};
+inline constexpr Spelling<GapReduce> kGapReduceSpellings[] = {{"sample", GapReduce::kSample}, {"batch", GapReduce::kBatch}};
+inline constexpr Spelling<ActionFrame> kActionFrameSpellings[] = {
+    {"relative", ActionFrame::kRelative}, {"relative_pose", ActionFrame::kRelativePose}, {"absolute", ActionFrame::kAbsolute}};
+/// The names preset_config() knows.
+inline constexpr const char* kPresetNames[] = {"paper", "cpu-small"};
+
 /// Everything needed to rebuild the network and to map raw observations to its inputs and
 /// its outputs back to actions; stored in every checkpoint.
 struct ModelConfig {
   std::string preset = "cpu-small";
-  Method method = Method::kConcat;
+  /// The one default method of policy training (gap-train-policy, `gap-train policy`,
+  /// [policy] of config/train.toml): GAP, what this stack is for. Callers that want a
+  /// baseline pass it (`--method concat`, `c.method = Method::kConcat`).
+  Method method = Method::kGap;
   Fusion fusion = Fusion::kConcat;
   int history = 5;   ///< H observations
   int horizon = 9;   ///< L actions per chunk (from the dataset)
@@ -53,8 +77,8 @@ struct ModelConfig {
   int proprio_hidden = 64;  ///< proprioception MLP width
   int head_hidden = 128;    ///< head MLP width
   ActionFrame action_frame = ActionFrame::kRelative;
-  double mask_prob = 0.3;   ///< method mask
-  double aux_weight = 0.1;  ///< method aux
+  double mask_prob = 0.3;   ///< method mask: drop probability (not set by presets)
+  double aux_weight = 0.1;  ///< method aux: weight of the auxiliary loss (not set by presets)
   int group_norm_groups = 8;
   /// Normalisation (filled from the training set): state 7, action 8 (in action_frame).
   std::vector<float> state_mean, state_std, action_mean, action_std;
@@ -77,11 +101,15 @@ struct GapOptions {
   GapReduce reduce = GapReduce::kSample;
 };
 
-/// One training run (`gap-train policy`).
+/// One training run (`gap-train policy`, `gap-train-policy`). The defaults here are the
+/// command line's and config/train.toml's: trainer/apps/policy_options.hpp binds every
+/// option (config key, flag, help, range) to these fields once.
 struct TrainOptions {
   std::string data;  ///< dataset directory
   std::string out;   ///< checkpoint file; diagnostics go to OUT.jsonl and OUT.png
   ModelConfig model;
+  /// Network input side [px] for resolve_model(): 0 keeps the preset's (cpu-small 32, paper 96).
+  int image_size = 0;
   int epochs = 100;
   int batch = 128;         ///< global batch (split over ranks)
   double lr = 3e-4;
@@ -108,6 +136,13 @@ struct TrainOptions {
 /// The named presets `paper` and `cpu-small` (docs/policy.md).
 /// @throws std::invalid_argument for an unknown name.
 ModelConfig preset_config(const std::string& name);
+/// Sets the network's architecture (encoder, sizes, input side, dropout, ...) to the preset
+/// `c.preset`, keeping what the preset does not choose (method, fusion, action frame,
+/// mask_prob, aux_weight, data fields). @throws std::invalid_argument for an unknown name.
+void apply_preset(ModelConfig& c);
+/// `o.model` as the options ask: apply_preset(), then `o.image_size` when > 0.
+/// @throws std::invalid_argument (unknown preset, image_size 1..7).
+void resolve_model(TrainOptions& o);
 
 /// Parsers for the command-line spellings; @throws std::invalid_argument.
 Method parse_method(const std::string& s);
