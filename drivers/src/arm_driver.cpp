@@ -395,7 +395,8 @@ void ArmDriver::check_stall(size_t k, bool far, const ActuatorCommand& c) noexce
     return;
   }
   ++stall_cycles_[k];
-  if (static_cast<double>(stall_cycles_[k]) / s_.rate_hz >= s_.stall_s) {
+  const double period_s = 1.0 / s_.rate_hz;
+  if (static_cast<double>(stall_cycles_[k]) * period_s >= s_.stall_s) {
     motor_error_[k] = kMotorErrorStall;
     enter_fault(arm_state_t::FAULT_MOTOR);
   }
