@@ -1,7 +1,8 @@
 #pragma once
-// Shared body of the two driver mains: load config + robot, build the driver, run it on LCM.
+// The one main of gap-driver-can and gap-driver-serial: command line, config + robot, the
+// driver, run on LCM. The two executables differ only in a DriverMain (their names, the
+// config struct with its schema binding, the factory).
 #include <cstdio>
-#include <functional>
 #include <memory>
 #include <string>
 
@@ -13,6 +14,15 @@
 #include "gap/drivers/driver_node.hpp"
 
 namespace gap::drivers {
+
+/// What tells one driver executable from the other.
+template <class Config>
+struct DriverMain {
+  const char* name;         ///< executable name, e.g. "gap-driver-can"
+  const char* description;  ///< --help text
+  void (*bind)(ConfigSchema& schema, Config* config);
+  std::unique_ptr<ArmDriver> (*make)(const Config& config, const RobotModel& model, const std::string& source);
+};
 
 inline int run_driver(ArmDriver& driver, const StandardOptions& options, const SafetyConfig& safety,
                       const RealtimeConfig& realtime) {
@@ -35,6 +45,27 @@ inline int run_driver(ArmDriver& driver, const StandardOptions& options, const S
   GAP_LOG_INFO("stopped after %lld cycles (%lld overruns)", static_cast<long long>(driver.cycles()),
                static_cast<long long>(node.overruns()));
   return rc;
+}
+
+template <class Config>
+int driver_main(int argc, char** argv, const DriverMain<Config>& d) {
+  CLI::App app{d.description, d.name};
+  StandardOptions options;
+  add_standard_options(app, options);
+  bool realtime = false;
+  app.add_flag("--realtime", realtime, "SCHED_FIFO + mlockall for the bus cycle (same as --set realtime.enable=true)");
+  Config config;
+  ConfigSchema schema;
+  d.bind(schema, &config);
+  app.footer("Configuration keys (--config FILE, --set key=value):\n" + schema.describe());
+  return run_main(app, argc, argv, [&]() {
+    if (realtime) options.overrides.push_back("realtime.enable=true");
+    if (!apply_standard_options(options, schema)) return 0;
+    const std::string source = options.config_file.empty() ? "defaults" : options.config_file;
+    const RobotModel model = load_robot(config.robot, schema.base_dir());
+    auto driver = d.make(config, model, source);
+    return run_driver(*driver, options, config.safety, config.realtime);
+  });
 }
 
 }  // namespace gap::drivers
