@@ -13,3 +13,7 @@ gap_add_library(common
   PUBLIC_LIBS gap::lcmtypes Eigen3::Eigen CLI11::CLI11 Threads::Threads
   PRIVATE_LIBS ${GAP_TOML} PkgConfig::URDFDOM)
 target_compile_definitions(gap_common PRIVATE GAP_SOURCE_DIR_FOR_ROBOTS="${CMAKE_SOURCE_DIR}")
+
+# gap::plot: PNG figures (plot.hpp). Its own library so that OpenCV stays out of gap::common,
+# which the real-time components link.
+gap_add_library(plot SOURCES src/plot.cpp PUBLIC_LIBS PRIVATE_LIBS ${OpenCV_LIBS})

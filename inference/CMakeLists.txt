@@ -22,5 +22,5 @@ if(TARGET gap_trainer_policy)
     PRIVATE_LIBS gap::trainer_policy nlohmann_json::nlohmann_json)
   gap_add_executable(gap-infer SOURCES apps/gap_infer.cpp LIBS gap::inference_torch)
   gap_add_executable(gap-eval SOURCES apps/gap_eval.cpp
-    LIBS gap::inference_eval gap::inference_torch gap::sim_gl_osmesa nlohmann_json::nlohmann_json ${OpenCV_LIBS})
+    LIBS gap::inference_eval gap::inference_torch gap::sim_gl_osmesa gap::plot nlohmann_json::nlohmann_json)
 endif()

@@ -27,7 +27,7 @@ gap_add_library(trainer_data
     src/phases.cpp
     src/plot.cpp
   PUBLIC_LIBS gap::common gap::lcmtypes
-  PRIVATE_LIBS ${OpenCV_LIBS} nlohmann_json::nlohmann_json)
+  PRIVATE_LIBS gap::plot ${OpenCV_LIBS} nlohmann_json::nlohmann_json)
 # The CPD hot loops: -O3, no errno from sqrt and OpenMP SIMD pragmas (no OpenMP runtime) so
 # that they vectorize; IEEE results are unchanged. On every CPD file, as when it was one file.
 set_source_files_properties(${gap_cpd_sources} PROPERTIES COMPILE_OPTIONS "-O3;-fno-math-errno;-fopenmp-simd")

@@ -4,12 +4,11 @@
 #include <sstream>
 
 #include <nlohmann/json.hpp>
-#include <opencv2/imgcodecs.hpp>
-#include <opencv2/imgproc.hpp>
 
 #include "gap/common/app.hpp"
 #include "gap/common/clock.hpp"
 #include "gap/common/log.hpp"
+#include "gap/common/plot.hpp"
 #include "gap/controller/servo_config.hpp"
 #include "gap/inference/checkpoint_backend.hpp"
 #include "gap/inference/eval_report.hpp"
@@ -74,28 +73,25 @@ void print_progress(const RolloutResult& r, int done, int total, double wall_s) 
 /// Success vs window start as a PNG line plot.
 void plot_intervention(const std::string& path, const std::vector<int>& starts, const std::vector<double>& success,
                        double base_success, const std::string& title) {
-  const int W = 640, H = 400, L = 60, R = 20, T = 40, B = 50;
-  cv::Mat img(H, W, CV_8UC3, cv::Scalar(255, 255, 255));
-  cv::rectangle(img, {L, T}, {W - R, H - B}, cv::Scalar(0, 0, 0), 1);
-  const int max_start = starts.empty() ? 1 : std::max(1, starts.back());
-  auto px = [&](int s) { return L + (W - L - R) * s / max_start; };
-  auto py = [&](double v) { return static_cast<int>(H - B - (H - T - B) * v / 100.0); };
-  for (int v = 0; v <= 100; v += 25) {
-    cv::line(img, {L, py(v)}, {W - R, py(v)}, cv::Scalar(220, 220, 220), 1);
-    cv::putText(img, std::to_string(v), {10, py(v) + 4}, cv::FONT_HERSHEY_SIMPLEX, 0.4, cv::Scalar(0, 0, 0), 1);
-  }
-  cv::line(img, {L, py(base_success)}, {W - R, py(base_success)}, cv::Scalar(0, 0, 200), 1, cv::LINE_AA);
-  cv::putText(img, "base alone", {W - R - 90, py(base_success) - 5}, cv::FONT_HERSHEY_SIMPLEX, 0.4, cv::Scalar(0, 0, 200), 1);
-  for (size_t i = 0; i < starts.size(); ++i) {
-    cv::circle(img, {px(starts[i]), py(success[i])}, 3, cv::Scalar(200, 80, 0), cv::FILLED);
-    if (i > 0) cv::line(img, {px(starts[i - 1]), py(success[i - 1])}, {px(starts[i]), py(success[i])},
-                        cv::Scalar(200, 80, 0), 2, cv::LINE_AA);
-    cv::putText(img, std::to_string(starts[i]), {px(starts[i]) - 6, H - B + 18}, cv::FONT_HERSHEY_SIMPLEX, 0.4,
-                cv::Scalar(0, 0, 0), 1);
-  }
-  cv::putText(img, title, {L, 25}, cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(0, 0, 0), 1);
-  cv::putText(img, "window start (policy step)", {W / 2 - 90, H - 12}, cv::FONT_HERSHEY_SIMPLEX, 0.45, cv::Scalar(0, 0, 0), 1);
-  cv::imwrite(path, img);
+  gap::plot::Panel p;
+  p.title = title;
+  p.x_label = "window start (policy step)";
+  p.x_min = 0;
+  p.x_max = starts.empty() ? 1 : std::max(1, starts.back());
+  p.y_min = 0;
+  p.y_max = 100;
+  p.y_ticks = {0, 25, 50, 75, 100};
+  p.x_ticks.assign(starts.begin(), starts.end());
+  p.hlines.push_back({base_success, {200, 0, 0}, 1, false, "base alone"});  // every field: -Wextra
+  gap::plot::Series s;
+  s.color = {0, 80, 200};
+  s.x.assign(starts.begin(), starts.end());
+  s.y = success;
+  s.markers = true;
+  p.series = {s};
+  gap::plot::Figure fig(640, 400);
+  fig.draw(p, 60, 40, 560, 310);
+  fig.save_png(path);
 }
 
 /// `gap-eval reliance`: its options, and running it (the work is in reliance.hpp).

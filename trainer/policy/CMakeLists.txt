@@ -16,7 +16,7 @@ gap_add_library(trainer_policy
     src/trainer.cpp
     src/policy.cpp
   PUBLIC_LIBS gap::trainer_data ${TORCH_LIBRARIES}
-  PRIVATE_LIBS ${OpenCV_LIBS} nlohmann_json::nlohmann_json)
+  PRIVATE_LIBS gap::plot ${OpenCV_LIBS} nlohmann_json::nlohmann_json)
 
 gap_add_executable(gap-train-policy
   SOURCES apps/gap_train_policy.cpp
