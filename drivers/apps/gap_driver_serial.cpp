@@ -3,12 +3,11 @@
 #include "driver_main.hpp"
 
 int main(int argc, char** argv) {
-  using namespace gap::drivers;
-  const DriverMain<SerialDriverConfig> serial{
-      "gap-driver-serial",
-      "gap-driver-serial: Dynamixel Protocol 2.0 servos on a tty or pty. Publishes "
-      "ARM_STATE / DRIVER_STATUS, follows ARM_COMMAND; ESTOP release (engage=false) is "
-      "the recovery command.",
-      bind_serial_config, make_serial_driver};
-  return driver_main(argc, argv, serial);
+  namespace gd = gap::drivers;
+  return gd::driver_main<gd::SerialDriverConfig>(
+      argc, argv,
+      {"gap-driver-serial",
+       "gap-driver-serial: Dynamixel Protocol 2.0 servos on a tty or pty. Publishes ARM_STATE / DRIVER_STATUS, "
+       "follows ARM_COMMAND; ESTOP release (engage=false) is the recovery command.",
+       gd::bind_serial_config, gd::make_serial_driver});
 }
