@@ -7,78 +7,125 @@
 
 #include <cmath>
 #include <limits>
+#include <vector>
 
 #include "cpd_kernels.hpp"
 
 namespace gap::trainer::cpd_detail {
 namespace {
 
+#define GAP_AVX512_INLINE __attribute__((target("avx512f"), always_inline)) inline
+
+// The operations of the candidate formula for 8 doubles (Pd) and 16 floats (Ps), so that the
+// double kernel and the float filter share one formula (motion, value below). Functions, not
+// lambdas, carry target("avx512f") (a lambda does not inherit it); always_inline keeps each
+// kernel one loop, as when the formula was written out in each.
+#define GAP_AVX512_OPS(Name, Vec, Mask, sfx)                                                          \
+  struct Name {                                                                                        \
+    using V = Vec;                                                                                     \
+    using M = Mask;                                                                                    \
+    static GAP_AVX512_INLINE V sub(V a, V b) { return _mm512_sub_##sfx(a, b); }                        \
+    static GAP_AVX512_INLINE V mul(V a, V b) { return _mm512_mul_##sfx(a, b); }                        \
+    static GAP_AVX512_INLINE V fmadd(V a, V b, V c) { return _mm512_fmadd_##sfx(a, b, c); }            \
+    static GAP_AVX512_INLINE V fnmadd(V a, V b, V c) { return _mm512_fnmadd_##sfx(a, b, c); }          \
+    static GAP_AVX512_INLINE M gt(V a, V b) { return _mm512_cmp_##sfx##_mask(a, b, _CMP_GT_OQ); }     \
+    static GAP_AVX512_INLINE M lt(V a, V b) { return _mm512_cmp_##sfx##_mask(a, b, _CMP_LT_OQ); }     \
+    static GAP_AVX512_INLINE V blend(M k, V a, V b) { return _mm512_mask_blend_##sfx(k, a, b); }       \
+  }
+GAP_AVX512_OPS(Pd, __m512d, __mmask8, pd);
+GAP_AVX512_OPS(Ps, __m512, __mmask16, ps);
+#undef GAP_AVX512_OPS
+
+// Loads the prefix values of the lanes' starts a from arrays p[0..]: doubles where k is set
+// (the tail of a range), floats all 16. Loaded where used, as the formula was written out, so
+// that few registers hold loads and the broadcast operands stay in registers.
+struct LoadPd {
+  const double* const* p;
+  int a;
+  __mmask8 k;
+  GAP_AVX512_INLINE __m512d operator()(int d) const { return _mm512_maskz_loadu_pd(k, p[d] + a); }
+};
+struct LoadPs {
+  const std::vector<float>* p;
+  size_t a;
+  GAP_AVX512_INLINE __m512 operator()(int d) const { return _mm512_loadu_ps(p[d].data() + a); }
+};
+
+// Per lane (start a, end b): the squared norms of the segment's position and rotation motion
+// P, R and their dot products with the segment's unit-vector sums W. bm, bu: the prefix values
+// at b; lm, lu: loads of those at a.
+template <class O>
+struct Motion {
+  typename O::V np2, nr2, dp, dr;
+};
+
+template <class O, class Ld>
+GAP_AVX512_INLINE Motion<O> motion(const typename O::V* bm, const typename O::V* bu, const Ld& lm, const Ld& lu) {
+  const auto px = O::sub(bm[0], lm(0)), py = O::sub(bm[1], lm(1)), pz = O::sub(bm[2], lm(2));
+  const auto rx = O::sub(bm[3], lm(3)), ry = O::sub(bm[4], lm(4)), rz = O::sub(bm[5], lm(5));
+  Motion<O> r;
+  r.np2 = O::fmadd(px, px, O::fmadd(py, py, O::mul(pz, pz)));
+  r.nr2 = O::fmadd(rx, rx, O::fmadd(ry, ry, O::mul(rz, rz)));
+  r.dp = O::fmadd(px, O::sub(bu[0], lu(0)), O::fmadd(py, O::sub(bu[1], lu(1)), O::mul(pz, O::sub(bu[2], lu(2)))));
+  r.dr = O::fmadd(rx, O::sub(bu[3], lu(3)), O::fmadd(ry, O::sub(bu[4], lu(4)), O::mul(rz, O::sub(bu[5], lu(5)))));
+  return r;
+}
+
+// F[a] + c(a, b) from F[a] (lf), the cosine terms tp, tr, the gripper motion g and the sign
+// counts at b (bc) and a (lc), {+, 0, -}: the steps whose sign equals sgn(g) (dead band egp,
+// -egp = egm) count beta each.
+template <class O, class Ld>
+GAP_AVX512_INLINE typename O::V value(typename O::V lf, typename O::V tp, typename O::V tr, typename O::V g,
+                                      typename O::V egp, typename O::V egm, const typename O::V* bc, const Ld& lc,
+                                      typename O::V va, typename O::V vb) {
+  const auto gp = O::gt(g, egp), gm = O::lt(g, egm);
+  auto same = O::sub(bc[1], lc(1));
+  same = O::blend(gp, same, O::sub(bc[0], lc(0)));
+  same = O::blend(gm, same, O::sub(bc[2], lc(2)));
+  auto v = O::sub(lf, tp);
+  v = O::fnmadd(va, tr, v);
+  return O::fnmadd(vb, same, v);
+}
+
+// 1/sqrt(v) from vrsqrt14pd refined by two Newton steps (relative error ~1e-16, like sqrt + div).
+GAP_AVX512_INLINE __m512d inv_sqrt(__m512d v, __m512d half, __m512d three_half) {
+  __m512d y = _mm512_maskz_rsqrt14_pd(0xFF, v);  // maskz: GCC 12 warns on the plain form
+  const __m512d hv = _mm512_mul_pd(half, v);
+  y = _mm512_mul_pd(y, _mm512_fnmadd_pd(_mm512_mul_pd(hv, y), y, three_half));
+  return _mm512_mul_pd(y, _mm512_fnmadd_pd(_mm512_mul_pd(hv, y), y, three_half));
+}
+
 // out[a] = F[a] + c(a, b) like eval_gap: sqrt and division are what limit the portable
-// loop (about 7 cycles per candidate), so 1/sqrt comes from vrsqrt14pd refined by two
-// Newton steps (relative error ~1e-16, like sqrt + div), 8 candidates per instruction.
+// loop (about 7 cycles per candidate), so 1/sqrt comes from inv_sqrt, 8 candidates per instruction.
 __attribute__((target("avx512f"))) void eval_gap_avx512(const Prefix& x, const double* __restrict f, int a0,
                                                         int a1, int b, double alpha, double beta, double eps_p2,
                                                         double eps_r2, double eps_g, double* __restrict out) {
   const double* m[7];
   const double* u[6];
+  const double* c[3];
   for (int d = 0; d < 7; ++d) m[d] = x.m[d].data();
   for (int d = 0; d < 6; ++d) u[d] = x.u[d].data();
-  const double* cp = x.cnt[0].data();
-  const double* cz = x.cnt[1].data();
-  const double* cm = x.cnt[2].data();
-  __m512d bm[7], bu[6];
+  for (int s = 0; s < 3; ++s) c[s] = x.cnt[s].data();
+  __m512d bm[7], bu[6], bc[3];
   for (int d = 0; d < 7; ++d) bm[d] = _mm512_set1_pd(m[d][b]);
   for (int d = 0; d < 6; ++d) bu[d] = _mm512_set1_pd(u[d][b]);
-  const __m512d bcp = _mm512_set1_pd(cp[b]), bcz = _mm512_set1_pd(cz[b]), bcm = _mm512_set1_pd(cm[b]);
+  for (int s = 0; s < 3; ++s) bc[s] = _mm512_set1_pd(c[s][b]);
   const __m512d ep2 = _mm512_set1_pd(eps_p2), er2 = _mm512_set1_pd(eps_r2);
   const __m512d egp = _mm512_set1_pd(eps_g), egm = _mm512_set1_pd(-eps_g);
   const __m512d va = _mm512_set1_pd(alpha), vb = _mm512_set1_pd(beta);
   const __m512d half = _mm512_set1_pd(0.5), three_half = _mm512_set1_pd(1.5);
-// Macros, not lambdas: a lambda does not inherit the function's target("avx512f").
-#define GAP_INV_SQRT(out, v)                                                       \
-  do {                                                                             \
-    __m512d y_ = _mm512_maskz_rsqrt14_pd(0xFF, v); /* maskz: GCC 12 warns on the plain form */ \
-    const __m512d hv_ = _mm512_mul_pd(half, v);                                    \
-    y_ = _mm512_mul_pd(y_, _mm512_fnmadd_pd(_mm512_mul_pd(hv_, y_), y_, three_half)); \
-    out = _mm512_mul_pd(y_, _mm512_fnmadd_pd(_mm512_mul_pd(hv_, y_), y_, three_half)); \
-  } while (0)
-#define GAP_LD(p) _mm512_maskz_loadu_pd(k, (p) + a)
   for (int a = a0; a < a1; a += 8) {
     const int n = a1 - a;
     const __mmask8 k = n >= 8 ? static_cast<__mmask8>(0xFF) : static_cast<__mmask8>((1u << n) - 1u);
-    const __m512d px = _mm512_sub_pd(bm[0], GAP_LD(m[0])), py = _mm512_sub_pd(bm[1], GAP_LD(m[1])),
-                  pz = _mm512_sub_pd(bm[2], GAP_LD(m[2]));
-    const __m512d rx = _mm512_sub_pd(bm[3], GAP_LD(m[3])), ry = _mm512_sub_pd(bm[4], GAP_LD(m[4])),
-                  rz = _mm512_sub_pd(bm[5], GAP_LD(m[5]));
-    const __m512d np2 = _mm512_fmadd_pd(px, px, _mm512_fmadd_pd(py, py, _mm512_mul_pd(pz, pz)));
-    const __m512d nr2 = _mm512_fmadd_pd(rx, rx, _mm512_fmadd_pd(ry, ry, _mm512_mul_pd(rz, rz)));
-    const __m512d dp = _mm512_fmadd_pd(px, _mm512_sub_pd(bu[0], GAP_LD(u[0])),
-                                       _mm512_fmadd_pd(py, _mm512_sub_pd(bu[1], GAP_LD(u[1])),
-                                                       _mm512_mul_pd(pz, _mm512_sub_pd(bu[2], GAP_LD(u[2])))));
-    const __m512d dr = _mm512_fmadd_pd(rx, _mm512_sub_pd(bu[3], GAP_LD(u[3])),
-                                       _mm512_fmadd_pd(ry, _mm512_sub_pd(bu[4], GAP_LD(u[4])),
-                                                       _mm512_mul_pd(rz, _mm512_sub_pd(bu[5], GAP_LD(u[5])))));
-    const __mmask8 okp = _mm512_cmp_pd_mask(np2, ep2, _CMP_GT_OQ);
-    const __mmask8 okr = _mm512_cmp_pd_mask(nr2, er2, _CMP_GT_OQ);
-    __m512d ip, ir;
-    GAP_INV_SQRT(ip, np2);
-    GAP_INV_SQRT(ir, nr2);
-    const __m512d tp = _mm512_maskz_mul_pd(okp, dp, ip);
-    const __m512d tr = _mm512_maskz_mul_pd(okr, dr, ir);
-    const __m512d g = _mm512_sub_pd(bm[6], GAP_LD(m[6]));
-    const __mmask8 gp = _mm512_cmp_pd_mask(g, egp, _CMP_GT_OQ);
-    const __mmask8 gm = _mm512_cmp_pd_mask(g, egm, _CMP_LT_OQ);
-    __m512d same = _mm512_sub_pd(bcz, GAP_LD(cz));
-    same = _mm512_mask_blend_pd(gp, same, _mm512_sub_pd(bcp, GAP_LD(cp)));
-    same = _mm512_mask_blend_pd(gm, same, _mm512_sub_pd(bcm, GAP_LD(cm)));
-    __m512d v = _mm512_sub_pd(GAP_LD(f), tp);
-    v = _mm512_fnmadd_pd(va, tr, v);
-    v = _mm512_fnmadd_pd(vb, same, v);
+    const LoadPd lm{m, a, k}, lu{u, a, k}, lc{c, a, k};
+    const Motion<Pd> q = motion<Pd>(bm, bu, lm, lu);
+    const __m512d tp = _mm512_maskz_mul_pd(Pd::gt(q.np2, ep2), q.dp, inv_sqrt(q.np2, half, three_half));
+    const __m512d tr = _mm512_maskz_mul_pd(Pd::gt(q.nr2, er2), q.dr, inv_sqrt(q.nr2, half, three_half));
+    const __m512d g = _mm512_sub_pd(bm[6], lm(6));
+    const __m512d v = value<Pd>(_mm512_maskz_loadu_pd(k, f + a), tp, tr, g, egp, egm, bc, lc, va, vb);
     _mm512_mask_storeu_pd(out + a, k, v);
   }
 }
-#undef GAP_INV_SQRT
-#undef GAP_LD
 
 // The float32 filter: for a tile of starts and one end b, a lower bound of
 // min_a (F[a] + c(a, b)) computed in float, 16 candidates per instruction, from values stored
@@ -100,10 +147,8 @@ struct FloatOperands {
   __m512 a0, a1, cp16, cr16, vep2, ver2, bandp, bandr, veg, bandg0, bandg1, va, vb, half, three_half, ninf, lane;
 };
 
-__attribute__((target("avx512f"), always_inline)) inline FloatOperands float_operands(const Prefix& x,
-                                                                                    const FloatTiles& ft, size_t k,
-                                                                                    int r, int b,
-                                                                                    const CpdParams& p) {
+GAP_AVX512_INLINE FloatOperands float_operands(const Prefix& x, const FloatTiles& ft, size_t k, int r, int b,
+                                               const CpdParams& p) {
   constexpr double kEps = 1.0 / 16777216.0;  // float unit roundoff 2^-24
   const size_t sb = static_cast<size_t>(b), sr = static_cast<size_t>(r);
   FloatOperands o;
@@ -135,53 +180,33 @@ __attribute__((target("avx512f"), always_inline)) inline FloatOperands float_ope
 }
 
 // The float values of starts [a, a + 16) minus their error bound; -inf where undecidable.
-__attribute__((target("avx512f"), always_inline)) inline __m512 float_lanes(const FloatOperands& o,
-                                                                          const FloatTiles& ft, int a, int b) {
-  const __m512 *bm = o.bm, *bu = o.bu, *bc = o.bc;
-  const __m512 half = o.half, three_half = o.three_half, va = o.va, vb = o.vb, vep2 = o.vep2, ver2 = o.ver2;
-  const __m512 veg = o.veg, lane = o.lane;
+GAP_AVX512_INLINE __m512 float_lanes(const FloatOperands& o, const FloatTiles& ft, int a, int b) {
+  const __m512 half = o.half, three_half = o.three_half;
   const size_t sa = static_cast<size_t>(a);
-#define GAP_LDF(arr) _mm512_loadu_ps(ft.arr.data() + sa)
-  const __m512 px = _mm512_sub_ps(bm[0], GAP_LDF(m[0])), py = _mm512_sub_ps(bm[1], GAP_LDF(m[1])),
-               pz = _mm512_sub_ps(bm[2], GAP_LDF(m[2]));
-  const __m512 rx = _mm512_sub_ps(bm[3], GAP_LDF(m[3])), ry = _mm512_sub_ps(bm[4], GAP_LDF(m[4])),
-               rz = _mm512_sub_ps(bm[5], GAP_LDF(m[5]));
-  const __m512 np2 = _mm512_fmadd_ps(px, px, _mm512_fmadd_ps(py, py, _mm512_mul_ps(pz, pz)));
-  const __m512 nr2 = _mm512_fmadd_ps(rx, rx, _mm512_fmadd_ps(ry, ry, _mm512_mul_ps(rz, rz)));
-  const __m512 dp = _mm512_fmadd_ps(px, _mm512_sub_ps(bu[0], GAP_LDF(u[0])),
-                                    _mm512_fmadd_ps(py, _mm512_sub_ps(bu[1], GAP_LDF(u[1])),
-                                                    _mm512_mul_ps(pz, _mm512_sub_ps(bu[2], GAP_LDF(u[2])))));
-  const __m512 dq = _mm512_fmadd_ps(rx, _mm512_sub_ps(bu[3], GAP_LDF(u[3])),
-                                    _mm512_fmadd_ps(ry, _mm512_sub_ps(bu[4], GAP_LDF(u[4])),
-                                                    _mm512_mul_ps(rz, _mm512_sub_ps(bu[5], GAP_LDF(u[5])))));
-  const __mmask16 okp = _mm512_cmp_ps_mask(np2, vep2, _CMP_GT_OQ);
-  const __mmask16 okr = _mm512_cmp_ps_mask(nr2, ver2, _CMP_GT_OQ);
+  const LoadPs lm{ft.m, sa}, lu{ft.u, sa}, lc{ft.c, sa};
+  const Motion<Ps> q = motion<Ps>(o.bm, o.bu, lm, lu);
+  const __m512 np2 = q.np2, nr2 = q.nr2;
+  // One Newton step (float precision), and 0 outside the dead bands before the error bound uses it.
+  const __mmask16 okp = Ps::gt(np2, o.vep2), okr = Ps::gt(nr2, o.ver2);
   __m512 ip = _mm512_maskz_rsqrt14_ps(okp, np2);
   ip = _mm512_mul_ps(ip, _mm512_fnmadd_ps(_mm512_mul_ps(_mm512_mul_ps(half, np2), ip), ip, three_half));
   __m512 ir = _mm512_maskz_rsqrt14_ps(okr, nr2);
   ir = _mm512_mul_ps(ir, _mm512_fnmadd_ps(_mm512_mul_ps(_mm512_mul_ps(half, nr2), ir), ir, three_half));
   ip = _mm512_maskz_mov_ps(okp, ip);
   ir = _mm512_maskz_mov_ps(okr, ir);
-  const __m512 tp = _mm512_mul_ps(dp, ip), tr = _mm512_mul_ps(dq, ir);
-  const __m512 g = _mm512_sub_ps(bm[6], GAP_LDF(m[6]));
-  const __mmask16 gp = _mm512_cmp_ps_mask(g, veg, _CMP_GT_OQ);
-  const __mmask16 gm = _mm512_cmp_ps_mask(g, _mm512_sub_ps(_mm512_setzero_ps(), veg), _CMP_LT_OQ);
-  __m512 same = _mm512_sub_ps(bc[1], GAP_LDF(c[1]));
-  same = _mm512_mask_blend_ps(gp, same, _mm512_sub_ps(bc[0], GAP_LDF(c[0])));
-  same = _mm512_mask_blend_ps(gm, same, _mm512_sub_ps(bc[2], GAP_LDF(c[2])));
-  __m512 v = _mm512_sub_ps(GAP_LDF(f), tp);
-  v = _mm512_fnmadd_ps(va, tr, v);
-  v = _mm512_fnmadd_ps(vb, same, v);
-#undef GAP_LDF
-  const __m512 len = _mm512_sub_ps(_mm512_set1_ps(static_cast<float>(b - a)), lane);  // exact below 2^24
+  const __m512 tp = _mm512_mul_ps(q.dp, ip), tr = _mm512_mul_ps(q.dr, ir);
+  const __m512 g = _mm512_sub_ps(o.bm[6], lm(6));
+  const __m512 v = value<Ps>(_mm512_loadu_ps(ft.f.data() + sa), tp, tr, g, o.veg,
+                             _mm512_sub_ps(_mm512_setzero_ps(), o.veg), o.bc, lc, o.va, o.vb);
+  const __m512 len = _mm512_sub_ps(_mm512_set1_ps(static_cast<float>(b - a)), o.lane);  // exact below 2^24
   const __m512 tol =
       _mm512_fmadd_ps(len, _mm512_fmadd_ps(o.cp16, ip, _mm512_fmadd_ps(o.cr16, ir, o.a1)), o.a0);
   const __m512 lb = _mm512_sub_ps(v, tol);
   // Undecidable dead bands and non-finite lanes: -inf (the tile goes to the double kernel).
   const __m512 absg = _mm512_abs_ps(g);
-  __mmask16 amb = _mm512_cmp_ps_mask(_mm512_abs_ps(_mm512_sub_ps(np2, vep2)), o.bandp, _CMP_LE_OQ);
-  amb |= _mm512_cmp_ps_mask(_mm512_abs_ps(_mm512_sub_ps(nr2, ver2)), o.bandr, _CMP_LE_OQ);
-  amb |= _mm512_cmp_ps_mask(_mm512_abs_ps(_mm512_sub_ps(absg, veg)), _mm512_fmadd_ps(o.bandg1, absg, o.bandg0),
+  __mmask16 amb = _mm512_cmp_ps_mask(_mm512_abs_ps(_mm512_sub_ps(np2, o.vep2)), o.bandp, _CMP_LE_OQ);
+  amb |= _mm512_cmp_ps_mask(_mm512_abs_ps(_mm512_sub_ps(nr2, o.ver2)), o.bandr, _CMP_LE_OQ);
+  amb |= _mm512_cmp_ps_mask(_mm512_abs_ps(_mm512_sub_ps(absg, o.veg)), _mm512_fmadd_ps(o.bandg1, absg, o.bandg0),
                             _CMP_LE_OQ);
   amb |= _mm512_cmp_ps_mask(lb, lb, _CMP_UNORD_Q);
   amb |= _mm512_cmp_ps_mask(_mm512_abs_ps(lb), _mm512_set1_ps(std::numeric_limits<float>::max()), _CMP_GT_OQ);
@@ -201,6 +226,8 @@ __attribute__((target("avx512f"))) float float_tile_bound(const Prefix& x, const
   for (int i = 1; i < 16; ++i) m = lanes[i] < m ? lanes[i] : m;
   return m;
 }
+
+#undef GAP_AVX512_INLINE
 
 }  // namespace
 
