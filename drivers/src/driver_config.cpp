@@ -176,21 +176,48 @@ std::unique_ptr<ArmDriver> make_can_driver(const CanDriverConfig& c, const Robot
   return make_can_driver(c, model, source, std::move(v));
 }
 
+namespace {
+
+/// bus.transport "can:can0,can:can1" -> one spec per bus.
+std::vector<std::string> split_transports(const std::string& transport, const std::string& source) {
+  std::vector<std::string> specs;
+  size_t start = 0;
+  while (start <= transport.size()) {
+    const size_t comma = transport.find(',', start);
+    const std::string part = transport.substr(start, comma == std::string::npos ? std::string::npos : comma - start);
+    if (part.empty()) throw ConfigError(source, "bus.transport", "empty transport in \"" + transport + "\"");
+    specs.push_back(part);
+    if (comma == std::string::npos) break;
+    start = comma + 1;
+  }
+  return specs;
+}
+
+/// An actuator model by name: the table's, or "custom" from the custom.* keys.
+mit::ActuatorModel can_model(const CanDriverConfig& c, const std::string& name, const std::string& key,
+                             const std::string& source) {
+  if (name == "custom") {
+    mit::ActuatorModel custom;
+    custom.p_max = c.custom_p_max;
+    custom.v_max = c.custom_v_max;
+    custom.t_max = c.custom_t_max;
+    custom.kp_max = c.custom_kp_max;
+    custom.kd_max = c.custom_kd_max;
+    custom.layout = c.custom_layout == "damiao" ? mit::ReplyLayout::kDamiao : mit::ReplyLayout::kCubeMars;
+    return custom;
+  }
+  const mit::ActuatorModel* m = mit::find_model(name);
+  if (m == nullptr)
+    throw ConfigError(source, key, "unknown model \"" + name + "\" (known: " + mit::model_names() + ", custom)");
+  return *m;
+}
+
+}  // namespace
+
 std::unique_ptr<ArmDriver> make_can_driver(const CanDriverConfig& c, const RobotModel& model,
                                            const std::string& source,
                                            std::vector<std::unique_ptr<CanTransport>> transports) {
-  std::vector<std::string> specs;
-  {
-    size_t start = 0;
-    while (start <= c.transport.size()) {
-      const size_t comma = c.transport.find(',', start);
-      const std::string part = c.transport.substr(start, comma == std::string::npos ? std::string::npos : comma - start);
-      if (part.empty()) throw ConfigError(source, "bus.transport", "empty transport in \"" + c.transport + "\"");
-      specs.push_back(part);
-      if (comma == std::string::npos) break;
-      start = comma + 1;
-    }
-  }
+  const std::vector<std::string> specs = split_transports(c.transport, source);
   const size_t buses = transports.empty() ? specs.size() : transports.size();
   DriverSettings s = make_settings(c.safety, c.joints, model, source);
   const auto n = static_cast<size_t>(model.num_joints());
@@ -199,20 +226,7 @@ std::unique_ptr<ArmDriver> make_can_driver(const CanDriverConfig& c, const Robot
   check_size(c.bus, n, true, "joints.bus", source);
   if (c.model.size() != 1 && c.model.size() != n)
     throw ConfigError(source, "joints.model", "give one model for all joints or one per joint");
-  mit::ActuatorModel custom;
-  custom.p_max = c.custom_p_max;
-  custom.v_max = c.custom_v_max;
-  custom.t_max = c.custom_t_max;
-  custom.kp_max = c.custom_kp_max;
-  custom.kd_max = c.custom_kd_max;
-  custom.layout = c.custom_layout == "damiao" ? mit::ReplyLayout::kDamiao : mit::ReplyLayout::kCubeMars;
-  auto lookup = [&](const std::string& name, const std::string& key) {
-    if (name == "custom") return custom;
-    const mit::ActuatorModel* m = mit::find_model(name);
-    if (m == nullptr)
-      throw ConfigError(source, key, "unknown model \"" + name + "\" (known: " + mit::model_names() + ", custom)");
-    return *m;
-  };
+  auto lookup = [&](const std::string& name, const std::string& key) { return can_model(c, name, key, source); };
   CanBackendConfig bc;
   bc.reply_timeout_us = c.reply_timeout_us;
   for (size_t i = 0; i < n; ++i) {
