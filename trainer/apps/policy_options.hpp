@@ -124,7 +124,7 @@ class PolicyOptions {
     num("policy.augment_shift", "--augment-shift", &o.augment_shift, -1, 64,
         "random shift [px] of the network input, 0: off, -1: 4 px per 96 px of input");
     spelled("policy.action_frame", "--action-frame", &m.action_frame, kActionFrameSpellings,
-            "action targets: position relative (relative), position and orientation relative (relative_pose)");
+            "action targets: relative position, relative pose, or absolute");
     num("policy.mask_prob", "--mask-prob", &m.mask_prob, 0.0, 1.0, "method mask: drop probability");
     num("policy.aux_weight", "--aux-weight", &m.aux_weight, 0.0, 1000.0, "method aux: weight of the auxiliary loss");
     num("policy.max_steps_per_epoch", "--max-steps-per-epoch", &o.max_steps_per_epoch, 0, 1000000000, "cap on steps per epoch, 0: all");
