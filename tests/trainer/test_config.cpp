@@ -308,5 +308,26 @@ TEST_CASE("gap-train --config: the shipped file loads, flags override it, bad va
   auto direct_flag = gap::testing::run_process(policy_bin + "--data D --out O --epochs 0");
   CHECK(direct_flag.code == 2);
   CHECK_THAT(direct_flag.output, Catch::Contains("--epochs"));
+  // The same defaults, and every option (each with a value other than its default) taken by
+  // both programs alike.
+  auto def_train = run("policy --data D --out O --print-config");
+  auto def_policy = gap::testing::run_process(policy_bin + "--data D --out O --print-config");
+  CHECK(def_train.code == 0);
+  CHECK(def_train.output == def_policy.output);
+  const Parsed defaults(false, {"--data", "D", "--out", "O"});
+  std::string all;
+  std::vector<std::string> expect;
+  for (const auto& o : defaults.cfg.policy_options->options()) {
+    std::string arg = o.flag;
+    if (o.kind != PolicyOptions::Option::Kind::kSwitch)
+      arg += " " + (o.flag == "--data" ? std::string("D") : o.flag == "--out" ? std::string("O") : other_value(o));
+    all += " " + arg;
+    expect.push_back(" " + arg);
+  }
+  auto all_train = run("policy" + all + " --print-config");
+  auto all_policy = gap::testing::run_process(policy_bin + all + " --print-config");
+  CHECK(all_train.code == 0);
+  CHECK(all_train.output == all_policy.output);
+  for (const auto& e : expect) CHECK_THAT(all_policy.output, Catch::Contains(e));
 }
 #endif
