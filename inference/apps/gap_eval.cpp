@@ -147,6 +147,244 @@ int run_reliance_command(RelianceCommand& r, const gap::StandardOptions& options
   return 0;
 }
 
+/// `gap-eval probe`.
+struct ProbeCommand {
+  CLI::App* cmd = nullptr;
+  ProbeOptions opt;
+  std::string out = "probe";
+  bool no_proprio = false;
+};
+
+void add_probe_command(CLI::App& app, ProbeCommand& p) {
+  p.cmd = app.add_subcommand(
+      "probe",
+      "Linear probing of the frozen visual branch (the paper's appendix): extract the policy's vision-chunk output z_v "
+      "for every dataset sample, train a head on z_v alone to predict the normalised action chunk on the train split, "
+      "report its MSE on the val split next to the same probe on z_s, a predict-the-mean baseline and the policy "
+      "itself. Writes DIR/probe.json and prints a table");
+  CLI::App* c = p.cmd;
+  ProbeOptions& o = p.opt;
+  c->add_option("--policy", o.policy, "Checkpoint (gap-train policy)")->required();
+  c->add_option("--data", o.data, "Dataset (normally the policy's own: train split trains, val split evaluates)")
+      ->required();
+  c->add_option("--epochs", o.epochs, "Probe training epochs")->check(CLI::Range(1, 100000))->capture_default_str();
+  c->add_option("--head", o.head, "linear | mlp (the policy head's shape)")
+      ->check(CLI::IsMember({"linear", "mlp"}))
+      ->capture_default_str();
+  c->add_option("--batch", o.batch, "Probe batch")->check(CLI::Range(1, 1000000))->capture_default_str();
+  c->add_option("--lr", o.lr, "Adam learning rate")->check(CLI::Range(1e-8, 10.0))->capture_default_str();
+  c->add_option("--weight-decay", o.weight_decay, "Adam weight decay")->check(CLI::Range(0.0, 10.0))->capture_default_str();
+  c->add_option("--seed", o.seed, "Seed of the probe's initialisation and shuffling")->capture_default_str();
+  c->add_option("--threads", o.threads, "Torch threads")->check(CLI::Range(1, 256))->capture_default_str();
+  c->add_option("--device", o.device, "Device of the frozen policy (cpu | cuda)")->capture_default_str();
+  c->add_flag("--no-proprio", p.no_proprio, "Do not probe the proprioception features");
+  c->add_option("--eval-data", o.eval_data,
+                "A second dataset (e.g. collected with --placement ood) to evaluate the trained probes on, all samples");
+  c->add_option("--out", p.out, "Output directory")->capture_default_str();
+  c->fallthrough();  // --log-level etc. after the subcommand too
+}
+
+int run_probe_command(ProbeCommand& p, const gap::StandardOptions& options) {
+  p.opt.proprio = !p.no_proprio;
+  gap::ConfigSchema none;  // the probe has no configuration keys; this applies --log-level
+  if (!gap::apply_standard_options(options, none)) return 0;
+  const ProbeResult r = run_probe(p.opt, [](const char* line) { GAP_LOG_INFO("%s", line); });
+  fs::create_directories(p.out);
+  const std::string path = p.out + "/probe.json";
+  std::ofstream f(path);
+  f << probe_json(r) << "\n";
+  if (!f) throw std::runtime_error("cannot write " + path);
+  const bool frozen = r.weights_digest_before == r.weights_digest_after;
+  std::printf("%s\n%s probe of %s on %s (%lld train / %lld val samples); weights %s; wrote %s\n", probe_table(r).c_str(),
+              p.opt.head.c_str(), p.opt.policy.c_str(), p.opt.data.c_str(), static_cast<long long>(r.train_samples),
+              static_cast<long long>(r.val_samples), frozen ? "unchanged (frozen)" : "CHANGED", path.c_str());
+  return frozen ? 0 : 1;
+}
+
+/// The top-level evaluation (lockstep or --live) and its options.
+struct EvalCommand {
+  gap::StandardOptions options;
+  std::string policies, task = "pick_place", placement = "id", perturb, out = "eval", record;
+  int episodes = 10, seeds = 1;
+  int64_t seed_base = 100000;
+  double time_limit = 0.0;
+  bool live = false;
+  LiveOptions live_opt;
+
+  EvalPlan plan() const {
+    EvalPlan p;
+    p.task = task;
+    p.episodes = episodes;
+    p.seeds = seeds;
+    p.seed_base = seed_base;
+    p.placement = placement;
+    p.perturbation = perturb;
+    p.time_limit_s = time_limit;
+    p.record_dir = record;
+    return p;
+  }
+  std::string table_title(const char* suffix) const {
+    return task + " (" + placement + (perturb.empty() ? "" : ", " + perturb) + suffix + ")";
+  }
+};
+
+void add_eval_options(CLI::App& app, EvalCommand& e) {
+  gap::add_standard_options(app, e.options);
+  app.add_option("--policy", e.policies, "Checkpoints, comma-separated; 'expert' for the scripted expert");
+  app.add_option("--task", e.task, "Task")->capture_default_str();
+  app.add_option("--episodes", e.episodes, "Rollouts per seed")->check(CLI::Range(1, 100000))->capture_default_str();
+  app.add_option("--seeds", e.seeds, "Evaluation seeds")->check(CLI::Range(1, 1000))->capture_default_str();
+  app.add_option("--seed-base", e.seed_base, "First placement seed")->capture_default_str();
+  app.add_option("--placement", e.placement, "id | ood")->check(CLI::IsMember({"id", "ood"}))->capture_default_str();
+  app.add_option("--perturb", e.perturb, "table-color | object-color | lighting")
+      ->check(CLI::IsMember({"", "table-color", "object-color", "lighting"}));
+  app.add_option("--out", e.out, "Output directory")->capture_default_str();
+  app.add_option("--record", e.record,
+                 "Lockstep: write one LCM log per rollout into this directory (every message, sim time; "
+                 "gap-train dataset --all reads them back)");
+  app.add_option("--time-limit", e.time_limit, "Rollout time limit [s of sim time]; 0: the task's own")
+      ->check(CLI::Range(0.0, 3600.0))
+      ->capture_default_str();
+  app.add_flag("--live", e.live,
+               "Run the real processes (gap-sim in real time, gap-servo, gap-infer or gap-expert) under gap-launch on a "
+               "private udpm:// URL (--lcm-url to choose one) and drive the episodes over SIM_CONTROL / EPISODE; "
+               "not deterministic. --set keys are passed to the process they belong to");
+  app.add_option("--config-dir", e.live_opt.config_dir, "--live: directory of sim.toml, servo.toml, infer.toml, expert.toml")
+      ->capture_default_str();
+  app.add_option("--ready-timeout", e.live_opt.ready_timeout_s, "--live: seconds for the stack to come up")
+      ->check(CLI::Range(1.0, 3600.0))
+      ->capture_default_str();
+}
+
+/// `gap-eval intervention`.
+struct InterventionCommand {
+  CLI::App* cmd = nullptr;
+  std::string base, other;
+  int window = 10, stride = 10, max_start = 80;
+};
+
+void add_intervention_command(CLI::App& app, InterventionCommand& c) {
+  c.cmd = app.add_subcommand("intervention",
+                             "The paper's intervention experiment: run --base; replace its actions by --switch's "
+                             "for one --window-step window; success vs window position, with a PNG plot");
+  CLI::App* s = c.cmd;
+  s->add_option("--base", c.base, "Base policy checkpoint (e.g. vision-only)")->required();
+  s->add_option("--switch", c.other, "Policy whose actions replace the base's in the window")->required();
+  s->add_option("--window", c.window, "Window length [policy steps]")->check(CLI::Range(1, 1000))->capture_default_str();
+  s->add_option("--stride", c.stride, "Distance between window starts")->check(CLI::Range(1, 1000))->capture_default_str();
+  s->add_option("--max-start", c.max_start, "Last window start")->check(CLI::Range(0, 100000))->capture_default_str();
+}
+
+// Progress on stderr, counted over a run of `total` rollouts.
+struct Progress {
+  int total = 0, done = 0;
+  int64_t t0 = gap::monotonic_us();
+  void operator()(const RolloutResult& r) { print_progress(r, ++done, total, seconds()); }
+  double seconds() const { return static_cast<double>(gap::monotonic_us() - t0) * 1e-6; }
+};
+
+void write_table(const EvalCommand& e, const std::vector<RolloutResult>& all, const std::string& table) {
+  write_results_json(e.out + "/results.json", all);
+  std::ofstream(e.out + "/results.md") << table;
+}
+
+int run_live_eval(EvalCommand& e) {
+  if (!e.record.empty()) throw gap::ConfigError("--live", "record", "--record is for lockstep runs (record a live stack with gap-record)");
+  if (gap::sim::find_task(e.task) == nullptr) throw gap::ConfigError("--task", "task", "unknown task '" + e.task + "'");
+  gap::install_stop_signal_handlers();
+  e.live_opt.work_dir = e.out + "/live";
+  e.live_opt.lcm_url = e.options.lcm_url;
+  e.live_opt.overrides = e.options.overrides;
+  const std::vector<std::string> specs = split(e.policies);
+  if (specs.empty()) throw gap::ConfigError("--policy", "policy", "no policy given");
+  Progress progress{static_cast<int>(specs.size()) * e.episodes * e.seeds};
+  std::vector<RolloutResult> all;
+  for (const auto& spec : specs) {
+    const std::string label = spec == "expert" ? "expert" : fs::path(spec).stem().string();
+    LiveStack stack;
+    auto r = run_live(label, spec, e.plan(), e.live_opt, [&](const RolloutResult& x) { progress(x); }, &stack);
+    all.insert(all.end(), r.begin(), r.end());
+    std::fprintf(stderr, "%s: stack %s stopped (gap-launch exit %d), output in %s\n", label.c_str(),
+                 stack.launch_file.c_str(), stack.launch_exit, stack.log_file.c_str());
+  }
+  const std::string table = markdown_table(all, e.table_title(", live"));
+  write_table(e, all, table);
+  std::printf("%s\nwrote %s/results.json and %s/results.md (%.1f s, live: real time, not deterministic)\n",
+              table.c_str(), e.out.c_str(), e.out.c_str(), progress.seconds());
+  return gap::stop_requested() ? 1 : 0;
+}
+
+int run_intervention(const EvalCommand& e, const InterventionCommand& c, Evaluator& evaluator, const InferConfig& infer) {
+  LoadedPolicy b = load_policy(c.base, infer), s = load_policy(c.other, infer);
+  if (!b.backends.policy || !s.backends.policy) throw gap::ConfigError("--base/--switch", "policy", "needs checkpoints");
+  const EvalPlan plan = e.plan();
+  Progress progress{(c.max_start / c.stride + 2) * e.episodes * e.seeds};
+  auto report = [&](const RolloutResult& r) { progress(r); };
+  std::vector<RolloutResult> all = evaluator.run(b.label, factory_for(b, infer), plan, report);
+  const double base_success = success_cell(all, b.label, e.task, e.placement, e.perturb).mean_percent;
+  std::vector<int> starts;
+  std::vector<double> rates;
+  nlohmann::json j{{"base", b.label}, {"switch", s.label}, {"window", c.window}, {"base_success_percent", base_success}};
+  for (int start = 0; start <= c.max_start; start += c.stride) {
+    const std::string label = s.label + "@" + std::to_string(start);
+    auto r = evaluator.run(label,
+                           intervention_actor(b.backends.policy.get(), b.backends.phase.get(), s.backends.policy.get(),
+                                              s.backends.phase.get(), infer, start, c.window),
+                           plan, report);
+    const double rate = success_cell(r, label, e.task, e.placement, e.perturb).mean_percent;
+    starts.push_back(start);
+    rates.push_back(rate);
+    j["windows"].push_back({{"start", start}, {"success_percent", rate}});
+    all.insert(all.end(), r.begin(), r.end());
+  }
+  write_results_json(e.out + "/results.json", all);
+  std::ofstream(e.out + "/intervention.json") << j.dump(2) << "\n";
+  plot_intervention(e.out + "/intervention.png", starts, rates, base_success,
+                    "intervention: " + b.label + " with " + s.label + " for " + std::to_string(c.window) + " steps, " +
+                        e.task);
+  std::printf("%s\nwrote %s/intervention.json, %s/intervention.png, %s/results.json\n", j.dump(2).c_str(),
+              e.out.c_str(), e.out.c_str(), e.out.c_str());
+  return 0;
+}
+
+int run_lockstep_eval(const EvalCommand& e, Evaluator& evaluator, const InferConfig& infer) {
+  std::vector<LoadedPolicy> loaded;
+  for (const auto& spec : split(e.policies)) loaded.push_back(load_policy(spec, infer));
+  if (loaded.empty()) throw gap::ConfigError("--policy", "policy", "no policy given");
+  Progress progress{static_cast<int>(loaded.size()) * e.episodes * e.seeds};
+  std::vector<RolloutResult> all;
+  for (const auto& p : loaded) {
+    auto r = evaluator.run(p.label, factory_for(p, infer), e.plan(), [&](const RolloutResult& x) { progress(x); });
+    all.insert(all.end(), r.begin(), r.end());
+  }
+  const std::string table = markdown_table(all, e.table_title(""));
+  write_table(e, all, table);
+  std::printf("%s\nwrote %s/results.json and %s/results.md (%.1f s)\n", table.c_str(), e.out.c_str(), e.out.c_str(),
+              progress.seconds());
+  return 0;
+}
+
+// The evaluation itself: configuration, then live, intervention or lockstep.
+int run_eval(EvalCommand& e, const InterventionCommand& inter) {
+  gap::ConfigSchema schema;
+  gap::sim::SimConfig sim;
+  gap::controller::ServoConfig servo;
+  InferConfig infer;
+  sim.bind(schema);
+  servo.bind(schema);
+  infer.bind(schema);
+  if (!gap::apply_standard_options(e.options, schema)) return 0;
+  fs::create_directories(e.out);
+  if (e.live) {
+    if (*inter.cmd) throw gap::ConfigError("--live", "intervention", "the intervention experiment runs in lockstep only");
+    return run_live_eval(e);
+  }
+  const auto robot = gap::RobotModel::load(servo.robot);
+  Evaluator evaluator(robot, sim, servo,
+                      sim.camera.enabled ? gap::sim::osmesa_context_factory() : gap::sim::GlContextFactory{});
+  return *inter.cmd ? run_intervention(e, inter, evaluator, infer) : run_lockstep_eval(e, evaluator, infer);
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -156,208 +394,18 @@ int main(int argc, char** argv) {
                "instead (real time, not deterministic); `gap-eval probe` probes a policy's frozen visual features,\n"
                "`gap-eval reliance` measures how far its chunks follow the images versus the state.",
                "gap-eval"};
-  gap::StandardOptions options;
-  gap::add_standard_options(app, options);
-  std::string policies, task = "pick_place", placement = "id", perturb, out = "eval";
-  int episodes = 10, seeds = 1;
-  int64_t seed_base = 100000;
-  app.add_option("--policy", policies, "Checkpoints, comma-separated; 'expert' for the scripted expert")->required();
-  app.add_option("--task", task, "Task")->capture_default_str();
-  app.add_option("--episodes", episodes, "Rollouts per seed")->check(CLI::Range(1, 100000))->capture_default_str();
-  app.add_option("--seeds", seeds, "Evaluation seeds")->check(CLI::Range(1, 1000))->capture_default_str();
-  app.add_option("--seed-base", seed_base, "First placement seed")->capture_default_str();
-  app.add_option("--placement", placement, "id | ood")->check(CLI::IsMember({"id", "ood"}))->capture_default_str();
-  app.add_option("--perturb", perturb, "table-color | object-color | lighting")
-      ->check(CLI::IsMember({"", "table-color", "object-color", "lighting"}));
-  app.add_option("--out", out, "Output directory")->capture_default_str();
-  std::string record;
-  app.add_option("--record", record,
-                 "Lockstep: write one LCM log per rollout into this directory (every message, sim time; "
-                 "gap-train dataset --all reads them back)");
-  double time_limit = 0.0;
-  app.add_option("--time-limit", time_limit, "Rollout time limit [s of sim time]; 0: the task's own")
-      ->check(CLI::Range(0.0, 3600.0))
-      ->capture_default_str();
-  bool live = false;
-  LiveOptions live_opt;
-  app.add_flag("--live", live,
-               "Run the real processes (gap-sim in real time, gap-servo, gap-infer or gap-expert) under gap-launch on a "
-               "private udpm:// URL (--lcm-url to choose one) and drive the episodes over SIM_CONTROL / EPISODE; "
-               "not deterministic. --set keys are passed to the process they belong to");
-  app.add_option("--config-dir", live_opt.config_dir, "--live: directory of sim.toml, servo.toml, infer.toml, expert.toml")
-      ->capture_default_str();
-  app.add_option("--ready-timeout", live_opt.ready_timeout_s, "--live: seconds for the stack to come up")
-      ->check(CLI::Range(1.0, 3600.0))
-      ->capture_default_str();
-
-  auto* inter = app.add_subcommand("intervention",
-                                   "The paper's intervention experiment: run --base; replace its actions by --switch's "
-                                   "for one --window-step window; success vs window position, with a PNG plot");
-  std::string base, other;
-  int window = 10, window_stride = 10, max_start = 80;
-  inter->add_option("--base", base, "Base policy checkpoint (e.g. vision-only)")->required();
-  inter->add_option("--switch", other, "Policy whose actions replace the base's in the window")->required();
-  inter->add_option("--window", window, "Window length [policy steps]")->check(CLI::Range(1, 1000))->capture_default_str();
-  inter->add_option("--stride", window_stride, "Distance between window starts")->check(CLI::Range(1, 1000))->capture_default_str();
-  inter->add_option("--max-start", max_start, "Last window start")->check(CLI::Range(0, 100000))->capture_default_str();
-  auto* probe = app.add_subcommand(
-      "probe",
-      "Linear probing of the frozen visual branch (the paper's appendix): extract the policy's vision-chunk output z_v "
-      "for every dataset sample, train a head on z_v alone to predict the normalised action chunk on the train split, "
-      "report its MSE on the val split next to the same probe on z_s, a predict-the-mean baseline and the policy "
-      "itself. Writes DIR/probe.json and prints a table");
-  ProbeOptions probe_opt;
-  std::string probe_out = "probe";
-  bool no_proprio = false;
-  probe->add_option("--policy", probe_opt.policy, "Checkpoint (gap-train policy)")->required();
-  probe->add_option("--data", probe_opt.data, "Dataset (normally the policy's own: train split trains, val split evaluates)")
-      ->required();
-  probe->add_option("--epochs", probe_opt.epochs, "Probe training epochs")->check(CLI::Range(1, 100000))->capture_default_str();
-  probe->add_option("--head", probe_opt.head, "linear | mlp (the policy head's shape)")
-      ->check(CLI::IsMember({"linear", "mlp"}))
-      ->capture_default_str();
-  probe->add_option("--batch", probe_opt.batch, "Probe batch")->check(CLI::Range(1, 1000000))->capture_default_str();
-  probe->add_option("--lr", probe_opt.lr, "Adam learning rate")->check(CLI::Range(1e-8, 10.0))->capture_default_str();
-  probe->add_option("--weight-decay", probe_opt.weight_decay, "Adam weight decay")->check(CLI::Range(0.0, 10.0))->capture_default_str();
-  probe->add_option("--seed", probe_opt.seed, "Seed of the probe's initialisation and shuffling")->capture_default_str();
-  probe->add_option("--threads", probe_opt.threads, "Torch threads")->check(CLI::Range(1, 256))->capture_default_str();
-  probe->add_option("--device", probe_opt.device, "Device of the frozen policy (cpu | cuda)")->capture_default_str();
-  probe->add_flag("--no-proprio", no_proprio, "Do not probe the proprioception features");
-  probe->add_option("--eval-data", probe_opt.eval_data,
-                    "A second dataset (e.g. collected with --placement ood) to evaluate the trained probes on, all samples");
-  probe->add_option("--out", probe_out, "Output directory")->capture_default_str();
-  probe->fallthrough();  // --log-level etc. after the subcommand too
+  EvalCommand eval;
+  InterventionCommand inter;
+  ProbeCommand probe;
   RelianceCommand reliance;
+  add_eval_options(app, eval);
+  add_intervention_command(app, inter);
+  add_probe_command(app, probe);
   add_reliance_command(app, reliance);
   app.require_subcommand(0, 1);
-  // --policy is not needed for the intervention subcommand.
-  app.get_option("--policy")->required(false);
-
   return gap::run_main(app, argc, argv, [&]() -> int {
-    if (*reliance.cmd) return run_reliance_command(reliance, options);
-    if (*probe) {
-      probe_opt.proprio = !no_proprio;
-      gap::ConfigSchema none;  // the probe has no configuration keys; this applies --log-level
-      if (!gap::apply_standard_options(options, none)) return 0;
-      const ProbeResult r = run_probe(probe_opt, [](const char* line) { GAP_LOG_INFO("%s", line); });
-      fs::create_directories(probe_out);
-      const std::string path = probe_out + "/probe.json";
-      std::ofstream f(path);
-      f << probe_json(r) << "\n";
-      if (!f) throw std::runtime_error("cannot write " + path);
-      std::printf("%s\n%s probe of %s on %s (%lld train / %lld val samples); weights %s; wrote %s\n",
-                  probe_table(r).c_str(), probe_opt.head.c_str(), probe_opt.policy.c_str(), probe_opt.data.c_str(),
-                  static_cast<long long>(r.train_samples), static_cast<long long>(r.val_samples),
-                  r.weights_digest_before == r.weights_digest_after ? "unchanged (frozen)" : "CHANGED", path.c_str());
-      return r.weights_digest_before == r.weights_digest_after ? 0 : 1;
-    }
-    gap::ConfigSchema schema;
-    gap::sim::SimConfig sim;
-    gap::controller::ServoConfig servo;
-    InferConfig infer;
-    sim.bind(schema);
-    servo.bind(schema);
-    infer.bind(schema);
-    if (!gap::apply_standard_options(options, schema)) return 0;
-    fs::create_directories(out);
-    EvalPlan plan;
-    plan.task = task;
-    plan.episodes = episodes;
-    plan.seeds = seeds;
-    plan.seed_base = seed_base;
-    plan.placement = placement;
-    plan.perturbation = perturb;
-    plan.time_limit_s = time_limit;
-    plan.record_dir = record;
-    if (live) {
-      if (!record.empty()) throw gap::ConfigError("--live", "record", "--record is for lockstep runs (record a live stack with gap-record)");
-      if (*inter) throw gap::ConfigError("--live", "intervention", "the intervention experiment runs in lockstep only");
-      if (gap::sim::find_task(task) == nullptr) throw gap::ConfigError("--task", "task", "unknown task '" + task + "'");
-      gap::install_stop_signal_handlers();
-      live_opt.work_dir = out + "/live";
-      live_opt.lcm_url = options.lcm_url;
-      live_opt.overrides = options.overrides;
-      const std::vector<std::string> specs = split(policies);
-      if (specs.empty()) throw gap::ConfigError("--policy", "policy", "no policy given");
-      const int total = static_cast<int>(specs.size()) * episodes * seeds;
-      int done = 0;
-      const int64_t t0 = gap::monotonic_us();
-      std::vector<RolloutResult> all;
-      for (const auto& spec : specs) {
-        const std::string label = spec == "expert" ? "expert" : fs::path(spec).stem().string();
-        LiveStack stack;
-        auto r = run_live(label, spec, plan, live_opt, [&](const RolloutResult& x) {
-          print_progress(x, ++done, total, (gap::monotonic_us() - t0) * 1e-6);
-        }, &stack);
-        all.insert(all.end(), r.begin(), r.end());
-        std::fprintf(stderr, "%s: stack %s stopped (gap-launch exit %d), output in %s\n", label.c_str(),
-                     stack.launch_file.c_str(), stack.launch_exit, stack.log_file.c_str());
-      }
-      write_results_json(out + "/results.json", all);
-      const std::string table =
-          markdown_table(all, task + " (" + placement + (perturb.empty() ? "" : ", " + perturb) + ", live)");
-      std::ofstream(out + "/results.md") << table;
-      std::printf("%s\nwrote %s/results.json and %s/results.md (%.1f s, live: real time, not deterministic)\n",
-                  table.c_str(), out.c_str(), out.c_str(), (gap::monotonic_us() - t0) * 1e-6);
-      return gap::stop_requested() ? 1 : 0;
-    }
-    const auto robot = gap::RobotModel::load(servo.robot);
-    Evaluator evaluator(robot, sim, servo, sim.camera.enabled ? gap::sim::osmesa_context_factory() : gap::sim::GlContextFactory{});
-    const int64_t t0 = gap::monotonic_us();
-
-    if (*inter) {
-      LoadedPolicy b = load_policy(base, infer), s = load_policy(other, infer);
-      if (!b.backends.policy || !s.backends.policy) throw gap::ConfigError("--base/--switch", "policy", "needs checkpoints");
-      const int total = (max_start / window_stride + 2) * episodes * seeds;
-      int done = 0;
-      auto progress = [&](const RolloutResult& r) { print_progress(r, ++done, total, (gap::monotonic_us() - t0) * 1e-6); };
-      std::vector<RolloutResult> all = evaluator.run(b.label, factory_for(b, infer), plan, progress);
-      const double base_success = success_cell(all, b.label, task, placement, perturb).mean_percent;
-      std::vector<int> starts;
-      std::vector<double> rates;
-      nlohmann::json j;
-      j["base"] = b.label;
-      j["switch"] = s.label;
-      j["window"] = window;
-      j["base_success_percent"] = base_success;
-      for (int start = 0; start <= max_start; start += window_stride) {
-        const std::string label = s.label + "@" + std::to_string(start);
-        auto r = evaluator.run(label, intervention_actor(b.backends.policy.get(), b.backends.phase.get(),
-                                                         s.backends.policy.get(), s.backends.phase.get(), infer, start,
-                                                         window),
-                               plan, progress);
-        const double rate = success_cell(r, label, task, placement, perturb).mean_percent;
-        starts.push_back(start);
-        rates.push_back(rate);
-        j["windows"].push_back({{"start", start}, {"success_percent", rate}});
-        all.insert(all.end(), r.begin(), r.end());
-      }
-      write_results_json(out + "/results.json", all);
-      std::ofstream(out + "/intervention.json") << j.dump(2) << "\n";
-      plot_intervention(out + "/intervention.png", starts, rates, base_success,
-                        "intervention: " + b.label + " with " + s.label + " for " + std::to_string(window) + " steps, " + task);
-      std::printf("%s\nwrote %s/intervention.json, %s/intervention.png, %s/results.json\n", j.dump(2).c_str(),
-                  out.c_str(), out.c_str(), out.c_str());
-      return 0;
-    }
-
-    std::vector<LoadedPolicy> loaded;
-    for (const auto& spec : split(policies)) loaded.push_back(load_policy(spec, infer));
-    if (loaded.empty()) throw gap::ConfigError("--policy", "policy", "no policy given");
-    const int total = static_cast<int>(loaded.size()) * episodes * seeds;
-    int done = 0;
-    std::vector<RolloutResult> all;
-    for (const auto& p : loaded) {
-      auto r = evaluator.run(p.label, factory_for(p, infer), plan, [&](const RolloutResult& x) {
-        print_progress(x, ++done, total, (gap::monotonic_us() - t0) * 1e-6);
-      });
-      all.insert(all.end(), r.begin(), r.end());
-    }
-    write_results_json(out + "/results.json", all);
-    const std::string table = markdown_table(all, task + " (" + placement + (perturb.empty() ? "" : ", " + perturb) + ")");
-    std::ofstream(out + "/results.md") << table;
-    std::printf("%s\nwrote %s/results.json and %s/results.md (%.1f s)\n", table.c_str(), out.c_str(), out.c_str(),
-                (gap::monotonic_us() - t0) * 1e-6);
-    return 0;
+    if (*reliance.cmd) return run_reliance_command(reliance, eval.options);
+    if (*probe.cmd) return run_probe_command(probe, eval.options);
+    return run_eval(eval, inter);
   });
 }
