@@ -215,7 +215,9 @@ class ArmDriver {
   int64_t enabled_since_us_ = 0;
 
   Phase phase_ = Phase::kDisabled;
-  Phase stop_target_ = Phase::kDisabled;  ///< where a safe stop ends: kDisabled or kFault
+  /// Where a safe stop ends: kDisabled or kFault (set by the last begin_stop(): an ESTOP
+  /// engaged during a fault's stop makes it end in kDisabled; the faults stay latched).
+  Phase stop_target_ = Phase::kDisabled;
   /// What was asked from outside; handled by the next cycle (stop and estop stay set).
   struct Requests {
     bool enable = false;
