@@ -2,6 +2,7 @@
 gap_add_library(common
   SOURCES
     src/app.cpp
+    src/child_process.cpp
     src/clock.cpp
     src/config.cpp
     src/kinematics.cpp

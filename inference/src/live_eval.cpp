@@ -4,7 +4,6 @@
 #include <lcm/lcm-cpp.hpp>
 #include <netinet/in.h>
 #include <signal.h>
-#include <sys/prctl.h>
 #include <sys/socket.h>
 #include <sys/wait.h>
 #include <fcntl.h>
@@ -22,6 +21,7 @@
 
 #include "gap/common/app.hpp"
 #include "gap/common/channels.hpp"
+#include "gap/common/child_process.hpp"
 #include "gap/common/lcm_node.hpp"
 #include "gap/common/log.hpp"
 #include "gap/sim_bridge/collect.hpp"
@@ -122,63 +122,30 @@ std::string summary_of(const std::string& path) {
 
 /// gap-launch as a child: own process group, dies (SIGTERM) with this thread, output to a
 /// file. Stopped with SIGINT (gap-launch then stops its children in reverse order), SIGKILL
-/// after a grace period (its children have PR_SET_PDEATHSIG = SIGKILL).
+/// to its group after a grace period (its children have PR_SET_PDEATHSIG = SIGKILL).
 class LaunchProcess {
  public:
   LaunchProcess(const std::string& exe, const std::string& file, const std::string& log, double grace_s)
-      : log_(log), grace_s_(grace_s) {
-    const pid_t parent = getpid();
-    pid_ = fork();
-    if (pid_ < 0) throw std::runtime_error("cannot fork for gap-launch");
-    if (pid_ == 0) {
-      setpgid(0, 0);
-      prctl(PR_SET_PDEATHSIG, SIGTERM);
-      if (getppid() != parent) _exit(127);
-      const int fd = open(log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-      if (fd >= 0) {
-        dup2(fd, 1);
-        dup2(fd, 2);
-        close(fd);
-      }
-      execl(exe.c_str(), exe.c_str(), file.c_str(), static_cast<char*>(nullptr));
-      std::fprintf(stderr, "gap-eval: cannot execute %s\n", exe.c_str());
-      _exit(127);
-    }
-  }
+      : child_(gap::ChildSpec{{exe, file}, {}, /*own_group=*/true, SIGTERM, log, -1, false}), log_(log),
+        grace_s_(grace_s) {}
   ~LaunchProcess() { stop(); }
   LaunchProcess(const LaunchProcess&) = delete;
   LaunchProcess& operator=(const LaunchProcess&) = delete;
 
   /// Exit status if it has ended (and reaps it), else -1 (still running).
-  int poll() {
-    if (status_ >= 0) return status_;
-    int st = 0;
-    if (waitpid(pid_, &st, WNOHANG) == pid_) status_ = decode(st);
-    return status_;
-  }
+  int poll() { return child_.poll(); }
   /// Stops it (if running) and returns its exit status.
   int stop() {
-    if (poll() >= 0) return status_;
-    kill(pid_, SIGINT);
-    const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(grace_s_);
-    while (poll() < 0 && std::chrono::steady_clock::now() < deadline)
-      std::this_thread::sleep_for(std::chrono::milliseconds(20));
-    if (status_ < 0) {
-      GAP_LOG_WARN("gap-launch did not stop within %.0f s: killing it (its children die with it)", grace_s_);
-      kill(-pid_, SIGKILL);
-      kill(pid_, SIGKILL);
-      int st = 0;
-      waitpid(pid_, &st, 0);
-      status_ = decode(st);
-    }
-    return status_;
+    if (child_.poll() >= 0) return child_.poll();
+    const int code = child_.stop(SIGINT, grace_s_);
+    if (code == 128 + SIGKILL)
+      GAP_LOG_WARN("gap-launch did not stop within %.0f s: killed it (its children die with it)", grace_s_);
+    return code;
   }
   const std::string& log() const { return log_; }
 
  private:
-  static int decode(int st) { return WIFEXITED(st) ? WEXITSTATUS(st) : 128 + (WIFSIGNALED(st) ? WTERMSIG(st) : 0); }
-  pid_t pid_ = -1;
-  int status_ = -1;
+  gap::ChildProcess child_;
   std::string log_;
   double grace_s_;
 };

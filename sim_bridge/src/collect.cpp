@@ -9,7 +9,6 @@
 #include <gap/sim_control_t.hpp>
 #include <gap/sim_task_t.hpp>
 #include <signal.h>
-#include <spawn.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -22,6 +21,7 @@
 
 #include "gap/common/app.hpp"
 #include "gap/common/channels.hpp"
+#include "gap/common/child_process.hpp"
 #include "gap/common/clock.hpp"
 #include "gap/common/log.hpp"
 #include "gap/controller/servo_node.hpp"
@@ -172,30 +172,15 @@ CollectSummary Collector::run() {
 
 namespace {
 
-/// lcm-logger as a child process (SIGINT makes it close the log cleanly).
+/// lcm-logger as a child process; SIGINT makes it close the log cleanly.
 class LoggerProcess {
  public:
-  LoggerProcess(const std::string& exe, const std::string& url, const std::string& path) {
-    std::vector<std::string> args{exe, "--lcm-url=" + url, "--quiet", "--force", path};
-    std::vector<char*> argv;
-    for (auto& a : args) argv.push_back(a.data());
-    argv.push_back(nullptr);
-    if (posix_spawnp(&pid_, exe.c_str(), nullptr, nullptr, argv.data(), environ) != 0) {
-      throw std::runtime_error("cannot start " + exe);
-    }
-  }
-  ~LoggerProcess() {
-    if (pid_ > 0) {
-      kill(pid_, SIGINT);
-      int status = 0;
-      waitpid(pid_, &status, 0);
-    }
-  }
-  LoggerProcess(const LoggerProcess&) = delete;
-  LoggerProcess& operator=(const LoggerProcess&) = delete;
+  LoggerProcess(const std::string& exe, const std::string& url, const std::string& path)
+      : child_(gap::ChildSpec{{exe, "--lcm-url=" + url, "--quiet", "--force", path}, {}, false, 0, "", -1, false}) {}
+  ~LoggerProcess() { child_.stop(SIGINT, 30.0); }
 
  private:
-  pid_t pid_ = -1;
+  gap::ChildProcess child_;
 };
 
 }  // namespace

@@ -9,3 +9,4 @@ set_target_properties(gap-test-config-app PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${
 gap_add_test(test_common_exit_codes SOURCES test_exit_codes.cpp LIBS gap::common gap_test_support)
 add_dependencies(test_common_exit_codes gap-test-config-app)
 gap_add_test(test_common_plot SOURCES test_plot.cpp LIBS gap::plot)
+gap_add_test(test_common_child_process SOURCES test_child_process.cpp LIBS gap::common)

@@ -3,7 +3,6 @@
 #include <lcm/lcm.h>
 #include <poll.h>
 #include <signal.h>
-#include <sys/prctl.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -14,6 +13,7 @@
 #include <stdexcept>
 
 #include "gap/common/app.hpp"
+#include "gap/common/child_process.hpp"
 #include "gap/common/clock.hpp"
 
 namespace gap::tools {
@@ -71,24 +71,11 @@ int run_recorder(const RecordOptions& o) {
   std::filesystem::create_directories(o.dir);
   const std::string file = record_file_name(o.dir, o.name, std::time(nullptr));
   const std::vector<std::string> cmd = logger_command(o, file);
-  std::vector<std::string> store = cmd;
-  std::vector<char*> argv;
-  for (auto& s : store) argv.push_back(s.data());
-  argv.push_back(nullptr);
-
   install_stop_signal_handlers();
-  const pid_t parent = getpid();
-  const pid_t pid = fork();
-  if (pid < 0) throw std::runtime_error(std::string("fork: ") + std::strerror(errno));
-  if (pid == 0) {
-    prctl(PR_SET_PDEATHSIG, SIGTERM);  // lcm-logger flushes and exits on SIGTERM
-    if (getppid() != parent) _exit(127);
-    execvp(argv[0], argv.data());
-    const char msg[] = "gap-record: cannot execute lcm-logger (install liblcm-bin)\n";
-    ssize_t ignored = write(STDERR_FILENO, msg, sizeof msg - 1);
-    (void)ignored;
-    _exit(127);
-  }
+  ChildSpec spec;
+  spec.argv = cmd;
+  spec.death_signal = SIGTERM;  // lcm-logger flushes and exits on SIGTERM
+  ChildProcess logger(spec);
   std::string cmdline;
   for (const auto& s : cmd) cmdline += (cmdline.empty() ? "" : " ") + s;
   std::printf("gap-record: recording %s of %s into %s\n  (%s)\n",
@@ -101,11 +88,9 @@ int run_recorder(const RecordOptions& o) {
   if (lcm != nullptr) lcm_subscribe(lcm, o.channels.empty() || o.invert_channels ? ".*" : o.channels.c_str(), &count_message, &counts);
   const int64_t start = monotonic_us();
   int64_t last_report = start;
-  int status = 0;
-  bool exited = false;
-  while (!exited) {
+  while (logger.poll() < 0) {
     if (stop_requested() || (o.duration_s > 0 && monotonic_us() - start > static_cast<int64_t>(o.duration_s * 1e6))) {
-      kill(pid, SIGINT);
+      logger.signal(SIGINT);  // it closes the log; waited for below, however long the flush takes
       break;
     }
     if (lcm != nullptr) {
@@ -114,8 +99,6 @@ int run_recorder(const RecordOptions& o) {
     } else {
       usleep(100000);
     }
-    const pid_t r = waitpid(pid, &status, WNOHANG);
-    if (r == pid) exited = true;
     const int64_t t = monotonic_us();
     if (o.report_s > 0 && t - last_report > static_cast<int64_t>(o.report_s * 1e6)) {
       print_summary(counts, static_cast<double>(t - last_report) / 1e6, file);
@@ -123,7 +106,9 @@ int run_recorder(const RecordOptions& o) {
       last_report = t;
     }
   }
-  if (!exited) waitpid(pid, &status, 0);
+  const int code = logger.wait();
+  if (code == 127) std::fprintf(stderr, "gap-record: cannot execute lcm-logger (install liblcm-bin)\n");
+  const int status = logger.wait_status();
   print_summary(counts, static_cast<double>(monotonic_us() - last_report) / 1e6, file);
   if (lcm != nullptr) lcm_destroy(lcm);
   if (WIFEXITED(status)) return WEXITSTATUS(status);
