@@ -4,7 +4,6 @@
 #include <lcm/lcm.h>
 #include <poll.h>
 #include <signal.h>
-#include <sys/prctl.h>
 #include <sys/signalfd.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -18,6 +17,8 @@
 #include <ctime>
 #include <filesystem>
 #include <vector>
+
+#include "gap/common/child_process.hpp"
 
 extern char** environ;
 
@@ -139,66 +140,37 @@ struct Supervisor::Impl {
   }
 
   bool spawn(Child& c) {
-    // Everything the child needs is built before fork: after fork only async-signal-safe calls.
-    std::vector<std::string> arg_store;
-    arg_store.push_back(c.resolved);
-    for (const auto& a : c.spec->args) arg_store.push_back(a);
-    std::vector<char*> argv;
-    for (auto& a : arg_store) argv.push_back(a.data());
-    argv.push_back(nullptr);
-    std::vector<std::string> env_store;
+    ChildSpec cs;
+    cs.argv.push_back(c.resolved);
+    for (const auto& a : c.spec->args) cs.argv.push_back(a);
     for (char** e = environ; *e != nullptr; ++e) {
       const std::string entry = *e;
       const std::string key = entry.substr(0, entry.find('='));
       if (c.spec->env.count(key) != 0) continue;
       if (key == "LCM_DEFAULT_URL" && !spec.lcm_url.empty()) continue;
-      env_store.push_back(entry);
+      cs.env.push_back(entry);
     }
-    for (const auto& [k, v] : c.spec->env) env_store.push_back(k + "=" + v);
-    if (!spec.lcm_url.empty()) env_store.push_back("LCM_DEFAULT_URL=" + spec.lcm_url);
-    std::vector<char*> envp;
-    for (auto& e : env_store) envp.push_back(e.data());
-    envp.push_back(nullptr);
-
+    for (const auto& [k, v] : c.spec->env) cs.env.push_back(k + "=" + v);
+    if (!spec.lcm_url.empty()) cs.env.push_back("LCM_DEFAULT_URL=" + spec.lcm_url);
+    cs.own_group = true;             // stop signals reach its whole tree
+    cs.death_signal = SIGKILL;       // dies with us, even if we are SIGKILLed
+    cs.stdin_null = true;
     int fds[2];
     if (pipe2(fds, O_CLOEXEC) != 0) {
       say("%s: pipe failed: %s", c.spec->name.c_str(), std::strerror(errno));
       return false;
     }
-    const int devnull = open("/dev/null", O_RDONLY | O_CLOEXEC);
-    const pid_t parent = getpid();
-    const pid_t pid = fork();
-    if (pid < 0) {
-      say("%s: fork failed: %s", c.spec->name.c_str(), std::strerror(errno));
+    cs.output_fd = fds[1];
+    pid_t pid = -1;
+    try {
+      pid = spawn_child(cs);
+    } catch (const std::exception& e) {
+      say("%s: %s", c.spec->name.c_str(), e.what());
       close(fds[0]);
       close(fds[1]);
-      if (devnull >= 0) close(devnull);
       return false;
     }
-    if (pid == 0) {
-      setpgid(0, 0);                    // own group: stop signals reach its whole tree
-      prctl(PR_SET_PDEATHSIG, SIGKILL); // dies with us, even if we are SIGKILLed
-      if (getppid() != parent) _exit(127);
-      if (devnull >= 0) dup2(devnull, STDIN_FILENO);
-      dup2(fds[1], STDOUT_FILENO);
-      dup2(fds[1], STDERR_FILENO);
-      struct sigaction dfl {};
-      dfl.sa_handler = SIG_DFL;
-      sigaction(SIGINT, &dfl, nullptr);
-      sigaction(SIGTERM, &dfl, nullptr);
-      sigaction(SIGHUP, &dfl, nullptr);
-      sigaction(SIGCHLD, &dfl, nullptr);
-      sigaction(SIGPIPE, &dfl, nullptr);
-      sigprocmask(SIG_SETMASK, &old_mask, nullptr);
-      execve(argv[0], argv.data(), envp.data());
-      const char msg[] = "gap-launch: exec failed\n";
-      ssize_t ignored = write(STDERR_FILENO, msg, sizeof msg - 1);
-      (void)ignored;
-      _exit(127);
-    }
-    setpgid(pid, pid);  // also here, so the group exists before we might signal it
     close(fds[1]);
-    if (devnull >= 0) close(devnull);
     fcntl(fds[0], F_SETFL, O_NONBLOCK);
     c.pid = pid;
     c.out_fd = fds[0];
