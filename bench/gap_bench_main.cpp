@@ -6,7 +6,6 @@
 // average counts this run's own threads too, so the test is max(load at start + this run's
 // busy cores, max load during the run) > cores + 0.5 (the half core absorbs the 1-minute
 // average's noise). Then absolute times and ratios are not comparable with a quiet run.
-#include <sys/resource.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -24,29 +23,17 @@
 
 #include <nlohmann/json.hpp>
 
+#include "gap/common/clock.hpp"
+
 namespace fs = std::filesystem;
 
 namespace {
 
-double loadavg_1min() {
-  std::ifstream f("/proc/loadavg");
-  double a = -1;
-  f >> a;
-  return a;
-}
-
 std::string loadavg_text() {
-  std::ifstream f("/proc/loadavg");
-  std::string a, b, c;
-  f >> a >> b >> c;
-  return a + " " + b + " " + c;
-}
-
-double children_cpu_seconds() {
-  rusage u{};
-  getrusage(RUSAGE_CHILDREN, &u);
-  return static_cast<double>(u.ru_utime.tv_sec + u.ru_stime.tv_sec) +
-         1e-6 * static_cast<double>(u.ru_utime.tv_usec + u.ru_stime.tv_usec);
+  const auto a = gap::load_average();
+  char b[64];
+  std::snprintf(b, sizeof b, "%.2f %.2f %.2f", a[0], a[1], a[2]);
+  return b;
 }
 
 std::string blas_library() {
@@ -95,8 +82,8 @@ int main(int argc, char** argv) {
     return 1;
   }
   const std::string load_start = loadavg_text();
-  const double load_start_1min = loadavg_1min();
-  const double cpu0 = children_cpu_seconds();
+  const double load_start_1min = gap::load_average()[0];
+  const double cpu0 = gap::children_cpu_seconds();
   const auto t0 = std::chrono::steady_clock::now();
   const pid_t pid = fork();
   if (pid < 0) {
@@ -114,11 +101,11 @@ int main(int argc, char** argv) {
   close(out[1]);
   // The load while it runs: the 1-minute average, sampled every second.
   std::atomic<bool> done{false};
-  std::atomic<double> load_max{loadavg_1min()};
+  std::atomic<double> load_max{gap::load_average()[0]};
   std::thread sampler([&] {
     while (!done.load()) {
       for (int i = 0; i < 10 && !done.load(); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(100));
-      const double l = loadavg_1min();
+      const double l = gap::load_average()[0];
       if (l > load_max.load()) load_max.store(l);
     }
   });
@@ -138,7 +125,7 @@ int main(int argc, char** argv) {
   done.store(true);
   sampler.join();
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  const double cpu = children_cpu_seconds() - cpu0;
+  const double cpu = gap::children_cpu_seconds() - cpu0;
   const int rc = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
 
   // Not one JSON object (--help, an error): pass it through untouched.

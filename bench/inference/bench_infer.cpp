@@ -6,7 +6,6 @@
 #include <gap/action_chunk_t.hpp>
 #include <gap/arm_state_t.hpp>
 #include <gap/image_t.hpp>
-#include <sys/resource.h>
 #include <unistd.h>
 
 #include <CLI/CLI.hpp>
@@ -27,20 +26,10 @@ using namespace gap::inference;
 
 namespace {
 
-std::array<double, 3> loadavg() {
-  std::array<double, 3> a{-1, -1, -1};
-  std::ifstream f("/proc/loadavg");
-  f >> a[0] >> a[1] >> a[2];
-  return a;
-}
+std::array<double, 3> loadavg() { return gap::load_average(); }
 
 /// Process CPU time (all threads, user + system) [ms].
-double cpu_ms() {
-  rusage u{};
-  getrusage(RUSAGE_SELF, &u);
-  const auto ms = [](const timeval& t) { return static_cast<double>(t.tv_sec) * 1e3 + static_cast<double>(t.tv_usec) / 1e3; };
-  return ms(u.ru_utime) + ms(u.ru_stime);
-}
+double cpu_ms() { return gap::process_cpu_seconds() * 1e3; }
 
 /// One InferNode on its own memq:// bus, cache on or off, with its tick stream.
 class Side {

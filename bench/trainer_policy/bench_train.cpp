@@ -10,8 +10,6 @@
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
-#include <sys/resource.h>
-
 #include <chrono>
 #include <cstdio>
 #include <algorithm>
@@ -22,6 +20,7 @@
 #include <string>
 #include <vector>
 
+#include "gap/common/clock.hpp"
 #include "gap/trainer_policy/train.hpp"
 #include "synthetic.hpp"
 #include "trainer_impl.hpp"
@@ -34,21 +33,12 @@ using nlohmann::json;
 
 namespace {
 
-// Process CPU time (all threads): on a shared, oversubscribed machine wall time mostly
-// measures the neighbours, CPU time per sample much less so.
-double cpu_seconds() {
-  rusage u{};
-  getrusage(RUSAGE_SELF, &u);
-  return static_cast<double>(u.ru_utime.tv_sec + u.ru_stime.tv_sec) +
-         1e-6 * static_cast<double>(u.ru_utime.tv_usec + u.ru_stime.tv_usec);
-}
-
-// /proc/loadavg's first three fields: the neighbours' load during the run.
+// /proc/loadavg's three averages as text.
 std::string loadavg() {
-  std::ifstream f("/proc/loadavg");
-  std::string a, b, c;
-  f >> a >> b >> c;
-  return a + " " + b + " " + c;
+  const auto a = gap::load_average();
+  char b[64];
+  std::snprintf(b, sizeof b, "%.2f %.2f %.2f", a[0], a[1], a[2]);
+  return b;
 }
 
 double seconds_since(std::chrono::steady_clock::time_point t0) {
@@ -86,10 +76,10 @@ json bench_cpp(const std::string& preset, int batch, int steps, int warmup, cons
     for (int i = 0; i < steps; ++i) tr.step(b, true, nullptr);
   }
   const auto t0 = std::chrono::steady_clock::now();
-  const double c0 = cpu_seconds();
+  const double c0 = gap::process_cpu_seconds();
   for (int i = 0; i < steps; ++i) tr.step(b, true, nullptr);
   const double dt = seconds_since(t0);
-  const double cpu = cpu_seconds() - c0;
+  const double cpu = gap::process_cpu_seconds() - c0;
   int64_t params = 0;
   for (const auto& p : tr.net()->parameters()) params += p.numel();
   return {{"preset", preset}, {"batch", batch}, {"steps", steps}, {"seconds", dt}, {"cpu_seconds", cpu},

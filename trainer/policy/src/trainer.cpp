@@ -2,6 +2,7 @@
 // trainer_impl.hpp). The one training TU that includes torch and c10d.
 #include "trainer_impl.hpp"
 #include "fused_adam.hpp"
+#include "gap/common/clock.hpp"
 
 #include <ATen/CPUGeneratorImpl.h>
 #include <torch/csrc/distributed/c10d/ProcessGroupGloo.hpp>
@@ -12,7 +13,6 @@
 
 #include <nlohmann/json.hpp>
 
-#include <sys/resource.h>
 #include <unistd.h>
 
 #include <chrono>
@@ -406,13 +406,6 @@ torch::Device parse_device(const std::string& s) {
   throw std::runtime_error("--device must be cpu or cuda[:N]");
 }
 
-double process_cpu_seconds() {
-  rusage u{};
-  getrusage(RUSAGE_SELF, &u);
-  return static_cast<double>(u.ru_utime.tv_sec + u.ru_stime.tv_sec) +
-         1e-6 * static_cast<double>(u.ru_utime.tv_usec + u.ru_stime.tv_usec);
-}
-
 std::string read_file(const std::string& path) {
   std::ifstream f(path, std::ios::binary);
   if (!f) throw std::runtime_error("cannot read " + path);
@@ -537,7 +530,7 @@ TrainSummary train_policy(const TrainOptions& o) {
     EpochRecord rec;
     rec.epoch = epoch;
     const auto t0 = std::chrono::steady_clock::now();
-    const double cpu0 = process_cpu_seconds();
+    const double cpu0 = gap::process_cpu_seconds();
     HostBatch hb;
     int64_t k = 0, gap_steps = 0;
     double loss_sum = 0, aux_sum = 0, lr_sum = 0;
@@ -561,7 +554,7 @@ TrainSummary train_policy(const TrainOptions& o) {
       }
     }
     rec.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    rec.cpu_seconds = process_cpu_seconds() - cpu0;
+    rec.cpu_seconds = gap::process_cpu_seconds() - cpu0;
     train_seconds += rec.seconds;
     samples_this_run += k * o.batch;
     rec.step = step;

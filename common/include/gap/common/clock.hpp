@@ -4,6 +4,7 @@
 /// lockstep simulation can inject simulated time.
 
 #include <atomic>
+#include <array>
 #include <cstdint>
 
 namespace gap {
@@ -14,6 +15,13 @@ int64_t monotonic_us() noexcept;
 int64_t wall_us() noexcept;
 /// Sleep until the given monotonic time [us] (absolute, so periodic loops do not drift).
 void sleep_until_monotonic_us(int64_t t_us) noexcept;
+
+/// CPU time [s] (user + system) of this process, all threads; of its waited-for children.
+/// Benchmarks print it beside wall time: on a shared machine wall time measures the neighbours.
+double process_cpu_seconds() noexcept;
+double children_cpu_seconds() noexcept;
+/// /proc/loadavg's 1, 5 and 15 minute load averages (-1 each if unreadable).
+std::array<double, 3> load_average() noexcept;
 
 /// A source of "now" in microseconds.
 class Clock {
