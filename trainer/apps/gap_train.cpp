@@ -181,7 +181,6 @@ int run_phases(const PhasesArgs& a) {
   return 0;
 }
 
-}  // namespace
 
 /// `gap-train policy ...` runs gap-train-policy (beside this binary) with the effective
 /// options as flags: policy training links libtorch's training code, which dataset and phases
@@ -199,21 +198,9 @@ int exec_policy(const std::vector<std::string>& command) {
   return 1;
 }
 
-int main(int argc, char** argv) {
-  CLI::App app{"gap-train: datasets from LCM logs, phase estimation (CPD + rho), policy training", "gap-train"};
-  app.require_subcommand(1);
-  std::string log_level = "info";
-  app.add_option("--log-level", log_level, "debug | info | warn | error")->check(CLI::IsMember({"debug", "info", "warn", "error"}));
-  gap::trainer::app::ConfigArgs ca;
-  gap::trainer::app::add_config_options(app, ca);
-
-  // The configuration binds the same fields as the flags: the file is loaded after parsing,
-  // then the command line is parsed again so that the flags given win.
-  gap::trainer::app::TrainConfig cfg;
-  gap::ConfigSchema schema;
-  cfg.bind(schema);
-  DatasetArgs& da = cfg.dataset;
-  CLI::App* ds = app.add_subcommand("dataset", "Build a dataset from LCM logs (files or directories, recursive)");
+void add_dataset_command(CLI::App& app, DatasetArgs& da, CLI::App*& cmd) {
+  cmd = app.add_subcommand("dataset", "Build a dataset from LCM logs (files or directories, recursive)");
+  CLI::App* ds = cmd;
   ds->fallthrough();
   ds->add_option("--logs", da.logs, "Log files or directories")->required();
   ds->add_option("--out", da.out, "Output dataset directory")->required();
@@ -227,19 +214,23 @@ int main(int argc, char** argv) {
   ds->add_option("--split-seed", da.split_seed, "Seed of the train/validation split")
       ->check(CLI::Range(int64_t{0}, std::numeric_limits<int64_t>::max()));
   ds->add_flag("--no-progress", da.no_progress, "No progress bar");
+}
 
-  PhasesArgs& pa = cfg.phases;
+/// `gap-train phases`: the flags that are not configuration keys as they are.
+struct PhasesFlags {
+  CLI::App* cmd = nullptr;
   bool no_prune = false, no_float_filter = false;
-  CLI::App* ph = app.add_subcommand("phases", "Change point detection and the transition probability rho");
-  ph->fallthrough();
+};
+
+void add_cpd_options(CLI::App* ph, PhasesArgs& pa, PhasesFlags& f) {
   ph->add_option("--data", pa.data, "Dataset directory (gap-train dataset)")->required();
   ph->add_option("--alpha", pa.alpha, "Rotation weight in the CPD distance")->check(CLI::Range(0.0, 100.0));
   ph->add_option("--beta", pa.beta, "Gripper-sign weight in the CPD distance")->check(CLI::Range(0.0, 100.0));
   ph->add_option("--penalty", pa.penalty, "Cost per segment")->check(CLI::Range(0.0, 1e6));
   ph->add_option("--min-segment", pa.min_segment, "Minimum segment length [ticks]")->check(CLI::Range(1, 100000));
   ph->add_option("--cpd-threads", pa.cpd_threads, "CPD threads per episode (results unchanged)")->check(CLI::Range(1, 2));
-  ph->add_flag("--no-prune", no_prune, "CPD without the exact lower-bound pruning (results unchanged)");
-  ph->add_flag("--no-float-filter", no_float_filter, "CPD without the exact float32 pre-pass (results unchanged)");
+  ph->add_flag("--no-prune", f.no_prune, "CPD without the exact lower-bound pruning (results unchanged)");
+  ph->add_flag("--no-float-filter", f.no_float_filter, "CPD without the exact float32 pre-pass (results unchanged)");
   ph->add_option("--rho", pa.rho, "lstm | fixed (ablation: rho on CPD indices) | smooth (ablation: Gaussian)")
       ->check(CLI::IsMember({"lstm", "fixed", "smooth"}));
   ph->add_option("--fixed-rho", pa.fixed_rho, "rho at CPD indices for --rho fixed (paper: 0.3/0.5/0.7)")->check(CLI::Range(0.0, 1.0));
@@ -249,6 +240,13 @@ int main(int argc, char** argv) {
       ->check(CLI::Range(int64_t{0}, std::numeric_limits<int64_t>::max()));
   ph->add_flag("--cotpc", pa.cotpc, "Ablation: CoTPC-style CPD (cosine distance on actions)");
   ph->add_option("--tolerance", pa.tolerance, "Tolerance [ticks] for precision/recall vs expert phases")->check(CLI::Range(0, 1000));
+}
+
+void add_phases_command(CLI::App& app, PhasesArgs& pa, PhasesFlags& f) {
+  f.cmd = app.add_subcommand("phases", "Change point detection and the transition probability rho");
+  CLI::App* ph = f.cmd;
+  ph->fallthrough();
+  add_cpd_options(ph, pa, f);
   ph->add_option("--epochs", pa.lstm.epochs, "LSTM passes over the windows (0: from --steps)")->check(CLI::Range(0, 100000));
   ph->add_option("--steps", pa.lstm.steps, "LSTM Adam updates when --epochs is 0")->check(CLI::Range(1, 10000000));
   ph->add_option("--batch-size", pa.lstm.batch_size, "Windows per Adam step")->check(CLI::Range(1, 1000000));
@@ -262,17 +260,21 @@ int main(int argc, char** argv) {
   ph->add_option("--model-out", pa.model_out, "Phase model file (default DS/phase_model.bin)");
   ph->add_option("--plot", pa.plot, "Also write a PNG of this episode (index into the dataset)")->check(CLI::Range(0, 100000000));
   ph->add_option("--plot-out", pa.plot_out, "PNG path (default DS/phases_episode<N>.png)");
+}
 
-  // gap-train-policy's options, bound as there (policy_options.hpp); run by exec_policy.
-  CLI::App* po = app.add_subcommand("policy", "Train a vision-proprioception policy with GAP or a baseline (runs gap-train-policy)");
-  po->fallthrough();
-  cfg.policy_options->add_flags(*po);
+/// `gap-train synthetic`.
+struct SyntheticCommand {
+  CLI::App* cmd = nullptr;
+  SyntheticLogSpec spec;
+  std::string out;
+};
 
-  SyntheticLogSpec sy;
-  std::string sy_out;
-  CLI::App* sl = app.add_subcommand("synthetic", "Write a synthetic demonstration log with known switches (to try the pipeline)");
+void add_synthetic_command(CLI::App& app, SyntheticCommand& c) {
+  c.cmd = app.add_subcommand("synthetic", "Write a synthetic demonstration log with known switches (to try the pipeline)");
+  CLI::App* sl = c.cmd;
+  SyntheticLogSpec& sy = c.spec;
   sl->fallthrough();
-  sl->add_option("--out", sy_out, "Log file to write")->required();
+  sl->add_option("--out", c.out, "Log file to write")->required();
   sl->add_option("--episodes", sy.episodes, "Episodes")->check(CLI::Range(1, 100000));
   sl->add_option("--min-ticks", sy.min_ticks, "Shortest episode [ticks]")->check(CLI::Range(10, 100000));
   sl->add_option("--max-ticks", sy.max_ticks, "Longest episode [ticks]")->check(CLI::Range(10, 100000));
@@ -281,32 +283,56 @@ int main(int argc, char** argv) {
   sl->add_option("--height", sy.image_height, "Frame height [px]")->check(CLI::Range(8, 4096));
   sl->add_flag("--jpeg", sy.jpeg, "JPEG frames instead of rgb8");
   sl->add_option("--seed", sy.seed, "Random seed");
+}
 
+int run_synthetic(const SyntheticCommand& c) {
+  if (c.spec.max_ticks < c.spec.min_ticks) throw gap::ConfigError("--max-ticks", "max_ticks", "must be >= --min-ticks");
+  const auto truth = write_synthetic_log(c.out, c.spec);
+  std::cout << nlohmann::json{{"out", c.out}, {"episodes", truth.size()}}.dump() << std::endl;
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"gap-train: datasets from LCM logs, phase estimation (CPD + rho), policy training", "gap-train"};
+  app.require_subcommand(1);
+  std::string log_level = "info";
+  app.add_option("--log-level", log_level, "debug | info | warn | error")->check(CLI::IsMember({"debug", "info", "warn", "error"}));
+  gap::trainer::app::ConfigArgs ca;
+  gap::trainer::app::add_config_options(app, ca);
+  // The configuration binds the same fields as the flags: the file is loaded after parsing,
+  // then the command line is parsed again so that the flags given win.
+  gap::trainer::app::TrainConfig cfg;
+  gap::ConfigSchema schema;
+  cfg.bind(schema);
+  CLI::App* ds = nullptr;
+  add_dataset_command(app, cfg.dataset, ds);
+  PhasesFlags phases;
+  add_phases_command(app, cfg.phases, phases);
+  // gap-train-policy's options, bound as there (policy_options.hpp); run by exec_policy.
+  CLI::App* po = app.add_subcommand("policy", "Train a vision-proprioception policy with GAP or a baseline (runs gap-train-policy)");
+  po->fallthrough();
+  cfg.policy_options->add_flags(*po);
+  SyntheticCommand synthetic;
+  add_synthetic_command(app, synthetic);
   app.footer("Configuration keys (--config FILE, --set key=value; config/train.toml):\n" + schema.describe());
 
   return gap::run_main(app, argc, argv, [&]() {
     gap::trainer::app::load_then_flags(app, argc, argv, schema, ca, cfg);  // the flags given override the file
-    if (no_prune) pa.cpd_prune = false;
-    if (no_float_filter) pa.cpd_float_filter = false;
+    PhasesArgs& pa = cfg.phases;
+    if (phases.no_prune) pa.cpd_prune = false;
+    if (phases.no_float_filter) pa.cpd_float_filter = false;
     pa.lstm.seed = static_cast<uint64_t>(pa.lstm_seed);
-    if (po->parsed() && ca.print_config) {  // also the gap-train-policy command it would run
-      std::fputs(gap::trainer::app::policy_print_config(schema, cfg).c_str(), stdout);
-      return 0;
-    }
-    if (ca.print_config) {
-      std::fputs(schema.to_toml().c_str(), stdout);
+    if (ca.print_config) {  // for policy, also the gap-train-policy command it would run
+      std::fputs(po->parsed() ? gap::trainer::app::policy_print_config(schema, cfg).c_str() : schema.to_toml().c_str(), stdout);
       return 0;
     }
     if (po->parsed()) return exec_policy(cfg.policy_options->command());
     gap::LogLevel level;
     if (gap::parse_log_level(log_level, &level)) gap::set_log_level(level);
-    if (ds->parsed()) return run_dataset(da);
-    if (sl->parsed()) {
-      if (sy.max_ticks < sy.min_ticks) throw gap::ConfigError("--max-ticks", "max_ticks", "must be >= --min-ticks");
-      const auto truth = write_synthetic_log(sy_out, sy);
-      std::cout << nlohmann::json{{"out", sy_out}, {"episodes", truth.size()}}.dump() << std::endl;
-      return 0;
-    }
+    if (ds->parsed()) return run_dataset(cfg.dataset);
+    if (synthetic.cmd->parsed()) return run_synthetic(synthetic);
     return run_phases(pa);
   });
 }
