@@ -201,48 +201,34 @@ int run_probe_command(ProbeCommand& p, const gap::StandardOptions& options) {
   return frozen ? 0 : 1;
 }
 
-/// The top-level evaluation (lockstep or --live) and its options.
+/// The top-level evaluation (lockstep or --live) and its options: the flags fill `plan`.
 struct EvalCommand {
   gap::StandardOptions options;
-  std::string policies, task = "pick_place", placement = "id", perturb, out = "eval", record;
-  int episodes = 10, seeds = 1;
-  int64_t seed_base = 100000;
-  double time_limit = 0.0;
+  EvalPlan plan;
+  std::string policies, out = "eval";
   bool live = false;
   LiveOptions live_opt;
 
-  EvalPlan plan() const {
-    EvalPlan p;
-    p.task = task;
-    p.episodes = episodes;
-    p.seeds = seeds;
-    p.seed_base = seed_base;
-    p.placement = placement;
-    p.perturbation = perturb;
-    p.time_limit_s = time_limit;
-    p.record_dir = record;
-    return p;
-  }
   std::string table_title(const char* suffix) const {
-    return task + " (" + placement + (perturb.empty() ? "" : ", " + perturb) + suffix + ")";
+    return plan.task + " (" + plan.placement + (plan.perturbation.empty() ? "" : ", " + plan.perturbation) + suffix + ")";
   }
 };
 
 void add_eval_options(CLI::App& app, EvalCommand& e) {
   gap::add_standard_options(app, e.options);
   app.add_option("--policy", e.policies, "Checkpoints, comma-separated; 'expert' for the scripted expert");
-  app.add_option("--task", e.task, "Task")->capture_default_str();
-  app.add_option("--episodes", e.episodes, "Rollouts per seed")->check(CLI::Range(1, 100000))->capture_default_str();
-  app.add_option("--seeds", e.seeds, "Evaluation seeds")->check(CLI::Range(1, 1000))->capture_default_str();
-  app.add_option("--seed-base", e.seed_base, "First placement seed")->capture_default_str();
-  app.add_option("--placement", e.placement, "id | ood")->check(CLI::IsMember({"id", "ood"}))->capture_default_str();
-  app.add_option("--perturb", e.perturb, "table-color | object-color | lighting")
+  app.add_option("--task", e.plan.task, "Task")->capture_default_str();
+  app.add_option("--episodes", e.plan.episodes, "Rollouts per seed")->check(CLI::Range(1, 100000))->capture_default_str();
+  app.add_option("--seeds", e.plan.seeds, "Evaluation seeds")->check(CLI::Range(1, 1000))->capture_default_str();
+  app.add_option("--seed-base", e.plan.seed_base, "First placement seed")->capture_default_str();
+  app.add_option("--placement", e.plan.placement, "id | ood")->check(CLI::IsMember({"id", "ood"}))->capture_default_str();
+  app.add_option("--perturb", e.plan.perturbation, "table-color | object-color | lighting")
       ->check(CLI::IsMember({"", "table-color", "object-color", "lighting"}));
   app.add_option("--out", e.out, "Output directory")->capture_default_str();
-  app.add_option("--record", e.record,
+  app.add_option("--record", e.plan.record_dir,
                  "Lockstep: write one LCM log per rollout into this directory (every message, sim time; "
                  "gap-train dataset --all reads them back)");
-  app.add_option("--time-limit", e.time_limit, "Rollout time limit [s of sim time]; 0: the task's own")
+  app.add_option("--time-limit", e.plan.time_limit_s, "Rollout time limit [s of sim time]; 0: the task's own")
       ->check(CLI::Range(0.0, 3600.0))
       ->capture_default_str();
   app.add_flag("--live", e.live,
@@ -289,20 +275,20 @@ void write_table(const EvalCommand& e, const std::vector<RolloutResult>& all, co
 }
 
 int run_live_eval(EvalCommand& e) {
-  if (!e.record.empty()) throw gap::ConfigError("--live", "record", "--record is for lockstep runs (record a live stack with gap-record)");
-  if (gap::sim::find_task(e.task) == nullptr) throw gap::ConfigError("--task", "task", "unknown task '" + e.task + "'");
+  if (!e.plan.record_dir.empty()) throw gap::ConfigError("--live", "record", "--record is for lockstep runs (record a live stack with gap-record)");
+  if (gap::sim::find_task(e.plan.task) == nullptr) throw gap::ConfigError("--task", "task", "unknown task '" + e.plan.task + "'");
   gap::install_stop_signal_handlers();
   e.live_opt.work_dir = e.out + "/live";
   e.live_opt.lcm_url = e.options.lcm_url;
   e.live_opt.overrides = e.options.overrides;
   const std::vector<std::string> specs = split(e.policies);
   if (specs.empty()) throw gap::ConfigError("--policy", "policy", "no policy given");
-  Progress progress{static_cast<int>(specs.size()) * e.episodes * e.seeds};
+  Progress progress{static_cast<int>(specs.size()) * e.plan.episodes * e.plan.seeds};
   std::vector<RolloutResult> all;
   for (const auto& spec : specs) {
     const std::string label = spec == "expert" ? "expert" : fs::path(spec).stem().string();
     LiveStack stack;
-    auto r = run_live(label, spec, e.plan(), e.live_opt, [&](const RolloutResult& x) { progress(x); }, &stack);
+    auto r = run_live(label, spec, e.plan, e.live_opt, [&](const RolloutResult& x) { progress(x); }, &stack);
     all.insert(all.end(), r.begin(), r.end());
     std::fprintf(stderr, "%s: stack %s stopped (gap-launch exit %d), output in %s\n", label.c_str(),
                  stack.launch_file.c_str(), stack.launch_exit, stack.log_file.c_str());
@@ -317,11 +303,11 @@ int run_live_eval(EvalCommand& e) {
 int run_intervention(const EvalCommand& e, const InterventionCommand& c, Evaluator& evaluator, const InferConfig& infer) {
   LoadedPolicy b = load_policy(c.base, infer), s = load_policy(c.other, infer);
   if (!b.backends.policy || !s.backends.policy) throw gap::ConfigError("--base/--switch", "policy", "needs checkpoints");
-  const EvalPlan plan = e.plan();
-  Progress progress{(c.max_start / c.stride + 2) * e.episodes * e.seeds};
+  const EvalPlan& plan = e.plan;
+  Progress progress{(c.max_start / c.stride + 2) * e.plan.episodes * e.plan.seeds};
   auto report = [&](const RolloutResult& r) { progress(r); };
   std::vector<RolloutResult> all = evaluator.run(b.label, factory_for(b, infer), plan, report);
-  const double base_success = success_cell(all, b.label, e.task, e.placement, e.perturb).mean_percent;
+  const double base_success = success_cell(all, b.label, e.plan.task, e.plan.placement, e.plan.perturbation).mean_percent;
   std::vector<int> starts;
   std::vector<double> rates;
   nlohmann::json j{{"base", b.label}, {"switch", s.label}, {"window", c.window}, {"base_success_percent", base_success}};
@@ -331,7 +317,7 @@ int run_intervention(const EvalCommand& e, const InterventionCommand& c, Evaluat
                            intervention_actor(b.backends.policy.get(), b.backends.phase.get(), s.backends.policy.get(),
                                               s.backends.phase.get(), infer, start, c.window),
                            plan, report);
-    const double rate = success_cell(r, label, e.task, e.placement, e.perturb).mean_percent;
+    const double rate = success_cell(r, label, e.plan.task, e.plan.placement, e.plan.perturbation).mean_percent;
     starts.push_back(start);
     rates.push_back(rate);
     j["windows"].push_back({{"start", start}, {"success_percent", rate}});
@@ -341,7 +327,7 @@ int run_intervention(const EvalCommand& e, const InterventionCommand& c, Evaluat
   std::ofstream(e.out + "/intervention.json") << j.dump(2) << "\n";
   plot_intervention(e.out + "/intervention.png", starts, rates, base_success,
                     "intervention: " + b.label + " with " + s.label + " for " + std::to_string(c.window) + " steps, " +
-                        e.task);
+                        e.plan.task);
   std::printf("%s\nwrote %s/intervention.json, %s/intervention.png, %s/results.json\n", j.dump(2).c_str(),
               e.out.c_str(), e.out.c_str(), e.out.c_str());
   return 0;
@@ -351,10 +337,10 @@ int run_lockstep_eval(const EvalCommand& e, Evaluator& evaluator, const InferCon
   std::vector<LoadedPolicy> loaded;
   for (const auto& spec : split(e.policies)) loaded.push_back(load_policy(spec, infer));
   if (loaded.empty()) throw gap::ConfigError("--policy", "policy", "no policy given");
-  Progress progress{static_cast<int>(loaded.size()) * e.episodes * e.seeds};
+  Progress progress{static_cast<int>(loaded.size()) * e.plan.episodes * e.plan.seeds};
   std::vector<RolloutResult> all;
   for (const auto& p : loaded) {
-    auto r = evaluator.run(p.label, factory_for(p, infer), e.plan(), [&](const RolloutResult& x) { progress(x); });
+    auto r = evaluator.run(p.label, factory_for(p, infer), e.plan, [&](const RolloutResult& x) { progress(x); });
     all.insert(all.end(), r.begin(), r.end());
   }
   const std::string table = markdown_table(all, e.table_title(""));
