@@ -7,6 +7,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <set>
 #include <sstream>
 
@@ -84,18 +85,20 @@ const char* restart_policy_name(RestartPolicy policy) noexcept {
   return "?";
 }
 
-LaunchSpec parse_launch_text(const std::string& text, const std::string& source) {
-  toml::table root;
+namespace {
+
+toml::table parse_toml(const std::string& text, const std::string& source) {
   try {
-    root = toml::parse(text, source);
+    return toml::parse(text, source);
   } catch (const toml::parse_error& err) {
     std::ostringstream os;
     os << "line " << err.source().begin.line << ", column " << err.source().begin.column;
     fail(source, os.str(), std::string("not valid TOML: ") + std::string(err.description()));
   }
-  check_keys(root, {"launch", "process"}, source, "top level");
-  LaunchSpec spec;
-  spec.file = source;
+}
+
+// [launch]: the stack's name, LCM URL, log folder, stop timeout and restart backoff.
+void parse_launch_table(const toml::table& root, const std::string& source, LaunchSpec& spec) {
   const toml::table* launch = root["launch"].as_table();
   if (launch == nullptr) fail(source, "top level", "missing table [launch]");
   check_keys(*launch, {"name", "lcm_url", "log_dir", "stop_timeout_s", "backoff_initial_s", "backoff_max_s",
@@ -110,62 +113,74 @@ LaunchSpec parse_launch_text(const std::string& text, const std::string& source)
   spec.backoff_max_s = get_number(*launch, "backoff_max_s", spec.backoff_max_s, 0.0, 3600, source, "[launch]");
   spec.backoff_reset_s =
       get_number(*launch, "backoff_reset_s", spec.backoff_reset_s, 0.0, 86400, source, "[launch]");
+}
 
-  const toml::node* procs_node = root.get("process");
-  const toml::array* procs = procs_node != nullptr ? procs_node->as_array() : nullptr;
-  if (procs == nullptr || procs->empty()) fail(source, "top level", "no [[process]] entries");
-
-  std::vector<ProcessSpec> in_file;
-  std::set<std::string> names;
-  int index = 0;
-  for (const toml::node& pn : *procs) {
-    const std::string where0 = "[[process]] #" + std::to_string(index + 1);
-    const toml::table* p = pn.as_table();
-    if (p == nullptr) fail(source, where0, "must be a table");
-    check_keys(*p, {"name", "command", "args", "env", "restart", "max_restarts", "after", "ready_channel",
-                    "ready_timeout_s"},
-               source, where0);
-    ProcessSpec ps;
-    ps.name = get_string(*p, "name", source, where0, true);
-    const std::string where = "process '" + ps.name + "'";
-    if (ps.name.empty() || ps.name.find_first_of(" /\t") != std::string::npos)
-      fail(source, where, "name must be non-empty without spaces or '/'");
-    if (!names.insert(ps.name).second) fail(source, where, "duplicate process name");
-    ps.command = get_string(*p, "command", source, where, true);
-    if (ps.command.empty()) fail(source, where, "command is empty");
-    ps.args = get_string_array(*p, "args", source, where);
-    if (const toml::node* env = p->get("env")) {
-      const toml::table* et = env->as_table();
-      if (et == nullptr) fail(source, where, "env must be a table of strings");
-      for (auto&& [k, v] : *et) {
-        auto s = v.value_exact<std::string>();
-        if (!s) fail(source, where, "env." + std::string(k.str()) + " must be a string");
-        ps.env[std::string(k.str())] = *s;
-      }
-    }
-    const std::string restart = get_string(*p, "restart", source, where, false, "never");
-    if (restart == "never") ps.restart = RestartPolicy::kNever;
-    else if (restart == "on-failure") ps.restart = RestartPolicy::kOnFailure;
-    else if (restart == "always") ps.restart = RestartPolicy::kAlways;
-    else fail(source, where, "restart = \"" + restart + "\": expected never | on-failure | always");
-    ps.max_restarts = static_cast<int>(get_number(*p, "max_restarts", ps.max_restarts, 0, 1000, source, where));
-    ps.after = get_string_array(*p, "after", source, where);
-    ps.ready_channel = get_string(*p, "ready_channel", source, where, false);
-    ps.ready_timeout_s = get_number(*p, "ready_timeout_s", ps.ready_timeout_s, 0.1, 3600, source, where);
-    in_file.push_back(std::move(ps));
-    ++index;
+std::map<std::string, std::string> parse_env(const toml::table& p, const std::string& source,
+                                             const std::string& where) {
+  std::map<std::string, std::string> env;
+  const toml::node* node = p.get("env");
+  if (node == nullptr) return env;
+  const toml::table* et = node->as_table();
+  if (et == nullptr) fail(source, where, "env must be a table of strings");
+  for (auto&& [k, v] : *et) {
+    auto s = v.value_exact<std::string>();
+    if (!s) fail(source, where, "env." + std::string(k.str()) + " must be a string");
+    env[std::string(k.str())] = *s;
   }
+  return env;
+}
+
+RestartPolicy parse_restart(const toml::table& p, const std::string& source, const std::string& where) {
+  const std::string restart = get_string(p, "restart", source, where, false, "never");
+  if (restart == "never") return RestartPolicy::kNever;
+  if (restart == "on-failure") return RestartPolicy::kOnFailure;
+  if (restart == "always") return RestartPolicy::kAlways;
+  fail(source, where, "restart = \"" + restart + "\": expected never | on-failure | always");
+}
+
+// One [[process]] entry (the `index`-th, from 0); `names` collects the names seen so far to
+// refuse duplicates.
+ProcessSpec parse_process(const toml::node& pn, int index, const std::string& source, std::set<std::string>& names) {
+  const std::string where0 = "[[process]] #" + std::to_string(index + 1);
+  const toml::table* p = pn.as_table();
+  if (p == nullptr) fail(source, where0, "must be a table");
+  check_keys(*p, {"name", "command", "args", "env", "restart", "max_restarts", "after", "ready_channel",
+                  "ready_timeout_s"},
+             source, where0);
+  ProcessSpec ps;
+  ps.name = get_string(*p, "name", source, where0, true);
+  const std::string where = "process '" + ps.name + "'";
+  if (ps.name.empty() || ps.name.find_first_of(" /\t") != std::string::npos)
+    fail(source, where, "name must be non-empty without spaces or '/'");
+  if (!names.insert(ps.name).second) fail(source, where, "duplicate process name");
+  ps.command = get_string(*p, "command", source, where, true);
+  if (ps.command.empty()) fail(source, where, "command is empty");
+  ps.args = get_string_array(*p, "args", source, where);
+  ps.env = parse_env(*p, source, where);
+  ps.restart = parse_restart(*p, source, where);
+  ps.max_restarts = static_cast<int>(get_number(*p, "max_restarts", ps.max_restarts, 0, 1000, source, where));
+  ps.after = get_string_array(*p, "after", source, where);
+  ps.ready_channel = get_string(*p, "ready_channel", source, where, false);
+  ps.ready_timeout_s = get_number(*p, "ready_timeout_s", ps.ready_timeout_s, 0.1, 3600, source, where);
+  return ps;
+}
+
+void check_dependencies(const std::vector<ProcessSpec>& in_file, const std::set<std::string>& names,
+                        const std::string& source) {
   for (const auto& ps : in_file)
     for (const auto& dep : ps.after) {
       if (names.count(dep) == 0) fail(source, "process '" + ps.name + "'", "after names unknown process '" + dep + "'");
       if (dep == ps.name) fail(source, "process '" + ps.name + "'", "cannot start after itself");
     }
+}
 
-  // Stable topological order: repeatedly take the first process (in file order) whose
-  // dependencies are all placed.
+// Stable topological order: repeatedly take the first process (in file order) whose
+// dependencies are all placed.
+std::vector<ProcessSpec> start_order(const std::vector<ProcessSpec>& in_file, const std::string& source) {
+  std::vector<ProcessSpec> order;
   std::set<std::string> placed;
   std::vector<bool> done(in_file.size(), false);
-  while (spec.processes.size() < in_file.size()) {
+  while (order.size() < in_file.size()) {
     bool progressed = false;
     for (size_t i = 0; i < in_file.size(); ++i) {
       if (done[i]) continue;
@@ -174,7 +189,7 @@ LaunchSpec parse_launch_text(const std::string& text, const std::string& source)
       if (!ready) continue;
       done[i] = true;
       placed.insert(in_file[i].name);
-      spec.processes.push_back(in_file[i]);
+      order.push_back(in_file[i]);
       progressed = true;
       break;
     }
@@ -185,6 +200,27 @@ LaunchSpec parse_launch_text(const std::string& text, const std::string& source)
       fail(source, "after", "dependency cycle among: " + cycle);
     }
   }
+  return order;
+}
+
+}  // namespace
+
+LaunchSpec parse_launch_text(const std::string& text, const std::string& source) {
+  const toml::table root = parse_toml(text, source);
+  check_keys(root, {"launch", "process"}, source, "top level");
+  LaunchSpec spec;
+  spec.file = source;
+  parse_launch_table(root, source, spec);
+
+  const toml::node* procs_node = root.get("process");
+  const toml::array* procs = procs_node != nullptr ? procs_node->as_array() : nullptr;
+  if (procs == nullptr || procs->empty()) fail(source, "top level", "no [[process]] entries");
+  std::vector<ProcessSpec> in_file;
+  std::set<std::string> names;
+  for (const toml::node& pn : *procs)
+    in_file.push_back(parse_process(pn, static_cast<int>(in_file.size()), source, names));
+  check_dependencies(in_file, names, source);
+  spec.processes = start_order(in_file, source);
   return spec;
 }
 
