@@ -283,14 +283,14 @@ nlohmann::json bench_node(const gap::RobotModel& robot, int ticks) {
 /// Closed loop with gap-sim and the scripted expert in lockstep; tool error vs the chunk
 /// targets (the newest chunk whose steps bracket the time, linear between steps).
 nlohmann::json bench_tracking(const gap::RobotModel& robot, const std::string& task, int64_t seed, double max_s) {
-  gap::sim::SimConfig sc;
+  gap::sim_bridge::SimConfig sc;
   sc.task = task;
   sc.seed = seed;
   sc.camera.enabled = false;
   gap::LcmNode node("memq://");
-  gap::sim::SimNode sim(node, robot, sc);
+  gap::sim_bridge::SimNode sim(node, robot, sc);
   gap::controller::ServoNode servo(node, robot, gap::controller::ServoConfig{});
-  gap::sim::ExpertNode expert(node, gap::sim::ExpertConfig{});
+  gap::sim_bridge::ExpertNode expert(node, gap::sim_bridge::ExpertConfig{});
   // A chunk as recorded: the tool position at its observation, then its steps. Between the
   // observation and step 0 the intended path runs from where the tool was to step 0.
   struct Rec {
@@ -387,7 +387,7 @@ int main(int argc, char** argv) {
       out["core_hostile"]["tick_cpu_us"]["p99"].get<double>() / out["core"]["tick_cpu_us"]["p99"].get<double>();
   out["node_memq"] = bench_node(robot, ticks / 2);
   if (tasks.empty())
-    for (const auto& t : gap::sim::task_specs()) tasks.push_back(t.name);
+    for (const auto& t : gap::sim_bridge::task_specs()) tasks.push_back(t.name);
   nlohmann::json tracking = nlohmann::json::array();
   double worst_cmd = 0.0, worst_chunk = 0.0;
   for (const auto& t : tasks) {

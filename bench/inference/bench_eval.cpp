@@ -17,9 +17,9 @@ namespace {
 nlohmann::json run(const std::string& label, const ActorFactory& actor, bool cameras, const std::string& task,
                    int episodes, double time_limit) {
   const auto robot = gap::RobotModel::load(gap::default_robot_path());
-  gap::sim::SimConfig sim;
+  gap::sim_bridge::SimConfig sim;
   sim.camera.enabled = cameras;
-  Evaluator eval(robot, sim, gap::controller::ServoConfig{}, cameras ? gap::sim::osmesa_context_factory() : gap::sim::GlContextFactory{});
+  Evaluator eval(robot, sim, gap::controller::ServoConfig{}, cameras ? gap::sim_bridge::osmesa_context_factory() : gap::sim_bridge::GlContextFactory{});
   EvalPlan plan;
   plan.task = task;
   plan.episodes = episodes;

@@ -34,13 +34,13 @@ gap::controller::ServoConfig servo_config() {
 
 /// The whole lockstep stack (sim + servo + expert over memq) for `sim_seconds` of one task.
 nlohmann::json stack_rtf(const gap::RobotModel& robot, const std::string& task, double sim_seconds, bool cameras) {
-  gap::sim::SimConfig sc;
+  gap::sim_bridge::SimConfig sc;
   sc.task = task;
   sc.camera.enabled = cameras;
   gap::LcmNode node("memq://");
-  gap::sim::SimNode sim(node, robot, sc, cameras ? gap::sim::osmesa_context_factory() : gap::sim::GlContextFactory{});
+  gap::sim_bridge::SimNode sim(node, robot, sc, cameras ? gap::sim_bridge::osmesa_context_factory() : gap::sim_bridge::GlContextFactory{});
   gap::controller::ServoNode servo(node, robot, servo_config());
-  gap::sim::ExpertNode expert(node, gap::sim::ExpertConfig{});
+  gap::sim_bridge::ExpertNode expert(node, gap::sim_bridge::ExpertConfig{});
   const int64_t ticks = static_cast<int64_t>(sim_seconds * 1000.0);
   uint64_t seed = 0;
   for (int k = 0; k < 200; ++k) sim.lockstep_tick();  // warm-up: GL context, first frames, buffers
@@ -50,7 +50,7 @@ nlohmann::json stack_rtf(const gap::RobotModel& robot, const std::string& task, 
     sim.lockstep_tick();
     // Keep the arm busy: a new episode whenever one ends.
     if (sim.world().success() || sim.world().elapsed_s() >= sim.world().task().time_limit_s) {
-      gap::sim::ResetRequest r;
+      gap::sim_bridge::ResetRequest r;
       r.task = task;
       r.seed = ++seed;
       sim.reset(r);
@@ -91,11 +91,11 @@ class Answerer {
 };
 
 nlohmann::json sim_only_rtf(const gap::RobotModel& robot, const std::string& task, double sim_seconds) {
-  gap::sim::SimConfig sc;
+  gap::sim_bridge::SimConfig sc;
   sc.task = task;
   sc.camera.enabled = false;
   gap::LcmNode node("memq://");
-  gap::sim::SimNode sim(node, robot, sc);
+  gap::sim_bridge::SimNode sim(node, robot, sc);
   Answerer answerer(node);
   const int64_t ticks = static_cast<int64_t>(sim_seconds * 1000.0);
   const double w0 = wall_s(), c0 = cpu_s();
@@ -124,10 +124,10 @@ int main(int argc, char** argv) {
 
   // Physics alone: SimWorld::step() in position mode.
   {
-    gap::sim::SimWorld world(robot, gap::sim::default_models_dir());
+    gap::sim_bridge::SimWorld world(robot, gap::sim_bridge::default_models_dir());
     nlohmann::json phys;
-    for (const auto& t : gap::sim::task_specs()) {
-      gap::sim::ResetRequest r;
+    for (const auto& t : gap::sim_bridge::task_specs()) {
+      gap::sim_bridge::ResetRequest r;
       r.task = t.name;
       world.reset(r);
       gap::arm_command_t c{};
@@ -154,9 +154,9 @@ int main(int argc, char** argv) {
 
   // Rendering: ms per 128x128 frame (OSMesa).
   {
-    gap::sim::SimWorld world(robot, gap::sim::default_models_dir());
-    gap::sim::CameraConfig cc;
-    gap::sim::CameraRig rig(cc, gap::sim::osmesa_context_factory());
+    gap::sim_bridge::SimWorld world(robot, gap::sim_bridge::default_models_dir());
+    gap::sim_bridge::CameraConfig cc;
+    gap::sim_bridge::CameraRig rig(cc, gap::sim_bridge::osmesa_context_factory());
     gap::image_t img;
     rig.render(world, 0, &img);  // first frame uploads the model
     const int n = 100;
@@ -168,7 +168,7 @@ int main(int argc, char** argv) {
 
   nlohmann::json rtf, rtf_cam, success, rtf_sim;
   double min_rtf = 1e9, min_rtf_cam = 1e9, min_rtf_sim = 1e9;
-  for (const auto& t : gap::sim::task_specs()) {
+  for (const auto& t : gap::sim_bridge::task_specs()) {
     if (!only.empty() && t.name != only) continue;
     rtf_sim[t.name] = sim_only_rtf(robot, t.name, sim_seconds);
     min_rtf_sim = std::min(min_rtf_sim, rtf_sim[t.name]["rtf_wall"].get<double>());
@@ -177,15 +177,15 @@ int main(int argc, char** argv) {
     min_rtf = std::min(min_rtf, rtf[t.name]["rtf_wall"].get<double>());
     min_rtf_cam = std::min(min_rtf_cam, rtf_cam[t.name]["rtf_wall"].get<double>());
     if (seeds > 0) {
-      gap::sim::SimConfig sc;
+      gap::sim_bridge::SimConfig sc;
       sc.camera.enabled = false;
-      gap::sim::CollectConfig cc;
+      gap::sim_bridge::CollectConfig cc;
       cc.task = t.name;
       cc.episodes = seeds;
       cc.seed = 0;
       cc.write_logs = false;
       cc.out_dir = "/tmp/gap_bench_sim_" + t.name;
-      gap::sim::Collector collector(robot, sc, servo_config(), gap::sim::ExpertConfig{}, cc);
+      gap::sim_bridge::Collector collector(robot, sc, servo_config(), gap::sim_bridge::ExpertConfig{}, cc);
       const auto s = collector.run();
       double mean_duration = 0;
       nlohmann::json failed = nlohmann::json::array();

@@ -16,19 +16,19 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "usage: gap-sim-trace TASK SEED [id|ood]\n");
     return 2;
   }
-  gap::sim::SimConfig sc;
+  gap::sim_bridge::SimConfig sc;
   sc.camera.enabled = false;
   sc.task = argv[1];
   sc.seed = std::atoll(argv[2]);
   if (argc > 3) sc.placement = argv[3];
   const gap::RobotModel robot = gap::RobotModel::load(sc.robot);
   gap::LcmNode node("memq://");
-  gap::sim::SimNode sim(node, robot, sc);
+  gap::sim_bridge::SimNode sim(node, robot, sc);
   gap::controller::ServoConfig vc;
   if (const char* g = std::getenv("IKG")) vc.ik_position_gain = vc.ik_orientation_gain = std::atof(g);
   gap::controller::ServoNode servo(node, robot, vc);
-  gap::sim::ExpertConfig ec;
-  gap::sim::ExpertNode expert(node, ec);
+  gap::sim_bridge::ExpertConfig ec;
+  gap::sim_bridge::ExpertNode expert(node, ec);
   gap::sim_task_t task{};
   const gap::Kinematics kin(robot);
   const double limit = sim.world().task().time_limit_s;

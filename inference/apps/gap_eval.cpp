@@ -276,7 +276,7 @@ void write_table(const EvalCommand& e, const std::vector<RolloutResult>& all, co
 
 int run_live_eval(EvalCommand& e) {
   if (!e.plan.record_dir.empty()) throw gap::ConfigError("--live", "record", "--record is for lockstep runs (record a live stack with gap-record)");
-  if (gap::sim::find_task(e.plan.task) == nullptr) throw gap::ConfigError("--task", "task", "unknown task '" + e.plan.task + "'");
+  if (gap::sim_bridge::find_task(e.plan.task) == nullptr) throw gap::ConfigError("--task", "task", "unknown task '" + e.plan.task + "'");
   gap::install_stop_signal_handlers();
   e.live_opt.work_dir = e.out + "/live";
   e.live_opt.lcm_url = e.options.lcm_url;
@@ -353,7 +353,7 @@ int run_lockstep_eval(const EvalCommand& e, Evaluator& evaluator, const InferCon
 // The evaluation itself: configuration, then live, intervention or lockstep.
 int run_eval(EvalCommand& e, const InterventionCommand& inter) {
   gap::ConfigSchema schema;
-  gap::sim::SimConfig sim;
+  gap::sim_bridge::SimConfig sim;
   gap::controller::ServoConfig servo;
   InferConfig infer;
   sim.bind(schema);
@@ -367,7 +367,7 @@ int run_eval(EvalCommand& e, const InterventionCommand& inter) {
   }
   const auto robot = gap::RobotModel::load(servo.robot);
   Evaluator evaluator(robot, sim, servo,
-                      sim.camera.enabled ? gap::sim::osmesa_context_factory() : gap::sim::GlContextFactory{});
+                      sim.camera.enabled ? gap::sim_bridge::osmesa_context_factory() : gap::sim_bridge::GlContextFactory{});
   return *inter.cmd ? run_intervention(e, inter, evaluator, infer) : run_lockstep_eval(e, evaluator, infer);
 }
 

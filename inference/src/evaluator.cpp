@@ -19,11 +19,11 @@ namespace {
 
 class ExpertActor final : public Actor {
  public:
-  explicit ExpertActor(gap::LcmNode& node) : expert_(node, gap::sim::ExpertConfig{}) {}
+  explicit ExpertActor(gap::LcmNode& node) : expert_(node, gap::sim_bridge::ExpertConfig{}) {}
   int64_t chunks() const override { return expert_.chunks_this_episode(); }
 
  private:
-  gap::sim::ExpertNode expert_;
+  gap::sim_bridge::ExpertNode expert_;
 };
 
 /// Lets every rollout's InferNode use one loaded model (forwards all of PolicyBackend).
@@ -153,22 +153,22 @@ ActorFactory policy_actor(PolicyBackend* policy, PhaseEstimator* phase, InferCon
 
 struct Evaluator::Impl {
   gap::RobotModel robot;
-  gap::sim::SimConfig sim_cfg;
+  gap::sim_bridge::SimConfig sim_cfg;
   gap::controller::ServoConfig servo_cfg;
   gap::LcmNode node{"memq://"};
-  std::unique_ptr<gap::sim::SimNode> sim;
+  std::unique_ptr<gap::sim_bridge::SimNode> sim;
   gap::Publisher<gap::episode_t> episode_pub{node, gap::channels::kEpisode};
-  std::unique_ptr<gap::sim::BusLogWriter> log;  // with EvalPlan::record_dir
+  std::unique_ptr<gap::sim_bridge::BusLogWriter> log;  // with EvalPlan::record_dir
 };
 
-Evaluator::Evaluator(const gap::RobotModel& robot, const gap::sim::SimConfig& sim,
-                     const gap::controller::ServoConfig& servo, gap::sim::GlContextFactory gl)
+Evaluator::Evaluator(const gap::RobotModel& robot, const gap::sim_bridge::SimConfig& sim,
+                     const gap::controller::ServoConfig& servo, gap::sim_bridge::GlContextFactory gl)
     : impl_(std::make_unique<Impl>()) {
   impl_->robot = robot;
   impl_->sim_cfg = sim;
   impl_->sim_cfg.clock = "lockstep";
   impl_->servo_cfg = servo;
-  impl_->sim = std::make_unique<gap::sim::SimNode>(impl_->node, impl_->robot, impl_->sim_cfg, std::move(gl));
+  impl_->sim = std::make_unique<gap::sim_bridge::SimNode>(impl_->node, impl_->robot, impl_->sim_cfg, std::move(gl));
 }
 
 Evaluator::~Evaluator() = default;
@@ -189,20 +189,20 @@ std::vector<RolloutResult> Evaluator::run(const std::string& label, const ActorF
                                           const EvalPlan& plan,
                                           const std::function<void(const RolloutResult&)>& on_rollout) {
   Impl& m = *impl_;
-  const auto placement = gap::sim::parse_placement(plan.placement);
-  const auto perturbation = gap::sim::parse_perturbation(plan.perturbation);
-  if (gap::sim::find_task(plan.task) == nullptr) throw gap::ConfigError("gap-eval", "task", "unknown task '" + plan.task + "'");
+  const auto placement = gap::sim_bridge::parse_placement(plan.placement);
+  const auto perturbation = gap::sim_bridge::parse_perturbation(plan.perturbation);
+  if (gap::sim_bridge::find_task(plan.task) == nullptr) throw gap::ConfigError("gap-eval", "task", "unknown task '" + plan.task + "'");
   if (!placement) throw gap::ConfigError("gap-eval", "placement", "must be id or ood");
   if (!perturbation) throw gap::ConfigError("gap-eval", "perturbation", "unknown perturbation '" + plan.perturbation + "'");
   std::vector<RolloutResult> results;
   if (!plan.record_dir.empty()) {
     std::filesystem::create_directories(plan.record_dir);
-    if (!m.log) m.log = std::make_unique<gap::sim::BusLogWriter>(m.node);
+    if (!m.log) m.log = std::make_unique<gap::sim_bridge::BusLogWriter>(m.node);
   }
   for (int s = 0; s < plan.seeds; ++s) {
     for (int e = 0; e < plan.episodes; ++e) {
       RolloutResult r = planned_rollout(plan, label, s, e);
-      gap::sim::ResetRequest req;
+      gap::sim_bridge::ResetRequest req;
       req.task = plan.task;
       req.seed = static_cast<uint64_t>(r.placement_seed);
       req.placement = *placement;
@@ -219,7 +219,7 @@ std::vector<RolloutResult> Evaluator::run(const std::string& label, const ActorF
       // Fresh servo and actor per rollout: nothing leaks from one rollout into the next.
       auto servo = std::make_unique<gap::controller::ServoNode>(m.node, m.robot, m.servo_cfg);
       auto actor = make_actor(m.node);
-      gap::sim::SimWorld& world = m.sim->world();
+      gap::sim_bridge::SimWorld& world = m.sim->world();
       gap::episode_t ev{};
       ev.utime = world.time_us();
       ev.event = gap::episode_t::EVENT_START;

@@ -277,11 +277,11 @@ std::vector<RolloutResult> run_live(const std::string& label, const std::string&
                                  " s; " + summary_of(log));
     }
     heard.reset();  // no need to hear ARM_STATE at 1 kHz any longer
-    gap::sim::LiveEpisodes live(node);
+    gap::sim_bridge::LiveEpisodes live(node);
     for (int s = 0; s < plan.seeds && !gap::stop_requested(); ++s) {
       for (int e = 0; e < plan.episodes && !gap::stop_requested(); ++e) {
         RolloutResult r = planned_rollout(plan, label, s, e);
-        gap::sim::LiveEpisodes::Request q;
+        gap::sim_bridge::LiveEpisodes::Request q;
         q.index = e;
         q.task = plan.task;
         q.seed = r.placement_seed;

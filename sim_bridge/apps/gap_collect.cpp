@@ -30,10 +30,10 @@ int main(int argc, char** argv) {
                "Live mode: drive running gap-sim / gap-servo / gap-expert processes (launch/sim.toml) over "
                "--lcm-url with SIM_CONTROL and record each episode with lcm-logger");
   app.add_option("--logger", logger, "live mode: the lcm-logger executable (\"\" = no logs)");
-  gap::sim::SimConfig sim;
+  gap::sim_bridge::SimConfig sim;
   gap::controller::ServoConfig servo;
-  gap::sim::ExpertConfig expert;
-  gap::sim::CollectConfig collect;
+  gap::sim_bridge::ExpertConfig expert;
+  gap::sim_bridge::CollectConfig collect;
   gap::ConfigSchema schema;
   sim.bind(schema);
   servo.bind(schema);
@@ -50,19 +50,19 @@ int main(int argc, char** argv) {
     if (app.count("--seed") > 0) collect.seed = seed;
     if (app.count("--dart") > 0) collect.dart_std = dart;
     if (no_cameras) sim.camera.enabled = false;
-    if (gap::sim::find_task(collect.task) == nullptr) {
+    if (gap::sim_bridge::find_task(collect.task) == nullptr) {
       throw gap::ConfigError("--task", "collect.task", "unknown task '" + collect.task + "'");
     }
     gap::rt_log_start();
     if (live) {
       gap::install_stop_signal_handlers();
-      const auto summary = gap::sim::run_live_collection(collect, gap::resolve_lcm_url(options.lcm_url), logger);
+      const auto summary = gap::sim_bridge::run_live_collection(collect, gap::resolve_lcm_url(options.lcm_url), logger);
       std::printf("%s (live): %zu episodes, success rate %.3f, %.1f s wall; %s/summary.json\n", collect.task.c_str(),
                   summary.episodes.size(), summary.success_rate, summary.wall_s, collect.out_dir.c_str());
       return 0;
     }
     const gap::RobotModel robot = gap::RobotModel::load(sim.robot);
-    gap::sim::Collector collector(robot, sim, servo, expert, collect, gap::sim::osmesa_context_factory());
+    gap::sim_bridge::Collector collector(robot, sim, servo, expert, collect, gap::sim_bridge::osmesa_context_factory());
     const auto summary = collector.run();
     std::printf("%s: %zu episodes, success rate %.3f, %.1f s wall; %s/summary.json\n", collect.task.c_str(),
                 summary.episodes.size(), summary.success_rate, summary.wall_s, collect.out_dir.c_str());

@@ -8,7 +8,7 @@ int main(int argc, char** argv) {
                "gap-expert"};
   gap::StandardOptions options;
   gap::add_standard_options(app, options);
-  gap::sim::ExpertConfig config;
+  gap::sim_bridge::ExpertConfig config;
   gap::ConfigSchema schema;
   config.bind(schema);
   app.footer("Configuration keys (--set key=value):\n" + schema.describe());
@@ -16,7 +16,7 @@ int main(int argc, char** argv) {
     if (!gap::apply_standard_options(options, schema)) return 0;
     gap::install_stop_signal_handlers();
     gap::LcmNode node(options.lcm_url);
-    gap::sim::ExpertNode expert(node, config);
+    gap::sim_bridge::ExpertNode expert(node, config);
     GAP_LOG_INFO("waiting for SIM_TASK on %s", node.url().c_str());
     while (!gap::stop_requested()) node.handle_for(100);
     GAP_LOG_INFO("stopped after %lld chunks", static_cast<long long>(expert.chunks_total()));

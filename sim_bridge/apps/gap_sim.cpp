@@ -12,13 +12,13 @@ int main(int argc, char** argv) {
   gap::add_standard_options(app, options);
   bool list_tasks = false;
   app.add_flag("--list-tasks", list_tasks, "Print the task names, one per line, and exit");
-  gap::sim::SimConfig config;
+  gap::sim_bridge::SimConfig config;
   gap::ConfigSchema schema;
   config.bind(schema);
   app.footer("Configuration keys (--set key=value):\n" + schema.describe());
   return gap::run_main(app, argc, argv, [&]() {
     if (list_tasks) {
-      for (const auto& t : gap::sim::task_specs()) std::printf("%s\n", t.name.c_str());
+      for (const auto& t : gap::sim_bridge::task_specs()) std::printf("%s\n", t.name.c_str());
       return 0;
     }
     if (!gap::apply_standard_options(options, schema)) return 0;
@@ -27,9 +27,9 @@ int main(int argc, char** argv) {
     const gap::RobotModel robot = gap::RobotModel::load(config.robot);
     gap::LcmNode node(options.lcm_url);
 #ifdef GAP_SIM_GL_EGL
-    gap::sim::SimNode sim(node, robot, config, gap::sim::egl_context_factory());
+    gap::sim_bridge::SimNode sim(node, robot, config, gap::sim_bridge::egl_context_factory());
 #else
-    gap::sim::SimNode sim(node, robot, config, gap::sim::osmesa_context_factory());
+    gap::sim_bridge::SimNode sim(node, robot, config, gap::sim_bridge::osmesa_context_factory());
 #endif
     GAP_LOG_INFO("task %s, clock %s, lcm %s", config.task.c_str(), config.clock.c_str(), node.url().c_str());
     sim.run([] { return gap::stop_requested(); });

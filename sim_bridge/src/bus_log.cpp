@@ -2,7 +2,7 @@
 
 #include <stdexcept>
 
-namespace gap::sim {
+namespace gap::sim_bridge {
 
 BusLogWriter::BusLogWriter(gap::LcmNode& node) : node_(node) {
   sub_ = node_.lcm().subscribe(".*", &BusLogWriter::on_raw, this);
@@ -33,4 +33,4 @@ void BusLogWriter::on_raw(const lcm::ReceiveBuffer* rbuf, const std::string& cha
   file_->writeEvent(&ev);
 }
 
-}  // namespace gap::sim
+}  // namespace gap::sim_bridge

@@ -6,7 +6,7 @@
 
 #include "gap/sim_bridge/world.hpp"
 
-namespace gap::sim {
+namespace gap::sim_bridge {
 
 struct CameraRig::TaskContext {
   const mjModel* model = nullptr;
@@ -90,4 +90,4 @@ void CameraRig::render(const mjModel* m, mjData* d, int task_index, const std::s
   }
 }
 
-}  // namespace gap::sim
+}  // namespace gap::sim_bridge

@@ -26,7 +26,7 @@
 #include "gap/common/log.hpp"
 #include "gap/controller/servo_node.hpp"
 
-namespace gap::sim {
+namespace gap::sim_bridge {
 
 void CollectConfig::bind(gap::ConfigSchema& s) {
   std::vector<std::string> names;
@@ -327,4 +327,4 @@ std::string summary_json(const CollectSummary& s) {
   return j.dump(2);
 }
 
-}  // namespace gap::sim
+}  // namespace gap::sim_bridge

@@ -10,7 +10,7 @@
 #include "gap/common/log.hpp"
 #include "gap/sim_bridge/tasks.hpp"
 
-namespace gap::sim {
+namespace gap::sim_bridge {
 
 void ExpertConfig::bind(gap::ConfigSchema& s) {
   s.add("expert.horizon", &horizon, 1, 100, "chunk length L (steps)");
@@ -411,4 +411,4 @@ void ExpertNode::perturb_chunk(bool free_space) {
     for (size_t k = 0; k < 3; ++k) p[k] += dart_offset_[static_cast<Eigen::Index>(k)];
 }
 
-}  // namespace gap::sim
+}  // namespace gap::sim_bridge

@@ -4,7 +4,7 @@
 
 #include "gap/sim_bridge/camera.hpp"
 
-namespace gap::sim {
+namespace gap::sim_bridge {
 namespace {
 
 class EglContext final : public GlContext {
@@ -63,4 +63,4 @@ GlContextFactory egl_context_factory() {
   };
 }
 
-}  // namespace gap::sim
+}  // namespace gap::sim_bridge

@@ -5,7 +5,7 @@
 
 #include "gap/sim_bridge/camera.hpp"
 
-namespace gap::sim {
+namespace gap::sim_bridge {
 namespace {
 
 class OsmesaContext final : public GlContext {
@@ -40,4 +40,4 @@ GlContextFactory osmesa_context_factory() {
   };
 }
 
-}  // namespace gap::sim
+}  // namespace gap::sim_bridge

@@ -13,7 +13,7 @@
 #include "gap/common/clock.hpp"
 #include "gap/common/log.hpp"
 
-namespace gap::sim {
+namespace gap::sim_bridge {
 
 namespace {
 std::vector<std::string> task_names() {
@@ -406,4 +406,4 @@ void SimNode::run_realtime(const std::function<bool()>& stop) {
   }
 }
 
-}  // namespace gap::sim
+}  // namespace gap::sim_bridge

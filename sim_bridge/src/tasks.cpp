@@ -3,7 +3,7 @@
 #include <cmath>
 #include <stdexcept>
 
-namespace gap::sim {
+namespace gap::sim_bridge {
 
 std::optional<Placement> parse_placement(std::string_view text) noexcept {
   if (text == "id") return Placement::kInDistribution;
@@ -186,4 +186,4 @@ std::vector<PlanarPose> sample_placement(const TaskSpec& task, uint64_t seed, Pl
   throw std::logic_error("sample_placement: task " + task.name + " cannot separate its objects");
 }
 
-}  // namespace gap::sim
+}  // namespace gap::sim_bridge

@@ -7,7 +7,7 @@
 #include <cstdlib>
 #include <cstring>
 
-namespace gap::sim {
+namespace gap::sim_bridge {
 
 std::string default_models_dir() {
   const char* env = std::getenv("GAP_SIM_MODELS");
@@ -611,4 +611,4 @@ void SimWorld::tcp_pose(std::array<double, 3>* position, std::array<double, 9>* 
   for (size_t k = 0; k < 9; ++k) (*rotation)[k] = s.data->site_xmat[9 * s.tcp_site + static_cast<int>(k)];
 }
 
-}  // namespace gap::sim
+}  // namespace gap::sim_bridge

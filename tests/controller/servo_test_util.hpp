@@ -14,7 +14,7 @@
 #include "gap/controller/servo_config.hpp"
 #include "gap/controller/trajectory.hpp"
 
-namespace gap_test {
+namespace gap::controller::testing {
 
 inline const gap::RobotModel& gap6() {
   static const gap::RobotModel model =
@@ -192,4 +192,4 @@ struct CartesianChecker {
   double lin_a_braking = 0, ang_a_braking = 0, lin_j_braking = 0, ang_j_braking = 0;
 };
 
-}  // namespace gap_test
+}  // namespace gap::controller::testing

@@ -43,9 +43,9 @@ gap::JointVector inside(const gap::Kinematics& kin, const JointTrajectory& traj,
 // Run `ticks` steps toward targets that change every 100 ticks; guarded or not. `jerk`:
 // the tool's jerk limits [m/s^3, rad/s^3] (gap6's own are above what its joints produce).
 // Returns the worst ratios of the tool's speed, acceleration and jerk to those limits.
-gap_test::CartesianChecker run(uint32_t seed, bool guarded, double lin_jerk = 200.0, double ang_jerk = 800.0,
+gap::controller::testing::CartesianChecker run(uint32_t seed, bool guarded, double lin_jerk = 200.0, double ang_jerk = 800.0,
                                int ticks = 1500) {
-  const auto& model = gap_test::gap6();
+  const auto& model = gap::controller::testing::gap6();
   const gap::Kinematics kin(model);
   CartesianBounds b = bounds_of(model);
   b.linear_jerk = lin_jerk;
@@ -53,7 +53,7 @@ gap_test::CartesianChecker run(uint32_t seed, bool guarded, double lin_jerk = 20
   gap::CartesianLimits limits = model.cartesian();
   limits.max_linear_jerk = lin_jerk;
   limits.max_angular_jerk = ang_jerk;
-  gap_test::CartesianChecker check(model, limits);
+  gap::controller::testing::CartesianChecker check(model, limits);
   std::mt19937 rng(seed);
   std::uniform_real_distribution<double> u(-1.2, 1.2);
   JointTrajectory traj;
@@ -81,8 +81,8 @@ TEST_CASE("CartesianGuard: targets within the limits, the tool never beyond them
   int exceeded_unguarded = 0;
   const uint32_t seeds = 100;
   for (uint32_t seed = 1; seed <= seeds; ++seed) {
-    const gap_test::CartesianChecker free_run = run(seed, false);
-    const gap_test::CartesianChecker w = run(seed, true);
+    const gap::controller::testing::CartesianChecker free_run = run(seed, false);
+    const gap::controller::testing::CartesianChecker w = run(seed, true);
     INFO("seed " << seed);
     REQUIRE(w.lin_v <= 1.0 + 1e-9);
     REQUIRE(w.ang_v <= 1.0 + 1e-9);
@@ -108,7 +108,7 @@ TEST_CASE("CartesianGuard: targets within the limits, the tool never beyond them
 }
 
 TEST_CASE("CartesianGuard: a step far from the limits is left alone", "[guard]") {
-  const auto& model = gap_test::gap6();
+  const auto& model = gap::controller::testing::gap6();
   const gap::Kinematics kin(model);
   JointTrajectory traj;
   traj.configure(6, JointTrajectory::limits_from(model, 1.0, 1.0));
@@ -136,7 +136,7 @@ TEST_CASE("CartesianGuard: the stop from a fast motion stays within the limits",
   // tool contributions cancelled the others', the tool speeds up on the way to rest.
   int tested = 0;
   for (uint32_t seed = 1; seed <= 50; ++seed) {
-    const auto& model = gap_test::gap6();
+    const auto& model = gap::controller::testing::gap6();
     const gap::Kinematics kin(model);
     const CartesianBounds b = bounds_of(model);
     std::mt19937 rng(seed);
@@ -149,7 +149,7 @@ TEST_CASE("CartesianGuard: the stop from a fast motion stays within the limits",
     CartesianGuard guard(kin, b);
     gap::JointVector cruise = inside(kin, traj, q, b, 0.95, &rng), proposal(6), a_next(6);
     gap::JointVector zero = gap::JointVector::Zero(6);
-    gap_test::CartesianChecker check(model);
+    gap::controller::testing::CartesianChecker check(model);
     for (int k = 0; k < 1500; ++k) {
       const gap::JointVector& target = k < 500 ? cruise : zero;
       traj.propose(target, 1e-3, &proposal);
@@ -166,7 +166,7 @@ TEST_CASE("CartesianGuard: the stop from a fast motion stays within the limits",
 }
 
 TEST_CASE("CartesianGuard: no allocation, also when it works on every step", "[guard][alloc]") {
-  const auto& model = gap_test::gap6();
+  const auto& model = gap::controller::testing::gap6();
   const gap::Kinematics kin(model);
   const CartesianBounds b = bounds_of(model);
   std::mt19937 rng(3);

@@ -15,11 +15,11 @@ using gap::controller::ReferenceSample;
 namespace {
 
 constexpr int64_t kStart = 5000000;  // servo start (sim time, us)
-const Eigen::Quaterniond kDown = Eigen::Quaterniond(gap_test::fk(gap_test::gap6(), {0, 0, 0, 0, 0, 0}).linear());
+const Eigen::Quaterniond kDown = Eigen::Quaterniond(gap::controller::testing::fk(gap::controller::testing::gap6(), {0, 0, 0, 0, 0, 0}).linear());
 
 struct BufRig {
   explicit BufRig(ChunkBufferConfig cfg = {})
-      : model(gap_test::gap6()), buf(model, JointTrajectory::limits_from(model, 1.0, 1.0), cfg) {
+      : model(gap::controller::testing::gap6()), buf(model, JointTrajectory::limits_from(model, 1.0, 1.0), cfg) {
     buf.set_started(kStart);
     anchor.position = Eigen::Vector3d(0.30, 0.0, 0.35);
     anchor.rotation = kDown.toRotationMatrix();
@@ -32,13 +32,13 @@ struct BufRig {
 };
 
 gap::action_chunk_t good(int64_t obs, int64_t seq = 1, int64_t session = 1) {
-  return gap_test::ee_chunk(obs, seq, Eigen::Vector3d(0.4, 0.1, 0.3), kDown, 0.5, 9, 0.1, session);
+  return gap::controller::testing::ee_chunk(obs, seq, Eigen::Vector3d(0.4, 0.1, 0.3), kDown, 0.5, 9, 0.1, session);
 }
 
 }  // namespace
 
 TEST_CASE("chunks before the first ARM_STATE are not taken", "[chunks]") {
-  const auto& model = gap_test::gap6();
+  const auto& model = gap::controller::testing::gap6();
   ChunkBuffer buf(model, JointTrajectory::limits_from(model, 1.0, 1.0), {});
   CHECK(buf.offer(good(kStart), kStart) == ChunkResult::kNotReady);
   CHECK(buf.counters().rejected == 1);
@@ -60,7 +60,7 @@ TEST_CASE("malformed and non-finite chunks are rejected and counted", "[chunks][
   c = good(now);
   c.horizon = -3;
   check(c, ChunkResult::kMalformed);
-  c = gap_test::ee_chunk(now, 1, Eigen::Vector3d(0.4, 0, 0.3), kDown, 1.0, 65);  // too long
+  c = gap::controller::testing::ee_chunk(now, 1, Eigen::Vector3d(0.4, 0, 0.3), kDown, 1.0, 65);  // too long
   check(c, ChunkResult::kMalformed);
   c = good(now);
   c.kind = 7;
@@ -157,13 +157,13 @@ TEST_CASE("Hermite reference: starts at the anchor and passes through the waypoi
 TEST_CASE("targets outside the workspace box or the joint limits are clamped and counted", "[chunks][hostile]") {
   BufRig r;
   const int64_t now = kStart + 1000000;
-  auto c = gap_test::ee_chunk(now, 1, Eigen::Vector3d(5.0, -5.0, -1.0), kDown, 3.0);
+  auto c = gap::controller::testing::ee_chunk(now, 1, Eigen::Vector3d(5.0, -5.0, -1.0), kDown, 3.0);
   REQUIRE(r.buf.offer(c, now) == ChunkResult::kAccepted);
   CHECK(r.buf.counters().targets_clamped == 18);  // 9 positions, 9 grippers
   REQUIRE(r.buf.activate_pending(now, r.anchor));
   ReferenceSample s;
   r.buf.sample(now + 2000000, &s);
-  const auto& ws = gap_test::gap6().cartesian();
+  const auto& ws = gap::controller::testing::gap6().cartesian();
   CHECK(s.position.x() == Approx(ws.workspace_max.x()));
   CHECK(s.position.y() == Approx(ws.workspace_min.y()));
   CHECK(s.position.z() == Approx(ws.workspace_min.z()));
@@ -177,7 +177,7 @@ TEST_CASE("targets outside the workspace box or the joint limits are clamped and
   REQUIRE(r.buf.offer(j, now) == ChunkResult::kAccepted);
   REQUIRE(r.buf.activate_pending(now, r.anchor));
   r.buf.sample(now + 2000000, &s);
-  const auto lim = JointTrajectory::limits_from(gap_test::gap6(), 1.0, 1.0);
+  const auto lim = JointTrajectory::limits_from(gap::controller::testing::gap6(), 1.0, 1.0);
   CHECK(s.q[0] == Approx(lim[0].upper));
   CHECK(s.q[1] == Approx(lim[1].lower));
 }
@@ -188,8 +188,8 @@ TEST_CASE("temporal ensembling averages overlapping chunks with ACT weights", "[
   cfg.ensemble_k = 0.5;
   BufRig r(cfg);
   const int64_t now = kStart + 1000000;
-  auto a = gap_test::ee_chunk(now, 1, Eigen::Vector3d(0.40, 0.0, 0.35), kDown);
-  auto b = gap_test::ee_chunk(now + 100000, 2, Eigen::Vector3d(0.50, 0.0, 0.35), kDown);
+  auto a = gap::controller::testing::ee_chunk(now, 1, Eigen::Vector3d(0.40, 0.0, 0.35), kDown);
+  auto b = gap::controller::testing::ee_chunk(now + 100000, 2, Eigen::Vector3d(0.50, 0.0, 0.35), kDown);
   REQUIRE(r.buf.offer(a, now) == ChunkResult::kAccepted);
   REQUIRE(r.buf.activate_pending(now, r.anchor));
   REQUIRE(r.buf.offer(b, now + 100000) == ChunkResult::kAccepted);

@@ -16,7 +16,7 @@ namespace {
 
 struct IkRig {
   IkRig()
-      : model(gap_test::gap6()),
+      : model(gap::controller::testing::gap6()),
         limits(JointTrajectory::limits_from(model, 1.0, 1.0)),
         ik(model, limits, DiffIkConfig{}) {}
   /// Iterate q += dq dt toward the pose target with gain k; returns the final error.

@@ -21,7 +21,7 @@ using Counting = gap::testing::AllocationCounter;
 
 namespace {
 const Eigen::Quaterniond kDown =
-    Eigen::Quaterniond(gap_test::fk(gap_test::gap6(), {0, 0, 0, 0, 0, 0}).linear());
+    Eigen::Quaterniond(gap::controller::testing::fk(gap::controller::testing::gap6(), {0, 0, 0, 0, 0, 0}).linear());
 }
 
 TEST_CASE("the counting hooks see allocations", "[alloc]") {
@@ -37,21 +37,21 @@ TEST_CASE("the counting hooks see allocations", "[alloc]") {
 
 TEST_CASE("ServoCore: zero allocations over 20000 ticks of chunks, e-stops and bad input", "[alloc]") {
   gap::rt_log_start();
-  const auto& model = gap_test::gap6();
+  const auto& model = gap::controller::testing::gap6();
   for (const char* ensemble : {"off", "on"}) {
-    auto cfg = gap_test::default_config();
+    auto cfg = gap::controller::testing::default_config();
     cfg.ensemble = std::string(ensemble) == "on";
     gap::controller::ServoCore core(model, cfg);
     gap::arm_command_t cmd;
     core.prepare(&cmd);
-    gap_test::FakeArm arm(model);
+    gap::controller::testing::FakeArm arm(model);
     arm.state.utime = 1000000;
     std::mt19937 rng(5);
     std::uniform_real_distribution<double> u(-0.1, 0.1);
     // Everything the loop will use, built before counting starts.
     std::vector<gap::action_chunk_t> chunks;
     for (int k = 0; k < 200; ++k) {
-      chunks.push_back(gap_test::ee_chunk(0, k + 1, Eigen::Vector3d(0.35 + u(rng), u(rng), 0.3 + u(rng)), kDown));
+      chunks.push_back(gap::controller::testing::ee_chunk(0, k + 1, Eigen::Vector3d(0.35 + u(rng), u(rng), 0.3 + u(rng)), kDown));
       if (k % 7 == 3) chunks.back().position[2][1] = NAN;
     }
     gap::arm_state_t bad = arm.state;
@@ -92,15 +92,15 @@ TEST_CASE("ServoCore: zero allocations over 20000 ticks of chunks, e-stops and b
 
 TEST_CASE("ServoNode over memq: no operator new per tick (lockstep with a scripted arm)", "[alloc]") {
   gap::rt_log_start();
-  const auto& model = gap_test::gap6();
+  const auto& model = gap::controller::testing::gap6();
   gap::LcmNode node("memq://");
-  gap::controller::ServoNode servo(node, model, gap_test::default_config());
+  gap::controller::ServoNode servo(node, model, gap::controller::testing::default_config());
   gap::Publisher<gap::arm_state_t> state_pub(node, gap::channels::kArmState);
   gap::Publisher<gap::action_chunk_t> chunk_pub(node, gap::channels::kPolicyAction, 16384);
   gap::LatestSubscription<gap::arm_command_t> cmd_sub(node, gap::channels::kArmCommand);
-  gap_test::FakeArm arm(model);
+  gap::controller::testing::FakeArm arm(model);
   arm.state.utime = 1000000;
-  auto chunk = gap_test::ee_chunk(0, 0, Eigen::Vector3d(0.35, 0.05, 0.3), kDown);
+  auto chunk = gap::controller::testing::ee_chunk(0, 0, Eigen::Vector3d(0.35, 0.05, 0.3), kDown);
   gap::arm_command_t cmd = servo.last_command();
   auto tick = [&](int k) {
     if (k % 100 == 0) {

@@ -61,7 +61,7 @@ TEST_CASE("a robot with too many joints is refused with a clear error", "[config
   bool refused = false;
   try {
     const auto model = gap::RobotModel::from_urdf_string(urdf, "l0", "l9");
-    gap::controller::ServoCore core(model, gap_test::default_config());
+    gap::controller::ServoCore core(model, gap::controller::testing::default_config());
   } catch (const std::exception& e) {
     refused = true;
     INFO(e.what());

@@ -6,8 +6,8 @@
 
 using gap::controller::ChunkResult;
 using gap::controller::ServoCore;
-using gap_test::FakeArm;
-using gap_test::LimitChecker;
+using gap::controller::testing::FakeArm;
+using gap::controller::testing::LimitChecker;
 // Local copies: LCM's static const members have no out-of-line definition (Catch binds by reference).
 constexpr int8_t kWaiting = gap::servo_status_t::STATE_WAITING;
 constexpr int8_t kHolding = gap::servo_status_t::STATE_HOLDING;
@@ -21,8 +21,8 @@ constexpr int8_t kModeDamping = gap::arm_command_t::MODE_DAMPING;
 namespace {
 
 struct Rig {
-  explicit Rig(gap::controller::ServoConfig cfg = gap_test::default_config())
-      : model(gap_test::gap6()), core(model, cfg), arm(model), check(model) {
+  explicit Rig(gap::controller::ServoConfig cfg = gap::controller::testing::default_config())
+      : model(gap::controller::testing::gap6()), core(model, cfg), arm(model), check(model) {
     core.prepare(&cmd);
     arm.state.utime = 1000000;
     core.tick(arm.state, &cmd);  // first state: initialise
@@ -45,7 +45,7 @@ struct Rig {
   gap::arm_command_t cmd{};
 };
 
-const Eigen::Quaterniond kDown = Eigen::Quaterniond(gap_test::fk(gap_test::gap6(), {0, 0, 0, 0, 0, 0}).linear());
+const Eigen::Quaterniond kDown = Eigen::Quaterniond(gap::controller::testing::fk(gap::controller::testing::gap6(), {0, 0, 0, 0, 0, 0}).linear());
 
 }  // namespace
 
@@ -61,7 +61,7 @@ TEST_CASE("first state initialises to a hold at the measured position", "[servo]
 TEST_CASE("tracks an end-effector chunk to a reachable target", "[servo]") {
   Rig r;
   const Eigen::Vector3d target(0.35, 0.05, 0.30);
-  auto c = gap_test::ee_chunk(r.arm.state.utime, 1, target, kDown, 0.2);
+  auto c = gap::controller::testing::ee_chunk(r.arm.state.utime, 1, target, kDown, 0.2);
   REQUIRE(r.core.on_chunk(c) == ChunkResult::kAccepted);
   r.run(5);
   CHECK(r.core.state() == kTracking);
@@ -83,7 +83,7 @@ TEST_CASE("tracks an end-effector chunk to a reachable target", "[servo]") {
 TEST_CASE("expiry decelerates within limits to a hold and only a fresh chunk resumes", "[servo][watchdog]") {
   Rig r;
   // A far target with a short chunk: it runs out while the arm is still moving fast.
-  auto c = gap_test::ee_chunk(r.arm.state.utime, 1, Eigen::Vector3d(0.45, 0.2, 0.25), kDown, 1.0, 2);
+  auto c = gap::controller::testing::ee_chunk(r.arm.state.utime, 1, Eigen::Vector3d(0.45, 0.2, 0.25), kDown, 1.0, 2);
   REQUIRE(r.core.on_chunk(c) == ChunkResult::kAccepted);
   r.run(150);
   CHECK(r.core.state() == kTracking);
@@ -91,7 +91,7 @@ TEST_CASE("expiry decelerates within limits to a hold and only a fresh chunk res
   CHECK(r.core.state() == kDecelerating);
   CHECK(r.core.counters().expiries == 1);
   // A chunk computed before the expiry (here: 60 ms ago) does not restart the motion.
-  auto late = gap_test::ee_chunk(r.arm.state.utime - 60000, 2, Eigen::Vector3d(0.45, 0.2, 0.25), kDown);
+  auto late = gap::controller::testing::ee_chunk(r.arm.state.utime - 60000, 2, Eigen::Vector3d(0.45, 0.2, 0.25), kDown);
   CHECK(r.core.on_chunk(late) == ChunkResult::kStartGuard);
   r.run(500);
   CHECK(r.core.state() == kHolding);
@@ -102,7 +102,7 @@ TEST_CASE("expiry decelerates within limits to a hold and only a fresh chunk res
   r.run(10);
   CHECK(r.core.state() == kHolding);
   // A fresh chunk resumes.
-  auto fresh = gap_test::ee_chunk(r.arm.state.utime, 3, Eigen::Vector3d(0.35, 0.0, 0.30), kDown);
+  auto fresh = gap::controller::testing::ee_chunk(r.arm.state.utime, 3, Eigen::Vector3d(0.35, 0.0, 0.30), kDown);
   CHECK(r.core.on_chunk(fresh) == ChunkResult::kAccepted);
   r.run(2);
   CHECK(r.core.state() == kTracking);
@@ -114,7 +114,7 @@ TEST_CASE("expiry decelerates within limits to a hold and only a fresh chunk res
 
 TEST_CASE("start guard: chunks computed before the servo started are ignored", "[servo][watchdog]") {
   Rig r;
-  auto old = gap_test::ee_chunk(r.arm.state.utime - 1000, 1, Eigen::Vector3d(0.35, 0.0, 0.30), kDown);
+  auto old = gap::controller::testing::ee_chunk(r.arm.state.utime - 1000, 1, Eigen::Vector3d(0.35, 0.0, 0.30), kDown);
   CHECK(r.core.on_chunk(old) == ChunkResult::kStartGuard);
   r.run(5);
   CHECK(r.core.state() == kHolding);
@@ -122,7 +122,7 @@ TEST_CASE("start guard: chunks computed before the servo started are ignored", "
 
 TEST_CASE("e-stop holds at once and never resumes on its own", "[servo][estop]") {
   Rig r;
-  auto c = gap_test::ee_chunk(r.arm.state.utime, 1, Eigen::Vector3d(0.45, 0.1, 0.25), kDown);
+  auto c = gap::controller::testing::ee_chunk(r.arm.state.utime, 1, Eigen::Vector3d(0.45, 0.1, 0.25), kDown);
   REQUIRE(r.core.on_chunk(c) == ChunkResult::kAccepted);
   r.run(200);
   gap::estop_t e;
@@ -137,7 +137,7 @@ TEST_CASE("e-stop holds at once and never resumes on its own", "[servo][estop]")
   CHECK(r.core.state() == kEstop);
   CHECK((r.core.fault_flags() & gap::arm_state_t::FAULT_ESTOP) != 0);
   // Chunks are refused while engaged, even fresh ones.
-  auto fresh = gap_test::ee_chunk(r.arm.state.utime, 2, Eigen::Vector3d(0.35, 0.0, 0.30), kDown);
+  auto fresh = gap::controller::testing::ee_chunk(r.arm.state.utime, 2, Eigen::Vector3d(0.35, 0.0, 0.30), kDown);
   r.core.on_chunk(fresh);
   r.run(50);
   CHECK(r.cmd.q == held);
@@ -154,7 +154,7 @@ TEST_CASE("e-stop holds at once and never resumes on its own", "[servo][estop]")
 }
 
 TEST_CASE("e-stop in damping mode commands MODE_DAMPING and re-syncs on release", "[servo][estop]") {
-  auto cfg = gap_test::default_config();
+  auto cfg = gap::controller::testing::default_config();
   cfg.estop_mode = "damping";
   Rig r(cfg);
   gap::estop_t e;
@@ -171,10 +171,10 @@ TEST_CASE("e-stop in damping mode commands MODE_DAMPING and re-syncs on release"
 }
 
 TEST_CASE("e-stop in brake mode decelerates within the limits", "[servo][estop]") {
-  auto cfg = gap_test::default_config();
+  auto cfg = gap::controller::testing::default_config();
   cfg.estop_mode = "brake";
   Rig r(cfg);
-  auto c = gap_test::ee_chunk(r.arm.state.utime, 1, Eigen::Vector3d(0.45, 0.2, 0.25), kDown);
+  auto c = gap::controller::testing::ee_chunk(r.arm.state.utime, 1, Eigen::Vector3d(0.45, 0.2, 0.25), kDown);
   REQUIRE(r.core.on_chunk(c) == ChunkResult::kAccepted);
   r.run(200);
   gap::estop_t e;
@@ -244,7 +244,7 @@ TEST_CASE("NaN, garbage and mismatched ARM_STATE never reach the command", "[ser
 
 TEST_CASE("watchdog timeout faults and re-syncs from the measured joints", "[servo][watchdog]") {
   Rig r;
-  auto c = gap_test::ee_chunk(r.arm.state.utime, 1, Eigen::Vector3d(0.45, 0.1, 0.25), kDown);
+  auto c = gap::controller::testing::ee_chunk(r.arm.state.utime, 1, Eigen::Vector3d(0.45, 0.1, 0.25), kDown);
   REQUIRE(r.core.on_chunk(c) == ChunkResult::kAccepted);
   r.run(100);
   r.core.on_state_timeout();
@@ -271,7 +271,7 @@ TEST_CASE("a large utime gap re-syncs instead of integrating over it", "[servo][
 
 TEST_CASE("joint-space chunks bypass IK", "[servo]") {
   Rig r;
-  gap::action_chunk_t c = gap_test::ee_chunk(r.arm.state.utime, 1, Eigen::Vector3d::Zero(), kDown);
+  gap::action_chunk_t c = gap::controller::testing::ee_chunk(r.arm.state.utime, 1, Eigen::Vector3d::Zero(), kDown);
   c.kind = gap::action_chunk_t::KIND_JOINT;
   c.position.clear();
   c.orientation.clear();
@@ -284,7 +284,7 @@ TEST_CASE("joint-space chunks bypass IK", "[servo]") {
 }
 
 TEST_CASE("impedance mode carries kp and kd from the configuration", "[servo]") {
-  auto cfg = gap_test::default_config();
+  auto cfg = gap::controller::testing::default_config();
   cfg.command_mode = "impedance";
   cfg.impedance_kp = {50.0, 60.0};
   cfg.impedance_kd = {3.0};
@@ -298,7 +298,7 @@ TEST_CASE("impedance mode carries kp and kd from the configuration", "[servo]") 
 
 TEST_CASE("gripper follows with its own rate limit", "[servo]") {
   Rig r;
-  auto c = gap_test::ee_chunk(r.arm.state.utime, 1, Eigen::Vector3d(0.30, 0.0, 0.35), kDown, 0.0);
+  auto c = gap::controller::testing::ee_chunk(r.arm.state.utime, 1, Eigen::Vector3d(0.30, 0.0, 0.35), kDown, 0.0);
   REQUIRE(r.core.on_chunk(c) == ChunkResult::kAccepted);
   double prev = 1.0, worst = 0.0;
   for (int k = 0; k < 800; ++k) {

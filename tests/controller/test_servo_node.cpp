@@ -18,13 +18,13 @@ constexpr int8_t kTracking = gap::servo_status_t::STATE_TRACKING;
 constexpr int8_t kEstop = gap::servo_status_t::STATE_ESTOP;
 constexpr int8_t kFault = gap::servo_status_t::STATE_FAULT;
 const Eigen::Quaterniond kDown =
-    Eigen::Quaterniond(gap_test::fk(gap_test::gap6(), {0, 0, 0, 0, 0, 0}).linear());
+    Eigen::Quaterniond(gap::controller::testing::fk(gap::controller::testing::gap6(), {0, 0, 0, 0, 0, 0}).linear());
 
 struct NodeRig {
   NodeRig()
-      : model(gap_test::gap6()),
+      : model(gap::controller::testing::gap6()),
         node("memq://"),
-        servo(node, model, gap_test::default_config()),
+        servo(node, model, gap::controller::testing::default_config()),
         state_pub(node, gap::channels::kArmState),
         chunk_pub(node, gap::channels::kPolicyAction, 16384),
         estop_pub(node, gap::channels::kEstop),
@@ -62,7 +62,7 @@ struct NodeRig {
   gap::Publisher<gap::estop_t> estop_pub;
   gap::QueuedSubscription<gap::arm_command_t> cmds;
   gap::QueuedSubscription<gap::servo_status_t> statuses;
-  gap_test::FakeArm arm;
+  gap::controller::testing::FakeArm arm;
   gap::arm_command_t last{};
 };
 
@@ -83,7 +83,7 @@ TEST_CASE("node: every ARM_STATE is answered by exactly one ARM_COMMAND in locks
 
 TEST_CASE("node: SERVO_STATUS at 10 Hz of ARM_STATE time", "[node]") {
   NodeRig r;
-  auto chunk = gap_test::ee_chunk(r.arm.state.utime, 1, Eigen::Vector3d(0.35, 0.05, 0.30), kDown);
+  auto chunk = gap::controller::testing::ee_chunk(r.arm.state.utime, 1, Eigen::Vector3d(0.35, 0.05, 0.30), kDown);
   r.tick();
   chunk.obs_utime = r.arm.state.utime;
   r.chunk_pub.publish(&chunk);
@@ -144,7 +144,7 @@ TEST_CASE("node: garbage bytes on every input channel are counted, never fatal",
     r.raw(gap::channels::kEstop, bytes);
   }
   // A chunk with a valid hash but lying sizes (horizon far beyond the payload).
-  auto chunk = gap_test::ee_chunk(r.arm.state.utime, 1, Eigen::Vector3d(0.35, 0.0, 0.3), kDown);
+  auto chunk = gap::controller::testing::ee_chunk(r.arm.state.utime, 1, Eigen::Vector3d(0.35, 0.0, 0.3), kDown);
   std::vector<uint8_t> buf(static_cast<size_t>(chunk.getEncodedSize()));
   chunk.encode(buf.data(), 0, static_cast<int>(buf.size()));
   std::vector<uint8_t> cut(buf.begin(), buf.begin() + static_cast<long>(buf.size() / 2));

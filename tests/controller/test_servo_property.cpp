@@ -31,7 +31,7 @@ struct Stream {
     int64_t obs = now - static_cast<int64_t>(u(0, 150000));
     if (kind == 3) obs = now - static_cast<int64_t>(u(300000, 2000000));  // stale
     if (kind == 4) obs = now + static_cast<int64_t>(u(0, 100000));        // future
-    auto c = gap_test::ee_chunk(obs, ++seq, p, q, u(-0.5, 1.5), horizon, kind == 5 ? u(0.001, 0.3) : 0.1,
+    auto c = gap::controller::testing::ee_chunk(obs, ++seq, p, q, u(-0.5, 1.5), horizon, kind == 5 ? u(0.001, 0.3) : 0.1,
                                 kind == 6 ? i(1, 3) : 1);
     // Waypoints that wander within the chunk (a moving target).
     for (int k = 0; k < horizon; ++k) {
@@ -57,8 +57,8 @@ struct Stream {
 }  // namespace
 
 TEST_CASE("property: hostile chunk streams never break a limit or jump at a seam", "[servo][property]") {
-  const auto& model = gap_test::gap6();
-  auto cfg = gap_test::default_config();
+  const auto& model = gap::controller::testing::gap6();
+  auto cfg = gap::controller::testing::default_config();
   cfg.estop_mode = "brake";  // "hold" stops at once by design; brake is the limit-respecting one
   double worst_v = 0, worst_a = 0, worst_j = 0, worst_jump = 0, worst_soft = -1;
   double worst_lin_v = 0, worst_ang_v = 0, worst_lin_a = 0, worst_ang_a = 0, worst_lin_j = 0, worst_ang_j = 0;
@@ -74,10 +74,10 @@ TEST_CASE("property: hostile chunk streams never break a limit or jump at a seam
     core.prepare(&cmd);
     std::vector<double> q0(6);
     for (int i = 0; i < 6; ++i) q0[static_cast<size_t>(i)] = s.u(-0.6, 0.6);
-    gap_test::FakeArm arm(model, q0);
+    gap::controller::testing::FakeArm arm(model, q0);
     arm.state.utime = 1000000;
-    gap_test::LimitChecker check(model);
-    gap_test::CartesianChecker cart(model);
+    gap::controller::testing::LimitChecker check(model);
+    gap::controller::testing::CartesianChecker cart(model);
     int since_brake = 1000;
     core.tick(arm.state, &cmd);
     for (int k = 0; k < 2500; ++k) {

@@ -107,7 +107,7 @@ TEST_CASE("starting outside the soft range: only motion back inside is allowed",
 }
 
 TEST_CASE("property: random and hostile velocity targets never break a limit", "[trajectory][property]") {
-  const auto& model = gap_test::gap6();
+  const auto& model = gap::controller::testing::gap6();
   const auto limits = JointTrajectory::limits_from(model, 1.0, 1.0);
   int seeds = 0;
   for (uint32_t seed = 1; seed <= 300; ++seed) {
@@ -123,7 +123,7 @@ TEST_CASE("property: random and hostile velocity targets never break a limit", "
     gap::arm_command_t cmd;
     cmd.q.resize(6);
     cmd.dq.resize(6);
-    gap_test::LimitChecker check(model);
+    gap::controller::testing::LimitChecker check(model);
     for (int k = 0; k < 3000; ++k) {
       if (k % 50 == 0) {  // a new target every 50 ms: random, huge, NaN, Inf or zero
         for (int i = 0; i < 6; ++i) {

@@ -23,7 +23,7 @@
 #include "gap/drivers/driver_config.hpp"
 #include "gap/drivers/dynamixel_backend.hpp"
 
-namespace gap::drivers::test {
+namespace gap::drivers::testing {
 
 inline RobotModel gap6() { return RobotModel::load(std::string(GAP_SOURCE_DIR) + "/robots/gap6/robot.toml"); }
 
@@ -197,4 +197,4 @@ struct SerialRig {
   }
 };
 
-}  // namespace gap::drivers::test
+}  // namespace gap::drivers::testing

@@ -21,7 +21,7 @@ uint64_t count_cycles(Rig& rig, bool inject_fault) {
   gap::rt_log_start();
   REQUIRE(rig.until(DriverState::kEnabled));
   // Warm-up commands outside the count (the command copy is sized by the first one).
-  auto c = test::command_for(rig.driver->state(), arm_command_t::MODE_POSITION, {});
+  auto c = drivers::testing::command_for(rig.driver->state(), arm_command_t::MODE_POSITION, {});
   rig.driver->set_command(c, rig.now);
   rig.cycle();
   gap::testing::AllocationCounter count;
@@ -41,16 +41,16 @@ uint64_t count_cycles(Rig& rig, bool inject_fault) {
 }  // namespace
 
 TEST_CASE("alloc: the CAN driver cycle allocates nothing", "[alloc]") {
-  test::CanRig rig;
+  drivers::testing::CanRig rig;
   CHECK(count_cycles(rig, true) == 0);
   CHECK(rig.driver->stopped());
 }
 
 TEST_CASE("alloc: the CAN driver allocates nothing through faults and expiry", "[alloc]") {
   gap::rt_log_start();
-  test::CanRig rig;
+  drivers::testing::CanRig rig;
   REQUIRE(rig.until(DriverState::kEnabled));
-  auto c = test::command_for(rig.driver->state(), arm_command_t::MODE_IMPEDANCE, {});
+  auto c = drivers::testing::command_for(rig.driver->state(), arm_command_t::MODE_IMPEDANCE, {});
   rig.driver->set_command(c, rig.now);
   rig.cycle();
   std::optional<gap::testing::AllocationCounter> count(std::in_place);
@@ -68,7 +68,7 @@ TEST_CASE("alloc: the CAN driver allocates nothing through faults and expiry", "
 }
 
 TEST_CASE("alloc: the serial driver cycle allocates nothing", "[alloc]") {
-  test::SerialRig rig;
+  drivers::testing::SerialRig rig;
   CHECK(count_cycles(rig, true) == 0);
 }
 

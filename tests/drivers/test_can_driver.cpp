@@ -13,8 +13,8 @@
 
 using namespace gap;
 using namespace gap::drivers;
-using test::CanRig;
-using test::command_for;
+using drivers::testing::CanRig;
+using drivers::testing::command_for;
 
 namespace {
 bool has(const arm_state_t& s, int32_t bit) { return (s.fault_flags & bit) != 0; }
@@ -341,11 +341,11 @@ TEST_CASE("can: unix:PATH transport to an emulator listening on a socket", "[can
   std::thread t([&] { e.serve(); });
   {
     CanDriverConfig c;
-    c.safety = test::test_safety();
-    c.reply_timeout_us = test::kReplyTimeoutUs;
+    c.safety = drivers::testing::test_safety();
+    c.reply_timeout_us = drivers::testing::kReplyTimeoutUs;
     c.can_id = {1, 2, 3, 4, 5, 6};
     c.model = {"AK80-9"};
-    const RobotModel model = test::gap6();
+    const RobotModel model = drivers::testing::gap6();
     auto d = make_can_driver(c, model, "test", std::move(transport));
     int64_t now = 1000;
     for (int k = 0; k < 200 && d->driver_state() != DriverState::kEnabled; ++k) d->cycle(now += 1000);
@@ -359,7 +359,7 @@ TEST_CASE("can: unix:PATH transport to an emulator listening on a socket", "[can
 }
 
 TEST_CASE("can: config errors name the key", "[can][config]") {
-  const RobotModel model = test::gap6();
+  const RobotModel model = drivers::testing::gap6();
   CanDriverConfig c;
   c.can_id = {1, 2, 3};
   c.model = {"AK80-9"};
@@ -404,7 +404,7 @@ TEST_CASE("can: gap-driver-can --help exits 0, bad config exits 2 naming the key
 }
 
 TEST_CASE("can: joints split over two buses, a bus-off on one is a fault", "[can]") {
-  const RobotModel model = test::gap6();
+  const RobotModel model = drivers::testing::gap6();
   std::vector<std::unique_ptr<emu::MitBusEmulator>> buses;
   std::vector<std::unique_ptr<CanTransport>> transports;
   std::vector<std::thread> threads;
@@ -424,8 +424,8 @@ TEST_CASE("can: joints split over two buses, a bus-off on one is a fault", "[can
   for (auto& e : buses) threads.emplace_back([&e] { e->serve(); });
   {
     CanDriverConfig c;
-    c.safety = test::test_safety();
-    c.reply_timeout_us = test::kReplyTimeoutUs;
+    c.safety = drivers::testing::test_safety();
+    c.reply_timeout_us = drivers::testing::kReplyTimeoutUs;
     c.transport = "unix:/a,unix:/b";
     c.can_id = {1, 2, 3, 1, 2, 3};
     c.bus = {0, 0, 0, 1, 1, 1};
@@ -448,7 +448,7 @@ TEST_CASE("can: joints split over two buses, a bus-off on one is a fault", "[can
 }
 
 TEST_CASE("can: a joint on a bus that is not configured is a config error", "[can][config]") {
-  const RobotModel model = test::gap6();
+  const RobotModel model = drivers::testing::gap6();
   CanDriverConfig c;
   c.transport = "unix:/a";
   c.can_id = {1, 2, 3, 4, 5, 6};

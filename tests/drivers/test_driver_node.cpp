@@ -33,7 +33,7 @@ void publish_estop(LcmNode& node, bool engage) {
 
 TEST_CASE("node: publishes ARM_STATE every cycle and DRIVER_STATUS at its rate", "[node]") {
   LcmNode lcm("memq://");
-  test::CanRig rig;
+  drivers::testing::CanRig rig;
   ManualClock clock(rig.now);
   DriverNode node(lcm, *rig.driver, 10.0, &clock);
   LatestSubscription<arm_state_t> states(lcm, channels::kArmState);
@@ -52,7 +52,7 @@ TEST_CASE("node: publishes ARM_STATE every cycle and DRIVER_STATUS at its rate",
 
 TEST_CASE("node: ESTOP engage stops, release is the recovery command", "[node]") {
   LcmNode lcm("memq://");
-  test::CanRig rig;
+  drivers::testing::CanRig rig;
   ManualClock clock(rig.now);
   DriverNode node(lcm, *rig.driver, 10.0, &clock);
   auto run = [&](int n) {
@@ -77,7 +77,7 @@ TEST_CASE("e2e: gap-servo + gap-driver-can + emulator track a chunk sequence", "
   LcmNode lcm("memq://");
   // A pose away from the stretched-out singularity at q = 0.
   const std::vector<double> start = {0.0, 0.5, -0.9, 0.0, -0.6, 0.0};  // tool at (0.59, 0, 0.52)
-  test::CanRig rig(start);
+  drivers::testing::CanRig rig(start);
   ManualClock clock(rig.now);
   DriverNode driver_node(lcm, *rig.driver, 10.0, &clock);
   controller::ServoConfig sc;
@@ -152,7 +152,7 @@ TEST_CASE("e2e: gap-servo + gap-driver-can + emulator track a chunk sequence", "
 
 TEST_CASE("e2e: gap-servo + gap-driver-can + emulator track end-effector chunks", "[e2e]") {
   LcmNode lcm("memq://");
-  test::CanRig rig({0.0, 0.5, -0.9, 0.0, -0.6, 0.0});  // tool at (0.59, 0, 0.52)
+  drivers::testing::CanRig rig({0.0, 0.5, -0.9, 0.0, -0.6, 0.0});  // tool at (0.59, 0, 0.52)
   ManualClock clock(rig.now);
   DriverNode driver_node(lcm, *rig.driver, 10.0, &clock);
   controller::ServoConfig sc;
@@ -210,7 +210,7 @@ TEST_CASE("e2e: gap-servo + gap-driver-can + emulator track end-effector chunks"
 
 TEST_CASE("e2e: gap-servo + gap-driver-serial + Dynamixel emulator track end-effector chunks", "[e2e]") {
   LcmNode lcm("memq://");
-  test::SerialRig rig({0.0, 0.5, -0.9, 0.0, -0.6, 0.0});
+  drivers::testing::SerialRig rig({0.0, 0.5, -0.9, 0.0, -0.6, 0.0});
   ManualClock clock(rig.now);
   DriverNode driver_node(lcm, *rig.driver, 10.0, &clock);
   controller::ServoConfig sc;

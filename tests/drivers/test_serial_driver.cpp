@@ -12,8 +12,8 @@
 
 using namespace gap;
 using namespace gap::drivers;
-using test::command_for;
-using test::SerialRig;
+using drivers::testing::command_for;
+using drivers::testing::SerialRig;
 
 namespace {
 bool has(const arm_state_t& s, int32_t bit) { return (s.fault_flags & bit) != 0; }
@@ -177,8 +177,8 @@ TEST_CASE("serial: the backend pings servos and knows its wire bytes", "[serial]
   {
     DynamixelBackendConfig c;
     c.servos = {DxlServo{1}, DxlServo{2}};
-    c.reply_timeout_us = test::kReplyTimeoutUs;
-    c.retry_timeout_us = test::kReplyTimeoutUs;
+    c.reply_timeout_us = drivers::testing::kReplyTimeoutUs;
+    c.retry_timeout_us = drivers::testing::kReplyTimeoutUs;
     DynamixelBackend b(std::make_unique<SerialPort>(path, SerialOptions{}), c);
     CHECK(b.ping(1) == 1020);
     CHECK(b.ping(2) == 1020);

@@ -21,7 +21,7 @@ using namespace gap::inference;
 namespace {
 std::vector<RolloutResult> run_expert(const std::string& task, int episodes) {
   const auto robot = gap::RobotModel::load(gap::default_robot_path());
-  gap::sim::SimConfig sim;
+  gap::sim_bridge::SimConfig sim;
   sim.camera.enabled = false;
   gap::controller::ServoConfig servo;
   Evaluator eval(robot, sim, servo, {});
@@ -54,7 +54,7 @@ TEST_CASE("the expert through the evaluation harness succeeds, deterministically
 
 TEST_CASE("unknown task, placement or perturbation are configuration errors", "[eval]") {
   const auto robot = gap::RobotModel::load(gap::default_robot_path());
-  gap::sim::SimConfig sim;
+  gap::sim_bridge::SimConfig sim;
   sim.camera.enabled = false;
   Evaluator eval(robot, sim, gap::controller::ServoConfig{}, {});
   EvalPlan plan;
@@ -71,7 +71,7 @@ TEST_CASE("unknown task, placement or perturbation are configuration errors", "[
 
 TEST_CASE("recording: one readable LCM log per rollout, with the episode in it", "[eval]") {
   const auto robot = gap::RobotModel::load(gap::default_robot_path());
-  gap::sim::SimConfig sim;
+  gap::sim_bridge::SimConfig sim;
   sim.camera.enabled = false;
   Evaluator eval(robot, sim, gap::controller::ServoConfig{}, {});
   EvalPlan plan;
@@ -139,7 +139,7 @@ class LaggingPhase final : public PhaseEstimator {
 
 TEST_CASE("a lag-1 phase estimator through the harness stamps PHASE with the previous tick", "[eval]") {
   const auto robot = gap::RobotModel::load(gap::default_robot_path());
-  gap::sim::SimConfig sim;
+  gap::sim_bridge::SimConfig sim;
   sim.camera.enabled = false;
   Evaluator eval(robot, sim, gap::controller::ServoConfig{}, {});
   HoldPolicy policy;

@@ -96,8 +96,8 @@ const std::string& robot_path() {
   return p;
 }
 
-gap::sim::SimConfig sim_config() {
-  gap::sim::SimConfig sim;
+gap::sim_bridge::SimConfig sim_config() {
+  gap::sim_bridge::SimConfig sim;
   sim.robot = robot_path();
   sim.models_dir = std::string(GAP_SOURCE_DIR) + "/sim_bridge/models";
   sim.camera.enabled = true;
@@ -111,13 +111,13 @@ std::vector<std::string> collect_logs(const fs::path& dir) {
   const auto robot = gap::RobotModel::load(robot_path());
   gap::controller::ServoConfig servo;
   servo.robot = robot_path();
-  gap::sim::ExpertConfig expert;
-  gap::sim::CollectConfig c;
+  gap::sim_bridge::ExpertConfig expert;
+  gap::sim_bridge::CollectConfig c;
   c.task = "pick_place";
   c.episodes = 2;
   c.seed = 3;
   c.out_dir = dir.string();
-  gap::sim::Collector collector(robot, sim_config(), servo, expert, c, gap::sim::osmesa_context_factory());
+  gap::sim_bridge::Collector collector(robot, sim_config(), servo, expert, c, gap::sim_bridge::osmesa_context_factory());
   const auto summary = collector.run();
   std::vector<std::string> logs;
   for (const auto& e : summary.episodes) {
@@ -287,11 +287,11 @@ TEST_CASE("frames that arrive after their tick's ARM_STATE: the node and the dat
           "[infer][parity]") {
   const fs::path dir = scratch("late_frames");
   const std::string log = (dir / "a.lcmlog").string();
-  const auto truth = pairing_log::write(log, 2, /*inexact_tail=*/false);
+  const auto truth = gap::testing::pairing_log::write(log, 2, /*inexact_tail=*/false);
   gap::trainer::BuildOptions opts;
   opts.cameras = {{"wrist", "CAMERA_WRIST"}};
-  opts.image_width = pairing_log::kSide;
-  opts.image_height = pairing_log::kSide;
+  opts.image_width = gap::testing::pairing_log::kSide;
+  opts.image_height = gap::testing::pairing_log::kSide;
   const Parity r = check_parity({log}, dir / "ds", opts);
   INFO(r);
   int64_t expected = 0;
@@ -308,7 +308,7 @@ TEST_CASE("gap-eval's lockstep harness: the policy acts from every rollout's fir
   const auto robot = gap::RobotModel::load(robot_path());
   gap::controller::ServoConfig servo;
   servo.robot = robot_path();
-  Evaluator eval(robot, sim_config(), servo, gap::sim::osmesa_context_factory());
+  Evaluator eval(robot, sim_config(), servo, gap::sim_bridge::osmesa_context_factory());
   CapturingBackend backend(9, {{"wrist", kDataW, kDataH}, {"front", kDataW, kDataH}});
   EvalPlan plan;
   plan.episodes = 2;

@@ -14,7 +14,7 @@
 #include "gap/controller/servo_node.hpp"
 #include "gap/sim_bridge/sim_node.hpp"
 
-namespace gap_integration {
+namespace gap::testing {
 
 /// A tool path through waypoints at a constant speed (the kind of path a scripted expert
 /// publishes); each chunk samples it at obs_utime + (i + 1) dt.
@@ -92,11 +92,11 @@ struct TrackingResult {
 /// Runs the scripted path through gap-sim + gap-servo in lockstep; the chunk publisher
 /// behaves like an expert: every 100 ms of sim time it samples the path for the next L steps,
 /// stamped with the ARM_STATE it saw (latency `latency_ms` later).
-inline TrackingResult run_tracking(const gap::RobotModel& robot, gap::sim::SimConfig sim_cfg,
+inline TrackingResult run_tracking(const gap::RobotModel& robot, gap::sim_bridge::SimConfig sim_cfg,
                                    gap::controller::ServoConfig servo_cfg, const ScriptedPath& path,
                                    double settle_s = 0.5, int horizon = 9) {
   gap::LcmNode node("memq://");
-  gap::sim::SimNode sim(node, robot, sim_cfg);
+  gap::sim_bridge::SimNode sim(node, robot, sim_cfg);
   gap::controller::ServoNode servo(node, robot, servo_cfg);
   gap::Publisher<gap::action_chunk_t> chunks(node, gap::channels::kPolicyAction, 16384);
   gap::action_chunk_t c;
@@ -160,4 +160,4 @@ inline TrackingResult run_tracking(const gap::RobotModel& robot, gap::sim::SimCo
   return r;
 }
 
-}  // namespace gap_integration
+}  // namespace gap::testing

@@ -17,8 +17,8 @@
 
 namespace {
 
-gap::sim::SimConfig sim_config() {
-  gap::sim::SimConfig c;
+gap::sim_bridge::SimConfig sim_config() {
+  gap::sim_bridge::SimConfig c;
   c.robot = std::string(GAP_SOURCE_DIR) + "/robots/gap6/robot.toml";
   c.models_dir = std::string(GAP_SOURCE_DIR) + "/sim_bridge/models";
   c.camera.enabled = false;
@@ -35,8 +35,8 @@ gap::controller::ServoConfig servo_config() {
 
 TEST_CASE("closed loop with gap-sim: a scripted chunk sequence is tracked within 5 mm p99", "[integration]") {
   const auto robot = gap::RobotModel::load(std::string(GAP_SOURCE_DIR) + "/robots/gap6/robot.toml");
-  const auto path = gap_integration::pick_and_place_path(0.5);
-  const auto r = gap_integration::run_tracking(robot, sim_config(), servo_config(), path);
+  const auto path = gap::testing::pick_and_place_path(0.5);
+  const auto r = gap::testing::run_tracking(robot, sim_config(), servo_config(), path);
   std::printf("tracking: %llu ticks, chunks %lld, error mean %.2f mm, p99 %.2f mm, max %.2f mm, "
               "standstill wobble %.4f mm\n",
               static_cast<unsigned long long>(r.ticks), static_cast<long long>(r.chunks), r.mean_error_mm,
@@ -49,15 +49,15 @@ TEST_CASE("closed loop with gap-sim: a scripted chunk sequence is tracked within
 
 TEST_CASE("closed loop with gap-sim and the scripted expert: every task succeeds, the tool follows the expert's chunks within 5 mm p99", "[integration]") {
   const auto robot = gap::RobotModel::load(std::string(GAP_SOURCE_DIR) + "/robots/gap6/robot.toml");
-  const gap::sim::ExpertConfig expert_config;
-  for (const auto& spec : gap::sim::task_specs()) {
+  const gap::sim_bridge::ExpertConfig expert_config;
+  for (const auto& spec : gap::sim_bridge::task_specs()) {
     auto sc = sim_config();
     sc.task = spec.name;
     sc.seed = 3;
     gap::LcmNode node("memq://");
-    gap::sim::SimNode sim(node, robot, sc);
+    gap::sim_bridge::SimNode sim(node, robot, sc);
     gap::controller::ServoNode servo(node, robot, servo_config());
-    gap::sim::ExpertNode expert(node, expert_config);
+    gap::sim_bridge::ExpertNode expert(node, expert_config);
     // Each chunk as the bench records it: the tool at its observation, then its steps
     // (step i meant for obs + (i + 1) dt); the target at time t is the newest chunk's
     // piecewise-linear path.

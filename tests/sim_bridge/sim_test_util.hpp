@@ -10,13 +10,13 @@
 #include "gap/sim_bridge/sim_node.hpp"
 #include "gap/sim_bridge/world.hpp"
 
-namespace simtest {
+namespace gap::sim_bridge::testing {
 
 inline gap::RobotModel robot() { return gap::RobotModel::load(std::string(GAP_SOURCE_DIR) + "/robots/gap6/robot.toml"); }
 
 /// A config for tests: no cameras, lockstep.
-inline gap::sim::SimConfig config() {
-  gap::sim::SimConfig c;
+inline gap::sim_bridge::SimConfig config() {
+  gap::sim_bridge::SimConfig c;
   c.robot = std::string(GAP_SOURCE_DIR) + "/robots/gap6/robot.toml";
   c.models_dir = std::string(GAP_SOURCE_DIR) + "/sim_bridge/models";
   c.camera.enabled = false;
@@ -37,4 +37,4 @@ inline gap::arm_command_t command(int8_t mode, const std::array<double, 6>& q = 
   return c;
 }
 
-}  // namespace simtest
+}  // namespace gap::sim_bridge::testing

@@ -28,10 +28,10 @@ TEST_CASE("the counter sees allocations") {
 }
 
 TEST_CASE("SimWorld: set_command + step + fill_arm_state + fill_sim_task allocate nothing") {
-  const auto robot = simtest::robot();
-  for (const auto& task : gap::sim::task_specs()) {
-    gap::sim::SimWorld world(robot, simtest::config().models_dir);
-    gap::sim::ResetRequest r;
+  const auto robot = gap::sim_bridge::testing::robot();
+  for (const auto& task : gap::sim_bridge::task_specs()) {
+    gap::sim_bridge::SimWorld world(robot, gap::sim_bridge::testing::config().models_dir);
+    gap::sim_bridge::ResetRequest r;
     r.task = task.name;
     world.reset(r);
     gap::arm_state_t st{};
@@ -39,9 +39,9 @@ TEST_CASE("SimWorld: set_command + step + fill_arm_state + fill_sim_task allocat
     world.fill_arm_state(&st);
     world.fill_sim_task(&tm);
     std::vector<arm_command_t> cmds;
-    for (int8_t mode = 0; mode <= 4; ++mode) cmds.push_back(simtest::command(mode, {0.1, 0.2, 0.1, 0, 0.3, 0}, 0.2));
-    cmds.push_back(simtest::command(0, {9, 9, 9, 9, 9, 9}, 3.0));  // clamped
-    auto nan = simtest::command(0);
+    for (int8_t mode = 0; mode <= 4; ++mode) cmds.push_back(gap::sim_bridge::testing::command(mode, {0.1, 0.2, 0.1, 0, 0.3, 0}, 0.2));
+    cmds.push_back(gap::sim_bridge::testing::command(0, {9, 9, 9, 9, 9, 9}, 3.0));  // clamped
+    auto nan = gap::sim_bridge::testing::command(0);
     nan.q[1] = std::nan("");
     cmds.push_back(nan);  // rejected
     Counting counting;
@@ -71,10 +71,10 @@ TEST_CASE("SimNode over udpm: publish ARM_STATE, receive ARM_COMMAND, step: no a
     WARN("udpm unavailable here, skipping: " << e.what());
     return;
   }
-  const auto robot = simtest::robot();
-  gap::sim::SimNode sim(*node, robot, simtest::config());
+  const auto robot = gap::sim_bridge::testing::robot();
+  gap::sim_bridge::SimNode sim(*node, robot, gap::sim_bridge::testing::config());
   gap::Publisher<arm_command_t> pub(*node, gap::channels::kArmCommand);
-  auto cmd = simtest::command(arm_command_t::MODE_POSITION, {0.1, 0.1, 0.1, 0, 0, 0});
+  auto cmd = gap::sim_bridge::testing::command(arm_command_t::MODE_POSITION, {0.1, 0.1, 0.1, 0, 0, 0});
   auto tick = [&](bool answer) {
     sim.publish();
     if (answer) {

@@ -46,14 +46,14 @@ void dump(const gap::image_t& img, const char* name) {
 }  // namespace
 
 TEST_CASE("camera frames are not blank and change when an object moves") {
-  const auto robot = simtest::robot();
-  gap::sim::SimWorld world(robot, simtest::config().models_dir);
-  gap::sim::ResetRequest r;
+  const auto robot = gap::sim_bridge::testing::robot();
+  gap::sim_bridge::SimWorld world(robot, gap::sim_bridge::testing::config().models_dir);
+  gap::sim_bridge::ResetRequest r;
   r.task = "pick_place";
   r.seed = 4;
   world.reset(r);
-  gap::sim::CameraConfig cc;
-  gap::sim::CameraRig rig(cc, gap::sim::osmesa_context_factory());
+  gap::sim_bridge::CameraConfig cc;
+  gap::sim_bridge::CameraRig rig(cc, gap::sim_bridge::osmesa_context_factory());
   REQUIRE(rig.count() == 2);
   gap::image_t wrist0, front0, wrist1, front1;
   rig.render(world, 0, &wrist0);
@@ -90,11 +90,11 @@ TEST_CASE("camera frames are not blank and change when an object moves") {
   CHECK(changed_pixels(wrist0, wrist1) > 200);
 
   // A table-colour perturbation changes much of the front view.
-  r.perturbation = gap::sim::Perturbation::kTableColor;
+  r.perturbation = gap::sim_bridge::Perturbation::kTableColor;
   world.reset(r);
   gap::image_t tinted;
   rig.render(world, 1, &tinted);
-  r.perturbation = gap::sim::Perturbation::kNone;
+  r.perturbation = gap::sim_bridge::Perturbation::kNone;
   world.reset(r);
   gap::image_t plain;
   rig.render(world, 1, &plain);
@@ -106,10 +106,10 @@ TEST_CASE("camera frames are not blank and change when an object moves") {
 
 TEST_CASE("SimNode publishes CAMERA_WRIST and CAMERA_FRONT at the camera rate of sim time") {
   gap::LcmNode node("memq://");
-  const auto robot = simtest::robot();
-  auto cfg = simtest::config();
+  const auto robot = gap::sim_bridge::testing::robot();
+  auto cfg = gap::sim_bridge::testing::config();
   cfg.camera.enabled = true;
-  gap::sim::SimNode sim(node, robot, cfg, gap::sim::osmesa_context_factory());
+  gap::sim_bridge::SimNode sim(node, robot, cfg, gap::sim_bridge::osmesa_context_factory());
   gap::QueuedSubscription<gap::image_t> wrist(node, gap::channels::kCameraWrist, 100);
   gap::QueuedSubscription<gap::image_t> front(node, gap::channels::kCameraFront, 100);
   for (int k = 0; k < 1000; ++k) sim.lockstep_tick(1);
@@ -123,11 +123,11 @@ TEST_CASE("SimNode publishes CAMERA_WRIST and CAMERA_FRONT at the camera rate of
 
 TEST_CASE("realtime clock renders in a thread of its own and still publishes frames") {
   gap::LcmNode node("memq://");
-  const auto robot = simtest::robot();
-  auto cfg = simtest::config();
+  const auto robot = gap::sim_bridge::testing::robot();
+  auto cfg = gap::sim_bridge::testing::config();
   cfg.camera.enabled = true;
   cfg.clock = "realtime";
-  gap::sim::SimNode sim(node, robot, cfg, gap::sim::osmesa_context_factory());
+  gap::sim_bridge::SimNode sim(node, robot, cfg, gap::sim_bridge::osmesa_context_factory());
   gap::QueuedSubscription<gap::image_t> front(node, gap::channels::kCameraFront, 100);
   // Drive the ticks by hand (no pacing); wait for the asynchronous frames by condition.
   for (int k = 0; k < 50; ++k) {

@@ -26,21 +26,21 @@
 namespace fs = std::filesystem;
 
 namespace {
-gap::sim::CollectSummary collect(const std::string& task, int episodes, int64_t seed, bool logs,
+gap::sim_bridge::CollectSummary collect(const std::string& task, int episodes, int64_t seed, bool logs,
                                  const std::string& dir, const std::string& placement = "id") {
-  const auto robot = simtest::robot();
-  auto sim = simtest::config();
+  const auto robot = gap::sim_bridge::testing::robot();
+  auto sim = gap::sim_bridge::testing::config();
   gap::controller::ServoConfig servo;
   servo.robot = sim.robot;
-  gap::sim::ExpertConfig expert;
-  gap::sim::CollectConfig c;
+  gap::sim_bridge::ExpertConfig expert;
+  gap::sim_bridge::CollectConfig c;
   c.task = task;
   c.episodes = episodes;
   c.seed = seed;
   c.out_dir = dir;
   c.write_logs = logs;
   c.placement = placement;
-  gap::sim::Collector collector(robot, sim, servo, expert, c);
+  gap::sim_bridge::Collector collector(robot, sim, servo, expert, c);
   return collector.run();
 }
 std::string temp_dir(const std::string& name) {
@@ -51,10 +51,10 @@ std::string temp_dir(const std::string& name) {
 }  // namespace
 
 TEST_CASE("expert succeeds on every task over a few in-distribution seeds") {
-  for (const auto& task : gap::sim::task_specs()) {
+  for (const auto& task : gap::sim_bridge::task_specs()) {
     const std::string dir = temp_dir(task.name);
     const auto s = collect(task.name, 3, 1000, false, dir);
-    INFO(task.name << ": " << gap::sim::summary_json(s));
+    INFO(task.name << ": " << gap::sim_bridge::summary_json(s));
     CHECK(s.success_rate == 1.0);
     for (const auto& e : s.episodes) CHECK(e.duration_s < task.time_limit_s);
     fs::remove_all(dir);
@@ -136,20 +136,20 @@ TEST_CASE("the whole lockstep stack is deterministic: same seed gives bit-identi
 }
 
 TEST_CASE("expert noise gives different but still successful demonstrations") {
-  const auto robot = simtest::robot();
+  const auto robot = gap::sim_bridge::testing::robot();
   auto run = [&](double noise, int64_t noise_seed) {
     gap::LcmNode node("memq://");
-    auto sc = simtest::config();
+    auto sc = gap::sim_bridge::testing::config();
     sc.task = "pick_place";
     sc.seed = 2;
-    gap::sim::SimNode sim(node, robot, sc);
+    gap::sim_bridge::SimNode sim(node, robot, sc);
     gap::controller::ServoConfig vc;
     vc.robot = sc.robot;
     gap::controller::ServoNode servo(node, robot, vc);
-    gap::sim::ExpertConfig ec;
+    gap::sim_bridge::ExpertConfig ec;
     ec.noise_std = noise;
     ec.noise_seed = noise_seed;
-    gap::sim::ExpertNode expert(node, ec);
+    gap::sim_bridge::ExpertNode expert(node, ec);
     std::vector<double> path;
     while (!sim.world().success() && sim.world().elapsed_s() < 20.0) {
       sim.lockstep_tick();
@@ -192,21 +192,21 @@ std::vector<ChunkRec> chunks(const std::string& path, const std::string& channel
   }
   return out;
 }
-gap::sim::CollectSummary collect_dart(double dart, int64_t seed, const std::string& dir,
+gap::sim_bridge::CollectSummary collect_dart(double dart, int64_t seed, const std::string& dir,
                                       bool time_consistent = true) {
-  const auto robot = simtest::robot();
-  auto sim = simtest::config();
+  const auto robot = gap::sim_bridge::testing::robot();
+  auto sim = gap::sim_bridge::testing::config();
   gap::controller::ServoConfig servo;
   servo.robot = sim.robot;
-  gap::sim::CollectConfig c;
+  gap::sim_bridge::CollectConfig c;
   c.task = "pick_place";
   c.episodes = 1;
   c.seed = seed;
   c.out_dir = dir;
   c.dart_std = dart;
-  gap::sim::ExpertConfig e;
+  gap::sim_bridge::ExpertConfig e;
   e.time_consistent = time_consistent;
-  gap::sim::Collector collector(robot, sim, servo, e, c);
+  gap::sim_bridge::Collector collector(robot, sim, servo, e, c);
   return collector.run();
 }
 }  // namespace

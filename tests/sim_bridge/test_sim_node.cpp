@@ -22,7 +22,7 @@ class Answerer {
       : pub_(node, gap::channels::kArmCommand), sub_(node, gap::channels::kArmState) {
     node.lcm().subscribe(gap::channels::kArmState, &Answerer::on_raw, this);
     sub_.on_message([this](const arm_state_t& s) { answer(s); });
-    cmd_ = simtest::command(arm_command_t::MODE_POSITION);
+    cmd_ = gap::sim_bridge::testing::command(arm_command_t::MODE_POSITION);
   }
   std::vector<std::vector<uint8_t>> payloads;
   bool enabled = true;
@@ -51,11 +51,11 @@ class Answerer {
 
 std::vector<std::vector<uint8_t>> run_episode(const std::string& task, int ticks) {
   gap::LcmNode node("memq://");
-  const auto robot = simtest::robot();
-  auto cfg = simtest::config();
+  const auto robot = gap::sim_bridge::testing::robot();
+  auto cfg = gap::sim_bridge::testing::config();
   cfg.task = task;
   cfg.seed = 5;
-  gap::sim::SimNode sim(node, robot, cfg);
+  gap::sim_bridge::SimNode sim(node, robot, cfg);
   Answerer answerer(node);
   for (int k = 0; k < ticks; ++k) REQUIRE(sim.lockstep_tick());
   CHECK(sim.counters().commands_missing == 0);
@@ -66,8 +66,8 @@ std::vector<std::vector<uint8_t>> run_episode(const std::string& task, int ticks
 
 TEST_CASE("lockstep: ARM_STATE k is answered by ARM_COMMAND state_seq = k before tick k+1") {
   gap::LcmNode node("memq://");
-  const auto robot = simtest::robot();
-  gap::sim::SimNode sim(node, robot, simtest::config());
+  const auto robot = gap::sim_bridge::testing::robot();
+  gap::sim_bridge::SimNode sim(node, robot, gap::sim_bridge::testing::config());
   Answerer answerer(node);
   for (int k = 0; k < 200; ++k) {
     sim.publish();
@@ -96,8 +96,8 @@ TEST_CASE("lockstep is deterministic: two runs give bit-identical ARM_STATE payl
 
 TEST_CASE("lockstep without an answer: steps after max_pumps, counts it, holds") {
   gap::LcmNode node("memq://");
-  const auto robot = simtest::robot();
-  gap::sim::SimNode sim(node, robot, simtest::config());
+  const auto robot = gap::sim_bridge::testing::robot();
+  gap::sim_bridge::SimNode sim(node, robot, gap::sim_bridge::testing::config());
   for (int k = 0; k < 50; ++k) CHECK_FALSE(sim.lockstep_tick(2));
   CHECK(sim.counters().commands_missing == 50);
   CHECK(sim.last_state().utime == 49000);
@@ -105,8 +105,8 @@ TEST_CASE("lockstep without an answer: steps after max_pumps, counts it, holds")
 
 TEST_CASE("hostile ARM_COMMAND traffic never crashes the sim nor moves it past its limits") {
   gap::LcmNode node("memq://");
-  const auto robot = simtest::robot();
-  gap::sim::SimNode sim(node, robot, simtest::config());
+  const auto robot = gap::sim_bridge::testing::robot();
+  gap::sim_bridge::SimNode sim(node, robot, gap::sim_bridge::testing::config());
   gap::Publisher<arm_command_t> pub(node, gap::channels::kArmCommand);
   std::vector<uint8_t> junk(333);
   uint32_t x = 12345;
@@ -124,7 +124,7 @@ TEST_CASE("hostile ARM_COMMAND traffic never crashes the sim nor moves it past i
       REQUIRE(st.q[static_cast<size_t>(i)] >= l.lower - 1e-3);
       REQUIRE(st.q[static_cast<size_t>(i)] <= l.upper + 1e-3);
     }
-    auto c = simtest::command(static_cast<int8_t>(next() % 5));
+    auto c = gap::sim_bridge::testing::command(static_cast<int8_t>(next() % 5));
     c.state_seq = st.seq;
     for (size_t i = 0; i < 6; ++i) {
       c.q[i] = (static_cast<double>(next() % 2001) - 1000.0) * 0.01;
@@ -172,8 +172,8 @@ TEST_CASE("hostile ARM_COMMAND traffic never crashes the sim nor moves it past i
 
 TEST_CASE("SIM_CONTROL: reset switches task and placement and pause freezes time and bad requests are counted") {
   gap::LcmNode node("memq://");
-  const auto robot = simtest::robot();
-  gap::sim::SimNode sim(node, robot, simtest::config());
+  const auto robot = gap::sim_bridge::testing::robot();
+  gap::sim_bridge::SimNode sim(node, robot, gap::sim_bridge::testing::config());
   gap::Publisher<gap::sim_control_t> control(node, gap::channels::kSimControl);
   gap::LatestSubscription<gap::sim_task_t> tasks(node, gap::channels::kSimTask);
   for (int k = 0; k < 10; ++k) sim.lockstep_tick(1);
@@ -195,7 +195,7 @@ TEST_CASE("SIM_CONTROL: reset switches task and placement and pause freezes time
   CHECK(tasks.latest()->placement == "ood");
   CHECK(tasks.latest()->num_objects == 2);
   CHECK(tasks.latest()->elapsed_s == 0.0);
-  CHECK(sim.world().perturbation() == gap::sim::Perturbation::kLighting);
+  CHECK(sim.world().perturbation() == gap::sim_bridge::Perturbation::kLighting);
   // Time stays monotonic across resets and jumps by reset_time_gap_ms (the servo re-syncs).
   CHECK(sim.last_state().utime == 11000 + 100000);
   sim.advance();
@@ -227,8 +227,8 @@ TEST_CASE("SIM_CONTROL: reset switches task and placement and pause freezes time
 
 TEST_CASE("ESTOP engage holds the arm and flags FAULT_ESTOP") {
   gap::LcmNode node("memq://");
-  const auto robot = simtest::robot();
-  gap::sim::SimNode sim(node, robot, simtest::config());
+  const auto robot = gap::sim_bridge::testing::robot();
+  gap::sim_bridge::SimNode sim(node, robot, gap::sim_bridge::testing::config());
   gap::Publisher<gap::estop_t> estop(node, gap::channels::kEstop);
   gap::estop_t e{};
   e.engage = true;
@@ -242,13 +242,13 @@ TEST_CASE("ESTOP engage holds the arm and flags FAULT_ESTOP") {
 
 TEST_CASE("auto_reset starts the next seed after success") {
   gap::LcmNode node("memq://");
-  const auto robot = simtest::robot();
-  auto cfg = simtest::config();
+  const auto robot = gap::sim_bridge::testing::robot();
+  auto cfg = gap::sim_bridge::testing::config();
   cfg.auto_reset = true;
   cfg.auto_reset_delay_s = 0.1;
   cfg.task = "pick_place";
   cfg.seed = 4;
-  gap::sim::SimNode sim(node, robot, cfg);
+  gap::sim_bridge::SimNode sim(node, robot, cfg);
   std::array<double, 3> t{};
   std::array<double, 4> q{};
   sim.world().body_pose("target", &t, &q);

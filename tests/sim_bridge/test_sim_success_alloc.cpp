@@ -13,13 +13,13 @@
 using gap::arm_command_t;
 
 TEST_CASE("success(), goal_reached() and object_released_at_rest() allocate nothing") {
-  const auto robot = simtest::robot();
-  gap::sim::SimWorld world(robot, simtest::config().models_dir);
+  const auto robot = gap::sim_bridge::testing::robot();
+  gap::sim_bridge::SimWorld world(robot, gap::sim_bridge::testing::config().models_dir);
   gap::sim_task_t tm{};
-  const auto hold = simtest::command(arm_command_t::MODE_POSITION, {0, 0, 0, 0, 0, 0}, 1.0);
-  for (const auto& task : gap::sim::task_specs()) {
+  const auto hold = gap::sim_bridge::testing::command(arm_command_t::MODE_POSITION, {0, 0, 0, 0, 0, 0}, 1.0);
+  for (const auto& task : gap::sim_bridge::task_specs()) {
     INFO(task.name);
-    gap::sim::ResetRequest r;
+    gap::sim_bridge::ResetRequest r;
     r.task = task.name;
     r.seed = 5;
     world.reset(r);

@@ -14,19 +14,19 @@
 
 using gap::arm_command_t;
 using gap::arm_state_t;
-using gap::sim::SimWorld;
+using gap::sim_bridge::SimWorld;
 
 namespace {
 
 SimWorld& shared_world() {
-  static const gap::RobotModel model = simtest::robot();
-  static SimWorld world(model, simtest::config().models_dir);
+  static const gap::RobotModel model = gap::sim_bridge::testing::robot();
+  static SimWorld world(model, gap::sim_bridge::testing::config().models_dir);
   return world;
 }
 
-gap::sim::ResetRequest request(const std::string& task, uint64_t seed = 0,
-                               gap::sim::Placement placement = gap::sim::Placement::kInDistribution) {
-  gap::sim::ResetRequest r;
+gap::sim_bridge::ResetRequest request(const std::string& task, uint64_t seed = 0,
+                               gap::sim_bridge::Placement placement = gap::sim_bridge::Placement::kInDistribution) {
+  gap::sim_bridge::ResetRequest r;
   r.task = task;
   r.seed = seed;
   r.placement = placement;
@@ -36,11 +36,11 @@ gap::sim::ResetRequest request(const std::string& task, uint64_t seed = 0,
 }  // namespace
 
 TEST_CASE("MJCF arm agrees with the URDF: tcp pose for random configurations in every scene") {
-  const gap::RobotModel model = simtest::robot();
+  const gap::RobotModel model = gap::sim_bridge::testing::robot();
   const gap::Kinematics kin(model);
   SimWorld& world = shared_world();
   std::mt19937_64 rng(7);
-  for (const auto& task : gap::sim::task_specs()) {
+  for (const auto& task : gap::sim_bridge::task_specs()) {
     world.reset(request(task.name));
     double worst_p = 0, worst_r = 0;
     for (int n = 0; n < 300; ++n) {
@@ -96,10 +96,10 @@ TEST_CASE("position mode tracks a target and the gripper closes at its rate limi
   SimWorld& world = shared_world();
   world.reset(request("pick_place"));
   const std::array<double, 6> target{0.3, 0.4, -0.5, 0.2, 0.6, -0.4};
-  auto c = simtest::command(arm_command_t::MODE_POSITION, target, 0.0);
+  auto c = gap::sim_bridge::testing::command(arm_command_t::MODE_POSITION, target, 0.0);
   for (int k = 0; k < 1500; ++k) {
     c.seq = k;
-    REQUIRE(world.set_command(c) == gap::sim::CommandResult::kAccepted);
+    REQUIRE(world.set_command(c) == gap::sim_bridge::CommandResult::kAccepted);
     world.step();
     if (k == 200) CHECK(world.gripper_opening() == Approx(1.0 - 2.0 * 0.2).margin(0.05));  // 2 /s
   }
@@ -112,7 +112,7 @@ TEST_CASE("velocity, torque, impedance and damping modes behave as specified") {
   SimWorld& world = shared_world();
   SECTION("velocity: tracks dq") {
     world.reset(request("pick_place"));
-    auto c = simtest::command(arm_command_t::MODE_VELOCITY);
+    auto c = gap::sim_bridge::testing::command(arm_command_t::MODE_VELOCITY);
     c.dq = {0.5, 0, 0, 0, 0, -0.5};
     for (int k = 0; k < 1000; ++k) {
       world.set_command(c);
@@ -125,7 +125,7 @@ TEST_CASE("velocity, torque, impedance and damping modes behave as specified") {
   }
   SECTION("torque: zero torque with gravity compensation keeps the arm (nearly) still") {
     world.reset(request("pick_place"));
-    auto c = simtest::command(arm_command_t::MODE_TORQUE);
+    auto c = gap::sim_bridge::testing::command(arm_command_t::MODE_TORQUE);
     for (int k = 0; k < 500; ++k) {
       world.set_command(c);
       world.step();
@@ -140,7 +140,7 @@ TEST_CASE("velocity, torque, impedance and damping modes behave as specified") {
   }
   SECTION("impedance: tau = kp (q* - q) + kd (dq* - dq) + tau_ff") {
     world.reset(request("pick_place"));
-    auto c = simtest::command(arm_command_t::MODE_IMPEDANCE, {0.2, -0.2, 0.3, 0, 0, 0.5});
+    auto c = gap::sim_bridge::testing::command(arm_command_t::MODE_IMPEDANCE, {0.2, -0.2, 0.3, 0, 0, 0.5});
     c.kp = {300, 300, 200, 50, 50, 30};
     c.kd = {30, 30, 20, 4, 4, 3};
     for (int k = 0; k < 2000; ++k) {
@@ -154,13 +154,13 @@ TEST_CASE("velocity, torque, impedance and damping modes behave as specified") {
   }
   SECTION("damping: brings a moving arm to rest") {
     world.reset(request("pick_place"));
-    auto v = simtest::command(arm_command_t::MODE_VELOCITY);
+    auto v = gap::sim_bridge::testing::command(arm_command_t::MODE_VELOCITY);
     v.dq = {1.0, 0, 0, 0, 0, 0};
     for (int k = 0; k < 200; ++k) {
       world.set_command(v);
       world.step();
     }
-    auto d = simtest::command(arm_command_t::MODE_DAMPING);
+    auto d = gap::sim_bridge::testing::command(arm_command_t::MODE_DAMPING);
     for (int k = 0; k < 1500; ++k) {
       world.set_command(d);
       world.step();
@@ -172,14 +172,14 @@ TEST_CASE("velocity, torque, impedance and damping modes behave as specified") {
 }
 
 TEST_CASE("bad commands are rejected or clamped, flagged, and never move the arm past its limits") {
-  const gap::RobotModel model = simtest::robot();
+  const gap::RobotModel model = gap::sim_bridge::testing::robot();
   SimWorld& world = shared_world();
   world.reset(request("pick_place"));
   arm_state_t st{};
   const std::array<double, 6> good_q{0.1, 0.2, 0.3, 0.0, 0.2, 0.1};
-  auto good = simtest::command(arm_command_t::MODE_POSITION, good_q);
+  auto good = gap::sim_bridge::testing::command(arm_command_t::MODE_POSITION, good_q);
   good.seq = 41;
-  REQUIRE(world.set_command(good) == gap::sim::CommandResult::kAccepted);
+  REQUIRE(world.set_command(good) == gap::sim_bridge::CommandResult::kAccepted);
   world.step();
   world.fill_arm_state(&st);
   CHECK(st.fault_flags == 0);
@@ -210,7 +210,7 @@ TEST_CASE("bad commands are rejected or clamped, flagged, and never move the arm
     const auto before = world.counters().rejected;
     for (auto& b : bad) {
       b.seq = 99;
-      CHECK(world.set_command(b) == gap::sim::CommandResult::kRejected);
+      CHECK(world.set_command(b) == gap::sim_bridge::CommandResult::kRejected);
       world.step();
       world.fill_arm_state(&st);
       CHECK((st.fault_flags & arm_state_t::FAULT_COMMAND_REJECTED) != 0);
@@ -218,12 +218,12 @@ TEST_CASE("bad commands are rejected or clamped, flagged, and never move the arm
     }
     CHECK(world.counters().rejected == before + bad.size());
     // A world without the command timeout: rejected commands leave the last valid one active.
-    gap::sim::DriveParams no_timeout;
+    gap::sim_bridge::DriveParams no_timeout;
     no_timeout.command_timeout_s = 0.0;
-    SimWorld w2(model, simtest::config().models_dir, no_timeout);
-    REQUIRE(w2.set_command(good) == gap::sim::CommandResult::kAccepted);
+    SimWorld w2(model, gap::sim_bridge::testing::config().models_dir, no_timeout);
+    REQUIRE(w2.set_command(good) == gap::sim_bridge::CommandResult::kAccepted);
     for (int k = 0; k < 1500; ++k) {
-      CHECK(w2.set_command(bad[static_cast<size_t>(k) % bad.size()]) == gap::sim::CommandResult::kRejected);
+      CHECK(w2.set_command(bad[static_cast<size_t>(k) % bad.size()]) == gap::sim_bridge::CommandResult::kRejected);
       w2.step();
     }
     const auto q = w2.arm_q();
@@ -238,7 +238,7 @@ TEST_CASE("bad commands are rejected or clamped, flagged, and never move the arm
     for (int8_t mode = 0; mode <= 4; ++mode) {
       world.reset(request("pick_place"));
       for (int k = 0; k < 3000; ++k) {
-        auto c = simtest::command(mode);
+        auto c = gap::sim_bridge::testing::command(mode);
         for (size_t i = 0; i < 6; ++i) {
           // Drive hard towards alternating limits (changes every 0.5 s).
           const double sign = ((k / 500) % 2 == 0) ? 1.0 : -1.0;
@@ -249,7 +249,7 @@ TEST_CASE("bad commands are rejected or clamped, flagged, and never move the arm
           c.kd[i] = huge(rng);
         }
         c.gripper = huge(rng);
-        if (world.set_command(c) == gap::sim::CommandResult::kClamped) ++clamped;
+        if (world.set_command(c) == gap::sim_bridge::CommandResult::kClamped) ++clamped;
         world.step();
         world.fill_arm_state(&st);
         CHECK((st.fault_flags & arm_state_t::FAULT_COMMAND_CLAMPED) != 0);
@@ -269,7 +269,7 @@ TEST_CASE("bad commands are rejected or clamped, flagged, and never move the arm
   }
 
   SECTION("no command for longer than the timeout: hold position, FAULT_COMMAND_TIMEOUT") {
-    auto v = simtest::command(arm_command_t::MODE_VELOCITY);
+    auto v = gap::sim_bridge::testing::command(arm_command_t::MODE_VELOCITY);
     v.dq = {0.5, 0, 0, 0, 0, 0};
     world.set_command(v);
     for (int k = 0; k < 300; ++k) world.step();
@@ -284,7 +284,7 @@ TEST_CASE("bad commands are rejected or clamped, flagged, and never move the arm
 TEST_CASE("e-stop holds the arm and is flagged until released") {
   SimWorld& world = shared_world();
   world.reset(request("pick_place"));
-  auto v = simtest::command(arm_command_t::MODE_VELOCITY);
+  auto v = gap::sim_bridge::testing::command(arm_command_t::MODE_VELOCITY);
   v.dq = {0.5, 0, 0, 0, 0, 0};
   world.set_estop(true);
   for (int k = 0; k < 500; ++k) {
@@ -306,10 +306,10 @@ TEST_CASE("e-stop holds the arm and is flagged until released") {
 }
 
 TEST_CASE("placement: ID samples inside the ID region, OOD samples outside it, deterministic") {
-  for (const auto& task : gap::sim::task_specs()) {
+  for (const auto& task : gap::sim_bridge::task_specs()) {
     for (uint64_t seed = 0; seed < 500; ++seed) {
-      const auto id = gap::sim::sample_placement(task, seed, gap::sim::Placement::kInDistribution);
-      const auto ood = gap::sim::sample_placement(task, seed, gap::sim::Placement::kOutOfDistribution);
+      const auto id = gap::sim_bridge::sample_placement(task, seed, gap::sim_bridge::Placement::kInDistribution);
+      const auto ood = gap::sim_bridge::sample_placement(task, seed, gap::sim_bridge::Placement::kOutOfDistribution);
       REQUIRE(id.size() == task.placed.size());
       for (size_t i = 0; i < id.size(); ++i) {
         const auto& pb = task.placed[i];
@@ -321,21 +321,21 @@ TEST_CASE("placement: ID samples inside the ID region, OOD samples outside it, d
         // Everything stays within the arm's comfortable reach.
         CHECK(std::hypot(ood[i].x, ood[i].y) < 0.56);
       }
-      const auto again = gap::sim::sample_placement(task, seed, gap::sim::Placement::kInDistribution);
+      const auto again = gap::sim_bridge::sample_placement(task, seed, gap::sim_bridge::Placement::kInDistribution);
       for (size_t i = 0; i < id.size(); ++i) CHECK(again[i].x == id[i].x);
     }
   }
   // Different seeds give different placements.
-  const auto& t = gap::sim::task_specs().front();
-  CHECK(gap::sim::sample_placement(t, 1, gap::sim::Placement::kInDistribution)[0].x !=
-        gap::sim::sample_placement(t, 2, gap::sim::Placement::kInDistribution)[0].x);
+  const auto& t = gap::sim_bridge::task_specs().front();
+  CHECK(gap::sim_bridge::sample_placement(t, 1, gap::sim_bridge::Placement::kInDistribution)[0].x !=
+        gap::sim_bridge::sample_placement(t, 2, gap::sim_bridge::Placement::kInDistribution)[0].x);
 }
 
 TEST_CASE("reset places the task's bodies where the sampler says and objects rest") {
   SimWorld& world = shared_world();
-  for (const auto& task : gap::sim::task_specs()) {
+  for (const auto& task : gap::sim_bridge::task_specs()) {
     world.reset(request(task.name, 11));
-    const auto poses = gap::sim::sample_placement(task, 11, gap::sim::Placement::kInDistribution);
+    const auto poses = gap::sim_bridge::sample_placement(task, 11, gap::sim_bridge::Placement::kInDistribution);
     for (size_t i = 0; i < poses.size(); ++i) {
       std::array<double, 3> p{};
       std::array<double, 4> q{};
@@ -428,14 +428,14 @@ TEST_CASE("visual perturbations change colours and are undone by the next reset"
   w.reset(r);
   const auto* m = w.model();
   (void)m;
-  r.perturbation = gap::sim::Perturbation::kTableColor;
+  r.perturbation = gap::sim_bridge::Perturbation::kTableColor;
   w.reset(r);  // must not throw; colours are checked in the camera test
-  r.perturbation = gap::sim::Perturbation::kLighting;
+  r.perturbation = gap::sim_bridge::Perturbation::kLighting;
   w.reset(r);
-  r.perturbation = gap::sim::Perturbation::kObjectColor;
+  r.perturbation = gap::sim_bridge::Perturbation::kObjectColor;
   w.reset(r);
-  CHECK(w.perturbation() == gap::sim::Perturbation::kObjectColor);
-  CHECK_THROWS_AS(w.reset(request("no_such_task")), gap::sim::SimError);
+  CHECK(w.perturbation() == gap::sim_bridge::Perturbation::kObjectColor);
+  CHECK_THROWS_AS(w.reset(request("no_such_task")), gap::sim_bridge::SimError);
 }
 
 namespace {
@@ -443,7 +443,7 @@ namespace {
 // tool orientation; the fingers then close along (sin yaw, -cos yaw, 0)): damped least
 // squares on gap::Kinematics (the URDF, equal to the MJCF) from the zero configuration.
 std::array<double, 6> tool_down_ik(const Eigen::Vector3d& p, double yaw) {
-  static const gap::RobotModel model = simtest::robot();
+  static const gap::RobotModel model = gap::sim_bridge::testing::robot();
   const gap::Kinematics kin(model);
   const Eigen::Matrix3d goal =
       Eigen::Quaterniond(0.0, std::cos(0.5 * yaw), std::sin(0.5 * yaw), 0.0).toRotationMatrix();
@@ -474,7 +474,7 @@ double yaw_of(const std::array<double, 4>& q) { return 2.0 * std::atan2(q[3], q[
 
 // Hold the arm at q (position mode, a fresh command every tick) with the gripper target g.
 void hold_for(SimWorld& w, const std::array<double, 6>& q, double g, int ticks) {
-  auto c = simtest::command(arm_command_t::MODE_POSITION, q, g);
+  auto c = gap::sim_bridge::testing::command(arm_command_t::MODE_POSITION, q, g);
   for (int k = 0; k < ticks; ++k) {
     c.seq = k;
     w.set_command(c);

@@ -16,7 +16,7 @@
 #include <string>
 #include <vector>
 
-namespace pairing_log {
+namespace gap::testing::pairing_log {
 
 inline constexpr int kSide = 4;             // frames are kSide x kSide RGB
 inline constexpr int kTicks = 6;            // policy ticks per episode
@@ -145,4 +145,4 @@ inline std::vector<Episode> write(const std::string& path, int episodes, bool in
   return truth;
 }
 
-}  // namespace pairing_log
+}  // namespace gap::testing::pairing_log

@@ -13,7 +13,7 @@
 #include <thread>
 #include <vector>
 
-namespace gap::test {
+namespace gap::tools::testing {
 
 class ChildProcess {
  public:
@@ -132,4 +132,4 @@ inline std::string unique_udpm_url(int salt = 0) {
   return "udpm://239.255.76.67:" + std::to_string(10000 + (getpid() * 7 + salt) % 40000) + "?ttl=0";
 }
 
-}  // namespace gap::test
+}  // namespace gap::tools::testing

@@ -12,7 +12,7 @@
 #include "gap/tools/launch_spec.hpp"
 
 namespace fs = std::filesystem;
-using gap::test::ChildProcess;
+using gap::tools::testing::ChildProcess;
 
 namespace {
 
@@ -121,7 +121,7 @@ TEST_CASE("gap-launch --check validates without starting anything", "[launch][pr
 TEST_CASE("start order follows 'after' and ready channels, and SIGTERM stops all", "[launch][process]") {
   Subreaper subreaper;
   const auto dir = temp_dir();
-  const std::string url = gap::test::unique_udpm_url(1);
+  const std::string url = gap::tools::testing::unique_udpm_url(1);
   const std::string file = write(dir, "[launch]\nname = \"order\"\nlcm_url = \"" + url + "\"\nlog_dir = \"" +
                                           (dir / "logs").string() + "\"\nstop_timeout_s = 2\n"
                                           "[[process]]\nname = \"c\"\ncommand = \"sleep\"\nargs = [\"300\"]\nafter = [\"b\"]\n"
@@ -148,7 +148,7 @@ TEST_CASE("start order follows 'after' and ready channels, and SIGTERM stops all
   REQUIRE(status != -1);
   REQUIRE(WIFEXITED(status));
   CHECK(WEXITSTATUS(status) == 0);
-  for (pid_t p : pids) CHECK(gap::test::wait_gone(p, 10));
+  for (pid_t p : pids) CHECK(gap::tools::testing::wait_gone(p, 10));
   // Reverse order: c is stopped first, a last.
   const std::string end = launch.output();
   CHECK(end.find("stopping c") < end.find("stopping b"));
@@ -181,7 +181,7 @@ TEST_CASE("a crashing child is restarted with backoff and given up after its lim
   CHECK_THAT(out, Catch::Contains("restarting crasher in 0.20 s (restart 2 of 3)"));
   CHECK_THAT(out, Catch::Contains("restarting crasher in 0.30 s (restart 3 of 3)"));
   CHECK_THAT(out, Catch::Contains("crasher gave up after 3 restarts"));
-  CHECK(gap::test::wait_gone(started_pids(out, "steady").at(0), 10));
+  CHECK(gap::tools::testing::wait_gone(started_pids(out, "steady").at(0), 10));
 }
 
 TEST_CASE("restart = never: a failing process stops the stack with a non-zero exit", "[launch][process]") {
@@ -215,7 +215,7 @@ TEST_CASE("shutdown escalates SIGINT -> SIGTERM -> SIGKILL for stubborn children
   CHECK_THAT(out, Catch::Contains("stopping mule (pid " + std::to_string(mule) + ") with Interrupt"));
   CHECK_THAT(out, Catch::Contains("with Terminated"));
   CHECK_THAT(out, Catch::Contains("with Killed"));
-  CHECK(gap::test::wait_gone(mule, 10));
+  CHECK(gap::tools::testing::wait_gone(mule, 10));
   // The whole process group is gone (its orphans come to us as subreaper: reap them).
   for (int i = 0; i < 500 && kill(-mule, 0) == 0; ++i) {
     int st = 0;
@@ -236,9 +236,9 @@ TEST_CASE("no child survives gap-launch being killed with SIGKILL", "[launch][pr
   const std::string out = launch.output();
   const pid_t one = started_pids(out, "one").at(0);
   const pid_t two = started_pids(out, "two").at(0);
-  REQUIRE(!gap::test::process_gone(one));
+  REQUIRE(!gap::tools::testing::process_gone(one));
   launch.signal(SIGKILL);
   REQUIRE(launch.wait_exit(30) != -1);
-  CHECK(gap::test::wait_gone(one, 10));
-  CHECK(gap::test::wait_gone(two, 10));
+  CHECK(gap::tools::testing::wait_gone(one, 10));
+  CHECK(gap::tools::testing::wait_gone(two, 10));
 }

@@ -19,7 +19,7 @@ std::vector<std::string> type_names() {
 TEST_CASE("the type jar contains every type", "[lcm-spy]") {
   const std::string jar = std::string(GAP_BINARY_DIR) + "/lcmtypes/gap_lcmtypes.jar";
   REQUIRE(fs::exists(jar));
-  gap::test::ChildProcess list({"jar", "tf", jar});
+  gap::tools::testing::ChildProcess list({"jar", "tf", jar});
   REQUIRE(list.wait_exit(60) != -1);
   const std::string out = list.output();
   const auto names = type_names();
@@ -31,8 +31,8 @@ TEST_CASE("the type jar contains every type", "[lcm-spy]") {
 }
 
 TEST_CASE("tools/lcm-spy starts under xvfb-run, finds our types and stays up", "[lcm-spy][process]") {
-  gap::test::ChildProcess spy({"xvfb-run", "-a", std::string(GAP_SOURCE_DIR) + "/tools/lcm-spy",
-                               "--lcm-url=" + gap::test::unique_udpm_url(3)},
+  gap::tools::testing::ChildProcess spy({"xvfb-run", "-a", std::string(GAP_SOURCE_DIR) + "/tools/lcm-spy",
+                               "--lcm-url=" + gap::tools::testing::unique_udpm_url(3)},
                               {"GAP_BUILD_DIR=" + std::string(GAP_BINARY_DIR)});
   const std::string expected = "Found " + std::to_string(type_names().size()) + " LCM types";
   REQUIRE(spy.wait_for(expected, 60));

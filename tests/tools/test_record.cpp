@@ -37,8 +37,8 @@ TEST_CASE("record file names and logger command line", "[record]") {
 TEST_CASE("gap-record records what is published into a standard LCM log", "[record][process]") {
   const fs::path dir = fs::temp_directory_path() / ("gap_record_test_" + std::to_string(getpid()));
   fs::remove_all(dir);
-  const std::string url = gap::test::unique_udpm_url(2);
-  gap::test::ChildProcess rec({std::string(GAP_BINARY_DIR) + "/bin/gap-record", "--dir", dir.string(), "--name", "t",
+  const std::string url = gap::tools::testing::unique_udpm_url(2);
+  gap::tools::testing::ChildProcess rec({std::string(GAP_BINARY_DIR) + "/bin/gap-record", "--dir", dir.string(), "--name", "t",
                                "--lcm-url", url, "--report-s", "0.5"});
   REQUIRE(rec.wait_for("recording all channels", 30));
   // Publish until the recorder has counted some, then a known batch.

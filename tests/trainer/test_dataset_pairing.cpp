@@ -17,11 +17,11 @@ TEST_CASE("a frame logged after its tick's ARM_STATE belongs to the next tick, a
   const fs::path dir = fs::path(GAP_BINARY_DIR) / "tests" / "trainer_scratch" / "pairing";
   fs::remove_all(dir);
   fs::create_directories(dir);
-  const auto truth = pairing_log::write((dir / "a.lcmlog").string(), 2, /*inexact_tail=*/true);
+  const auto truth = gap::testing::pairing_log::write((dir / "a.lcmlog").string(), 2, /*inexact_tail=*/true);
   BuildOptions o;
   o.cameras = {{"wrist", "CAMERA_WRIST"}};
-  o.image_width = pairing_log::kSide;
-  o.image_height = pairing_log::kSide;
+  o.image_width = gap::testing::pairing_log::kSide;
+  o.image_height = gap::testing::pairing_log::kSide;
   const auto rep = build_dataset({(dir / "a.lcmlog").string()}, (dir / "ds").string(), o);
   INFO(rep.to_text());
   REQUIRE(rep.episodes_kept == 2);
@@ -36,7 +36,7 @@ TEST_CASE("a frame logged after its tick's ARM_STATE belongs to the next tick, a
   CHECK(rep.dropped.at("sample_frame_received_after_state") == static_cast<uint64_t>(late));
   const Dataset ds = Dataset::open((dir / "ds").string());
   REQUIRE(ds.episodes().size() == 2);
-  const size_t img = pairing_log::kSide * pairing_log::kSide * 3;
+  const size_t img = gap::testing::pairing_log::kSide * gap::testing::pairing_log::kSide * 3;
   for (size_t e = 0; e < 2; ++e) {
     const auto& ep = ds.episodes()[e];
     const auto& samples = truth[e].samples;

@@ -68,9 +68,9 @@ RolloutResult planned_rollout(const EvalPlan& plan, const std::string& label, in
 
 class Evaluator {
  public:
-  /// @throws gap::sim::SimError, gap::ConfigError, gap::sim::CameraError
-  Evaluator(const gap::RobotModel& robot, const gap::sim::SimConfig& sim, const gap::controller::ServoConfig& servo,
-            gap::sim::GlContextFactory gl);
+  /// @throws gap::sim_bridge::SimError, gap::ConfigError, gap::sim_bridge::CameraError
+  Evaluator(const gap::RobotModel& robot, const gap::sim_bridge::SimConfig& sim, const gap::controller::ServoConfig& servo,
+            gap::sim_bridge::GlContextFactory gl);
   ~Evaluator();
   Evaluator(const Evaluator&) = delete;
   Evaluator& operator=(const Evaluator&) = delete;

@@ -4,7 +4,7 @@
 /// harness. For each policy a launch file is generated (gap-sim in real time, gap-servo, and
 /// gap-infer with the checkpoint, or gap-expert) on a private udpm:// URL (a free port,
 /// ttl=0) and started with gap-launch, the same supervisor users run; the episodes are driven
-/// through SIM_CONTROL / SIM_TASK / EPISODE (gap::sim::LiveEpisodes, shared with gap-collect
+/// through SIM_CONTROL / SIM_TASK / EPISODE (gap::sim_bridge::LiveEpisodes, shared with gap-collect
 /// --live); success is the simulator's success predicate as reported in SIM_TASK (10 Hz);
 /// the stack is stopped (SIGINT to gap-launch, which stops its children in reverse order)
 /// before the next policy. Real time: results are not deterministic.

@@ -13,7 +13,7 @@
 
 #include "gap/common/lcm_node.hpp"
 
-namespace gap::sim {
+namespace gap::sim_bridge {
 
 class BusLogWriter {
  public:
@@ -41,4 +41,4 @@ class BusLogWriter {
   int64_t events_ = 0;
 };
 
-}  // namespace gap::sim
+}  // namespace gap::sim_bridge

@@ -24,7 +24,7 @@ struct mjModel_;
 struct mjData_;
 struct mjrContext_;
 
-namespace gap::sim {
+namespace gap::sim_bridge {
 
 class SimWorld;
 
@@ -95,4 +95,4 @@ class CameraRig {
   std::vector<unsigned char> pixels_;
 };
 
-}  // namespace gap::sim
+}  // namespace gap::sim_bridge

@@ -18,7 +18,7 @@
 #include "gap/sim_bridge/expert.hpp"
 #include "gap/sim_bridge/sim_node.hpp"
 
-namespace gap::sim {
+namespace gap::sim_bridge {
 
 /// gap-collect's own keys (config/collect.toml, section [collect]).
 struct CollectConfig {
@@ -123,4 +123,4 @@ CollectSummary run_live_collection(const CollectConfig& collect, const std::stri
 /// summary.json contents for `summary` (also used by tests).
 std::string summary_json(const CollectSummary& summary);
 
-}  // namespace gap::sim
+}  // namespace gap::sim_bridge

@@ -25,7 +25,7 @@
 #include "gap/common/config.hpp"
 #include "gap/common/lcm_node.hpp"
 
-namespace gap::sim {
+namespace gap::sim_bridge {
 
 /// gap-expert's configuration (config/expert.toml).
 struct ExpertConfig {
@@ -150,4 +150,4 @@ class ExpertNode {
   int64_t total_chunks_ = 0;
 };
 
-}  // namespace gap::sim
+}  // namespace gap::sim_bridge

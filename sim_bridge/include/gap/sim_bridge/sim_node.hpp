@@ -7,7 +7,7 @@
 /// Lockstep in one process over memq:// (deterministic, as fast as the machine allows):
 /// @code
 ///   gap::LcmNode node("memq://");
-///   gap::sim::SimNode sim(node, robot, config);
+///   gap::sim_bridge::SimNode sim(node, robot, config);
 ///   gap::controller::ServoNode servo(node, robot, servo_config);  // or anything that answers
 ///   for (;;) {
 ///     sim.publish();                               // cameras when due, ARM_STATE(k), SIM_TASK when due
@@ -43,7 +43,7 @@
 #include "gap/sim_bridge/camera.hpp"
 #include "gap/sim_bridge/world.hpp"
 
-namespace gap::sim {
+namespace gap::sim_bridge {
 
 /// gap-sim's configuration (config/sim.toml; keys in docs/sim_bridge.md).
 struct SimConfig {
@@ -178,4 +178,4 @@ class SimNode {
   gap::RateLimiter warn_limiter_{1000000};
 };
 
-}  // namespace gap::sim
+}  // namespace gap::sim_bridge

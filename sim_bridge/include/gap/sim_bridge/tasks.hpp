@@ -10,7 +10,7 @@
 #include <string_view>
 #include <vector>
 
-namespace gap::sim {
+namespace gap::sim_bridge {
 
 /// Where initial object placements are drawn from.
 enum class Placement {
@@ -83,4 +83,4 @@ struct PlanarPose {
 /// pairwise separation at least task.min_separation (rejection sampling).
 std::vector<PlanarPose> sample_placement(const TaskSpec& task, uint64_t seed, Placement placement);
 
-}  // namespace gap::sim
+}  // namespace gap::sim_bridge

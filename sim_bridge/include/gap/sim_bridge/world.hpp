@@ -25,7 +25,7 @@
 struct mjModel_;
 struct mjData_;
 
-namespace gap::sim {
+namespace gap::sim_bridge {
 
 /// Number of arm joints gap-sim simulates (the gap6 chain).
 inline constexpr int kArmJoints = 6;
@@ -195,4 +195,4 @@ class SimWorld {
   CommandCounters counters_{};
 };
 
-}  // namespace gap::sim
+}  // namespace gap::sim_bridge
