@@ -91,13 +91,7 @@ int run_dataset(const DatasetArgs& a) {
   return r.episodes_kept > 0 ? 0 : 1;
 }
 
-int run_phases(const PhasesArgs& a) {
-  if (a.rho != "lstm" && a.rho != "fixed" && a.rho != "smooth")
-    throw gap::ConfigError("--rho", "rho", "expected lstm, fixed or smooth");
-  const Dataset ds = Dataset::open(a.data);
-  if (a.plot >= 0 && static_cast<size_t>(a.plot) >= ds.episodes().size())  // before any work
-    throw gap::ConfigError("--plot", "plot", "episode index out of range (dataset has " +
-                                                  std::to_string(ds.episodes().size()) + ")");
+DetectOptions detect_options(const PhasesArgs& a) {
   DetectOptions d;
   d.cpd.alpha = a.alpha;
   d.cpd.beta = a.beta;
@@ -110,7 +104,81 @@ int run_phases(const PhasesArgs& a) {
   d.inject_noise = a.noise;
   d.noise_seed = static_cast<uint64_t>(a.noise_seed);
   d.tolerance = a.tolerance;
-  const auto phases = detect_phases(ds, d);
+  return d;
+}
+
+// rho from the phase LSTM, trained on the train split's change points; the model is saved
+// (its path and training summary go into `info`).
+void rho_from_lstm(const PhasesArgs& a, const Dataset& ds, const std::vector<EpisodePhases>& phases,
+                   std::vector<float>& rho, nlohmann::json& info) {
+  std::vector<PhaseSequence> train;
+  for (size_t e = 0; e < phases.size(); ++e)
+    if (ds.episodes()[e].split == "train") train.push_back({ds.episode_states(e), phases[e].change_points});
+  if (train.empty()) throw std::runtime_error("no training episodes in " + a.data);
+  LstmTrainLog log;
+  GAP_LOG_INFO("training the phase LSTM on %zu episodes (%d threads)", train.size(), a.lstm.threads);
+  PhaseModel model = train_phase_lstm(train, ds.delta_stats(), a.lstm, &log);
+  info["lstm"] = {{"hidden", a.lstm.hidden}, {"layers", a.lstm.layers}, {"epochs", log.loss.size()}, {"steps", a.lstm.steps}, {"lr", a.lstm.lr},
+                  {"threads", a.lstm.threads}, {"seed", a.lstm.seed}, {"batch_size", a.lstm.batch_size},
+                  {"window", a.lstm.window}, {"burn_in", a.lstm.burn_in}, {"weight_scale", a.lstm.weight_scale},
+                  {"final_loss", log.loss.empty() ? 0.0 : log.loss.back()}, {"train_seconds", log.seconds},
+                  {"episodes", train.size()}};
+  model.info_json = nlohmann::json{{"dataset", a.data}, {"cpd", info["cpd"]}, {"lstm", info["lstm"]}}.dump();
+  const std::string model_path = a.model_out.empty() ? (fs::path(a.data) / "phase_model.bin").string() : a.model_out;
+  model.save(model_path);
+  info["model"] = model_path;
+  for (size_t e = 0; e < phases.size(); ++e) {
+    const auto r = model.predict(ds.episode_states(e));
+    std::copy(r.begin(), r.end(), rho.begin() + ds.episodes()[e].start);
+  }
+}
+
+// rho by rule from the change points: a fixed value at each, or a Gaussian bump around each.
+void rho_from_rule(const PhasesArgs& a, const Dataset& ds, const std::vector<EpisodePhases>& phases,
+                   std::vector<float>& rho, nlohmann::json& info) {
+  for (size_t e = 0; e < phases.size(); ++e) {
+    const int len = static_cast<int>(ds.episodes()[e].length);
+    const auto r = a.rho == "fixed" ? rho_fixed(len, phases[e].change_points, static_cast<float>(a.fixed_rho))
+                                    : rho_smooth(len, phases[e].change_points, a.sigma);
+    std::copy(r.begin(), r.end(), rho.begin() + ds.episodes()[e].start);
+  }
+  info["rho_params"] = {{"fixed_rho", a.fixed_rho}, {"smooth_sigma", a.sigma}};
+}
+
+// The peaks of rho scored against the expert's phases as the change points were: that is
+// what the policy sees.
+nlohmann::json score_rho_peaks(const PhasesArgs& a, const Dataset& ds, const std::vector<EpisodePhases>& phases,
+                               const std::vector<float>& rho) {
+  std::vector<EpisodePhases> peaks = phases;
+  for (size_t e = 0; e < peaks.size(); ++e) {
+    if (!peaks[e].has_expert) continue;
+    const auto& ep = ds.episodes()[e];
+    peaks[e].change_points = rho_peaks(rho.data() + ep.start, static_cast<int>(ep.length), 0.2f, a.min_segment);
+    peaks[e].score = score_change_points(peaks[e].change_points, peaks[e].expert, a.tolerance);
+  }
+  return nlohmann::json::parse(score_json(ds, peaks, a.tolerance));
+}
+
+// --plot E: episode E's signals, rho, the change points and the expert's phases as a PNG.
+std::string plot_phases(const PhasesArgs& a, const Dataset& ds, const std::vector<EpisodePhases>& phases,
+                        const std::vector<float>& rho) {
+  const auto e = static_cast<size_t>(a.plot);
+  const auto& ep = ds.episodes()[e];
+  const std::vector<float> r(rho.begin() + ep.start, rho.begin() + ep.start + ep.length);
+  const std::string png = a.plot_out.empty() ? (fs::path(a.data) / ("phases_episode" + std::to_string(e) + ".png")).string()
+                                             : a.plot_out;
+  plot_episode(ds, e, r, phases[e].change_points, phases[e].expert, png, "rho: " + a.rho);
+  return png;
+}
+
+int run_phases(const PhasesArgs& a) {
+  if (a.rho != "lstm" && a.rho != "fixed" && a.rho != "smooth")
+    throw gap::ConfigError("--rho", "rho", "expected lstm, fixed or smooth");
+  const Dataset ds = Dataset::open(a.data);
+  if (a.plot >= 0 && static_cast<size_t>(a.plot) >= ds.episodes().size())  // before any work
+    throw gap::ConfigError("--plot", "plot", "episode index out of range (dataset has " +
+                                                  std::to_string(ds.episodes().size()) + ")");
+  const auto phases = detect_phases(ds, detect_options(a));
   const auto n = static_cast<size_t>(ds.num_samples());
   std::vector<float> rho(n, 0.0f);
   std::vector<uint8_t> cpd(n, 0);
@@ -122,65 +190,20 @@ int run_phases(const PhasesArgs& a) {
                            {"on", a.cotpc ? "actions (CoTPC-style cosine)" : "proprioception"},
                            {"noise_injected", a.noise}}},
                          {"rho", a.rho}};
-  std::string model_path;
-  if (a.rho == "lstm") {
-    std::vector<PhaseSequence> train;
-    for (size_t e = 0; e < phases.size(); ++e)
-      if (ds.episodes()[e].split == "train") train.push_back({ds.episode_states(e), phases[e].change_points});
-    if (train.empty()) throw std::runtime_error("no training episodes in " + a.data);
-    LstmTrainLog log;
-    GAP_LOG_INFO("training the phase LSTM on %zu episodes (%d threads)", train.size(), a.lstm.threads);
-    PhaseModel model = train_phase_lstm(train, ds.delta_stats(), a.lstm, &log);
-    info["lstm"] = {{"hidden", a.lstm.hidden}, {"layers", a.lstm.layers}, {"epochs", log.loss.size()}, {"steps", a.lstm.steps}, {"lr", a.lstm.lr},
-                    {"threads", a.lstm.threads}, {"seed", a.lstm.seed}, {"batch_size", a.lstm.batch_size},
-                    {"window", a.lstm.window}, {"burn_in", a.lstm.burn_in}, {"weight_scale", a.lstm.weight_scale},
-                    {"final_loss", log.loss.empty() ? 0.0 : log.loss.back()}, {"train_seconds", log.seconds},
-                    {"episodes", train.size()}};
-    model.info_json = nlohmann::json{{"dataset", a.data}, {"cpd", info["cpd"]}, {"lstm", info["lstm"]}}.dump();
-    model_path = a.model_out.empty() ? (fs::path(a.data) / "phase_model.bin").string() : a.model_out;
-    model.save(model_path);
-    info["model"] = model_path;
-    for (size_t e = 0; e < phases.size(); ++e) {
-      const auto r = model.predict(ds.episode_states(e));
-      std::copy(r.begin(), r.end(), rho.begin() + ds.episodes()[e].start);
-    }
-  } else {
-    for (size_t e = 0; e < phases.size(); ++e) {
-      const int len = static_cast<int>(ds.episodes()[e].length);
-      const auto r = a.rho == "fixed" ? rho_fixed(len, phases[e].change_points, static_cast<float>(a.fixed_rho))
-                                      : rho_smooth(len, phases[e].change_points, a.sigma);
-      std::copy(r.begin(), r.end(), rho.begin() + ds.episodes()[e].start);
-    }
-    info["rho_params"] = {{"fixed_rho", a.fixed_rho}, {"smooth_sigma", a.sigma}};
-  }
+  if (a.rho == "lstm")
+    rho_from_lstm(a, ds, phases, rho, info);
+  else
+    rho_from_rule(a, ds, phases, rho, info);
   info["score_cpd"] = nlohmann::json::parse(score_json(ds, phases, a.tolerance));
-  // Score the peaks of rho as well: that is what the policy sees.
-  std::vector<EpisodePhases> peaks = phases;
-  for (size_t e = 0; e < peaks.size(); ++e) {
-    if (!peaks[e].has_expert) continue;
-    const auto& ep = ds.episodes()[e];
-    peaks[e].change_points = rho_peaks(rho.data() + ep.start, static_cast<int>(ep.length), 0.2f, a.min_segment);
-    peaks[e].score = score_change_points(peaks[e].change_points, peaks[e].expert, a.tolerance);
-  }
-  info["score_rho_peaks"] = nlohmann::json::parse(score_json(ds, peaks, a.tolerance));
+  info["score_rho_peaks"] = score_rho_peaks(a, ds, phases, rho);
   size_t n_cp = 0;
   for (const auto& p : phases) n_cp += p.change_points.size();
   info["change_points"] = n_cp;
   write_phase_labels(a.data, rho, cpd, info.dump());
-
-  if (a.plot >= 0) {
-    const auto e = static_cast<size_t>(a.plot);
-    const auto& ep = ds.episodes()[e];
-    const std::vector<float> r(rho.begin() + ep.start, rho.begin() + ep.start + ep.length);
-    const std::string png = a.plot_out.empty() ? (fs::path(a.data) / ("phases_episode" + std::to_string(e) + ".png")).string()
-                                               : a.plot_out;
-    plot_episode(ds, e, r, phases[e].change_points, phases[e].expert, png, "rho: " + a.rho);
-    info["plot"] = png;
-  }
+  if (a.plot >= 0) info["plot"] = plot_phases(a, ds, phases, rho);
   std::cout << info.dump() << std::endl;
   return 0;
 }
-
 
 /// `gap-train policy ...` runs gap-train-policy (beside this binary) with the effective
 /// options as flags: policy training links libtorch's training code, which dataset and phases
