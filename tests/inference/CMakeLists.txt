@@ -40,3 +40,7 @@ if(TARGET gap-eval)
     WORKING_DIRECTORY ${CMAKE_SOURCE_DIR})
   set_tests_properties(demo_quick PROPERTIES TIMEOUT 1200 LABELS demo)
 endif()
+
+# One lockstep episode loop for collection and evaluation: canonical log digests compared.
+gap_add_test(test_lockstep_runner SOURCES test_lockstep_runner.cpp
+  LIBS gap::inference_eval gap::sim_collect gap_test_support TIMEOUT 600)

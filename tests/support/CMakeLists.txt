@@ -8,3 +8,7 @@ gap_target_warnings(gap_alloc_counter)
 # gap_test_support: header-only helpers shared by the tests (run_process.hpp).
 add_library(gap_test_support INTERFACE)
 target_include_directories(gap_test_support INTERFACE ${CMAKE_CURRENT_SOURCE_DIR})
+
+# gap-log-digest: canonical digests of LCM logs (log_digest.hpp), for checking that a change
+# to a lockstep path leaves its logs as they were.
+gap_add_executable(gap-log-digest SOURCES log_digest_main.cpp LIBS gap_test_support gap::lcmtypes)
