@@ -37,6 +37,7 @@ add_subdirectory(drivers)
 add_subdirectory(trainer)
 add_subdirectory(inference)
 add_subdirectory(tools)
+add_subdirectory(study)   # the study runner: drives the executables above, no torch
 add_subdirectory(tests/support)  # allocation counting, shared by tests and benches
 add_subdirectory(bench)
 add_subdirectory(tests)

@@ -1,0 +1,58 @@
+#pragma once
+/// @file plan.hpp
+/// A grid as a list of independent cells with dependencies, and each cell's command lines.
+/// Order: every data cell, then every train cell, then every eval cell, so that one stage is
+/// one contiguous index range (one Slurm array per stage).
+
+#include <cstddef>
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "gap/study/grid.hpp"
+
+namespace gap::study {
+
+enum class Stage { kData, kTrain, kEval };
+const char* stage_name(Stage s) noexcept;
+
+struct Cell {
+  size_t index = 0;
+  Stage stage = Stage::kData;
+  std::string id;              ///< its directory under the study: data/T, train/T/M/seedS, eval/T/M/seedS/SETTING
+  std::string task;
+  std::string method;          ///< MethodSpec::name (train, eval)
+  int64_t train_seed = -1;     ///< train, eval
+  std::string setting;         ///< EvalSetting::name (eval)
+  std::vector<size_t> deps;    ///< indices of the cells whose outputs it reads
+};
+
+/// One child process of a cell: `name` also names its log (DIR/<name>.log).
+struct Command {
+  std::string name;
+  std::vector<std::string> argv;
+};
+
+/// The cells of `grid`, in stage order, each index equal to its position.
+std::vector<Cell> plan_cells(const Grid& grid);
+
+/// The command lines of `cell` with the study in `out_dir` (absolute) and the executables
+/// in `bin_dir`.
+std::vector<Command> cell_commands(const Grid& grid, const Cell& cell, const std::string& out_dir,
+                                   const std::string& bin_dir);
+
+/// The cell's commands with `out_dir` written "$OUT" and `bin_dir` "$BIN": what done.json
+/// records and compares, so a moved study or another build directory is still the same cell.
+std::vector<std::vector<std::string>> cell_signature(const std::vector<Command>& commands,
+                                                     const std::string& out_dir, const std::string& bin_dir);
+
+/// Where the cell's outputs go: out_dir/cell.id.
+std::string cell_dir(const std::string& out_dir, const Cell& cell);
+/// What the cell leaves behind besides its logs (checked after its commands succeeded):
+/// data: dataset/phase_model.bin, train: policy.ckpt, eval: results.json (relative to cell_dir).
+std::string cell_product(const Cell& cell);
+
+/// The first cell with this id; -1 if none.
+long find_cell(const std::vector<Cell>& cells, const std::string& id);
+
+}  // namespace gap::study

@@ -1,0 +1,319 @@
+// Gathering a study (gather.hpp): study.json, study.md, study.png.
+#include "gap/study/gather.hpp"
+
+#include <nlohmann/json.hpp>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <sstream>
+#include <tuple>
+
+#include "gap/common/plot.hpp"
+#include "gap/study/grid.hpp"
+#include "gap/study/plan.hpp"
+#include "gap/study/runner.hpp"
+#include "gap/study/stats.hpp"
+
+namespace gap::study {
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+namespace {
+
+struct Rollout {
+  int64_t seed = 0, episode = 0, placement_seed = 0;
+  bool success = false;
+};
+
+/// gap-eval's results.json (eval_report.hpp): only the fields the statistics need.
+std::vector<Rollout> read_rollouts(const std::string& path) {
+  std::ifstream in(path);
+  if (!in) throw std::runtime_error("cannot read " + path);
+  std::vector<Rollout> out;
+  try {
+    const json j = json::parse(in);
+    for (const auto& r : j.at("rollouts")) {
+      Rollout x;
+      x.seed = r.at("seed").get<int64_t>();
+      x.episode = r.at("episode").get<int64_t>();
+      x.placement_seed = r.at("placement_seed").get<int64_t>();
+      x.success = r.at("success").get<bool>();
+      out.push_back(x);
+    }
+  } catch (const json::exception& e) {
+    throw std::runtime_error(path + ": not gap-eval's results.json: " + e.what());
+  }
+  return out;
+}
+
+json read_json_file(const std::string& path) {
+  std::ifstream in(path);
+  if (!in) throw std::runtime_error("cannot read " + path);
+  try {
+    return json::parse(in);
+  } catch (const json::exception& e) {
+    throw std::runtime_error(path + ": not valid JSON: " + e.what());
+  }
+}
+
+std::string fixed(double v, int digits) {
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "%.*f", digits, v);
+  return buf;
+}
+
+void write_text(const std::string& path, const std::string& text) {
+  const std::string tmp = path + ".tmp";
+  {
+    std::ofstream out(tmp);
+    out << text;
+    if (!out) throw std::runtime_error("cannot write " + tmp);
+  }
+  fs::rename(tmp, path);
+}
+
+/// Results of one method in one (task, setting): per training seed.
+struct MethodCell {
+  std::map<int64_t, std::vector<Rollout>> by_seed;
+  int64_t successes() const {
+    int64_t s = 0;
+    for (const auto& [seed, v] : by_seed)
+      for (const auto& r : v) s += r.success;
+    return s;
+  }
+  int64_t rollouts() const {
+    int64_t n = 0;
+    for (const auto& [seed, v] : by_seed) n += static_cast<int64_t>(v.size());
+    return n;
+  }
+  std::vector<double> seed_rates() const {
+    std::vector<double> rates;
+    for (const auto& [seed, v] : by_seed) {
+      int64_t s = 0;
+      for (const auto& r : v) s += r.success;
+      if (!v.empty()) rates.push_back(100.0 * static_cast<double>(s) / static_cast<double>(v.size()));
+    }
+    return rates;
+  }
+};
+
+using Key = std::tuple<std::string, std::string, std::string>;  // task, setting, method
+
+void draw_plot(const Grid& g, const std::map<Key, MethodCell>& table, const std::string& path) {
+  std::vector<std::pair<std::string, std::string>> columns;  // (task, setting)
+  for (const auto& t : g.tasks)
+    for (const auto& s : g.settings) columns.emplace_back(t, s.name);
+  const int width = std::max(640, 160 + 130 * static_cast<int>(columns.size())), height = 520;
+  plot::Figure fig(width, height);
+  const std::vector<plot::Color> palette = {{31, 119, 180}, {255, 127, 14}, {44, 160, 44}, {214, 39, 40},
+                                            {148, 103, 189}, {140, 86, 75}, {227, 119, 194}, {127, 127, 127}};
+  plot::Panel p;
+  p.title = g.name + ": success per method and setting (mean +- std over training seeds)";
+  p.x_label = "task / setting";
+  p.x_min = -0.5;
+  p.x_max = static_cast<double>(columns.size()) - 0.5;
+  p.y_min = 0;
+  p.y_max = 105;
+  p.y_ticks = {0, 20, 40, 60, 80, 100};
+  const double spread = 0.6 / static_cast<double>(std::max<size_t>(1, g.methods.size()));
+  struct Bar {
+    double x, mean, std;
+    plot::Color color;
+  };
+  std::vector<Bar> bars;
+  for (size_t m = 0; m < g.methods.size(); ++m) {
+    const plot::Color color = palette[m % palette.size()];
+    bool named = false;
+    for (size_t c = 0; c < columns.size(); ++c) {
+      auto it = table.find(Key{columns[c].first, columns[c].second, g.methods[m].name});
+      if (it == table.end() || it->second.rollouts() == 0) continue;
+      const auto rates = it->second.seed_rates();
+      const double x = static_cast<double>(c) + (static_cast<double>(m) - (static_cast<double>(g.methods.size()) - 1) / 2) * spread;
+      plot::Series s;
+      s.name = named ? "" : g.methods[m].name;
+      named = true;
+      s.color = color;
+      s.x = {x};
+      s.y = {mean(rates)};
+      s.markers = true;
+      p.series.push_back(s);
+      bars.push_back({x, mean(rates), sample_std(rates), color});
+    }
+  }
+  const int left = 70, top = 40, pw = width - 100, ph = height - 130;
+  const plot::Mapping map = fig.draw(p, left, top, pw, ph);
+  for (const auto& b : bars) {
+    const int x = map.px(b.x), y0 = map.py(std::max(0.0, b.mean - b.std)), y1 = map.py(std::min(100.0, b.mean + b.std));
+    fig.line(x, y0, x, y1, b.color, 2);
+    fig.line(x - 5, y0, x + 5, y0, b.color, 2);
+    fig.line(x - 5, y1, x + 5, y1, b.color, 2);
+  }
+  for (size_t c = 0; c < columns.size(); ++c) {
+    const int x = map.px(static_cast<double>(c)) - 50;
+    fig.text(columns[c].first, x, top + ph + 22, 0.42);
+    fig.text(columns[c].second, x, top + ph + 40, 0.42);
+  }
+  fig.text("success [%]", 8, top - 10, 0.45);
+  fig.save_png(path);
+}
+
+}  // namespace
+
+GatherSummary gather(const std::string& out_dir_in) {
+  const std::string out_dir = fs::absolute(out_dir_in).lexically_normal().string();
+  const Grid g = load_grid(out_dir + "/grid.toml");
+  const std::vector<Cell> cells = plan_cells(g);
+  GatherSummary sum;
+  sum.cells = cells.size();
+
+  json jcells = json::array();
+  std::map<Key, MethodCell> table;
+  struct StageCost {
+    size_t cells = 0;
+    double wall = 0, cpu = 0, overhead = 0, max_fraction = 0;
+  };
+  std::map<std::string, StageCost> cost;
+  for (const auto& c : cells) {
+    json jc = {{"index", c.index}, {"id", c.id}, {"stage", stage_name(c.stage)}, {"task", c.task}};
+    if (c.stage != Stage::kData) jc["method"] = c.method, jc["train_seed"] = c.train_seed;
+    if (c.stage == Stage::kEval) jc["setting"] = c.setting;
+    const bool done = cell_done(out_dir, c);
+    jc["done"] = done;
+    if (done) {
+      ++sum.cells_done;
+      const json d = read_json_file(cell_dir(out_dir, c) + "/done.json");
+      const double wall = d.value("wall_s", 0.0), overhead = d.value("runner_overhead_s", 0.0);
+      jc["wall_s"] = wall;
+      jc["children_cpu_s"] = d.value("children_cpu_s", 0.0);
+      jc["runner_overhead_s"] = overhead;
+      jc["runner_cpu_s"] = d.value("runner_cpu_s", 0.0);
+      jc["host"] = d.value("host", "");
+      StageCost& sc = cost[stage_name(c.stage)];
+      ++sc.cells;
+      sc.wall += wall;
+      sc.cpu += d.value("children_cpu_s", 0.0);
+      sc.overhead += overhead;
+      if (wall > 0) sc.max_fraction = std::max(sc.max_fraction, overhead / wall);
+      if (c.stage == Stage::kEval) {
+        const auto rollouts = read_rollouts(cell_dir(out_dir, c) + "/results.json");
+        int64_t s = 0;
+        for (const auto& r : rollouts) s += r.success;
+        const int64_t n = static_cast<int64_t>(rollouts.size());
+        const Interval w = wilson_interval(s, n);
+        jc["successes"] = s;
+        jc["rollouts"] = n;
+        jc["success_percent"] = n ? 100.0 * static_cast<double>(s) / static_cast<double>(n) : 0.0;
+        jc["wilson95_percent"] = {100 * w.low, 100 * w.high};
+        table[Key{c.task, c.setting, c.method}].by_seed[c.train_seed] = rollouts;
+      }
+    }
+    jcells.push_back(jc);
+  }
+
+  std::ostringstream md;
+  md << "## " << g.name << ": success [%], mean +- std over training seeds\n\n"
+     << "Each entry: mean +- sample std of the per-seed success rates (n = training seeds), then the 95% Wilson "
+        "interval of all its rollouts pooled. Cells: "
+     << sum.cells_done << " of " << sum.cells << " finished.\n\n| method |";
+  for (const auto& t : g.tasks)
+    for (const auto& s : g.settings) md << " " << t << " " << s.name << " |";
+  md << "\n| --- |";
+  for (size_t i = 0; i < g.tasks.size() * g.settings.size(); ++i) md << " --- |";
+  md << "\n";
+  json jtable = json::array();
+  for (const auto& m : g.methods) {
+    md << "| " << m.name << " |";
+    for (const auto& t : g.tasks)
+      for (const auto& s : g.settings) {
+        auto it = table.find(Key{t, s.name, m.name});
+        if (it == table.end() || it->second.rollouts() == 0) {
+          md << " - |";
+          continue;
+        }
+        const MethodCell& mc = it->second;
+        const auto rates = mc.seed_rates();
+        const Interval w = wilson_interval(mc.successes(), mc.rollouts());
+        md << " " << fixed(mean(rates), 1) << " +- " << fixed(sample_std(rates), 1) << " (n=" << rates.size() << ") ["
+           << fixed(100 * w.low, 1) << ", " << fixed(100 * w.high, 1) << "] |";
+        jtable.push_back({{"task", t}, {"setting", s.name}, {"method", m.name}, {"seeds", rates.size()},
+                          {"per_seed_percent", rates}, {"mean_percent", mean(rates)}, {"std_percent", sample_std(rates)},
+                          {"successes", mc.successes()}, {"rollouts", mc.rollouts()},
+                          {"wilson95_percent", {100 * w.low, 100 * w.high}}});
+      }
+    md << "\n";
+  }
+
+  json jcmp = json::array();
+  if (!g.stats.comparisons.empty()) {
+    md << "\n## Paired differences [points]\n\n"
+       << "a - b over the rollouts both have (same training seed, eval seed, episode, placement seed); 95% interval "
+          "from a two-level bootstrap (training seeds, then rollouts; "
+       << g.stats.bootstrap_samples << " replicates, seed " << g.stats.bootstrap_seed
+       << "). Rollouts needed: per method, to detect the observed rates' difference with a two-sided two-proportion "
+          "test at alpha 0.05 with power 0.8.\n\n"
+       << "| task | setting | a - b | difference | 95% CI | pairs (seeds) | a | b | rollouts needed |\n"
+       << "| --- | --- | --- | --- | --- | --- | --- | --- | --- |\n";
+  }
+  for (const auto& [a, b] : g.stats.comparisons)
+    for (const auto& t : g.tasks)
+      for (const auto& s : g.settings) {
+        auto ia = table.find(Key{t, s.name, a}), ib = table.find(Key{t, s.name, b});
+        if (ia == table.end() || ib == table.end()) continue;
+        std::map<std::tuple<int64_t, int64_t, int64_t, int64_t>, bool> of_b;
+        for (const auto& [seed, v] : ib->second.by_seed)
+          for (const auto& r : v) of_b[{seed, r.seed, r.episode, r.placement_seed}] = r.success;
+        std::vector<PairedOutcome> pairs;
+        int64_t sa = 0, sb = 0;
+        for (const auto& [seed, v] : ia->second.by_seed)
+          for (const auto& r : v) {
+            auto it = of_b.find({seed, r.seed, r.episode, r.placement_seed});
+            if (it == of_b.end()) continue;
+            pairs.push_back({seed, r.success, it->second});
+            sa += r.success;
+            sb += it->second;
+          }
+        if (pairs.empty()) continue;
+        const PairedDifference d = paired_bootstrap(pairs, g.stats.bootstrap_samples, static_cast<uint64_t>(g.stats.bootstrap_seed));
+        const double n = static_cast<double>(pairs.size());
+        const double pa = static_cast<double>(sa) / n, pb = static_cast<double>(sb) / n;
+        const int64_t needed = rollouts_to_detect(pa, pb);
+        jcmp.push_back({{"task", t}, {"setting", s.name}, {"a", a}, {"b", b}, {"pairs", d.pairs}, {"train_seeds", d.groups},
+                        {"a_percent", 100 * pa}, {"b_percent", 100 * pb}, {"difference_points", 100 * d.difference},
+                        {"ci95_points", {100 * d.ci.low, 100 * d.ci.high}},
+                        {"rollouts_needed_per_method", needed < 0 ? json(nullptr) : json(needed)},
+                        {"unpaired_a", ia->second.rollouts() - d.pairs}, {"unpaired_b", ib->second.rollouts() - d.pairs}});
+        md << "| " << t << " | " << s.name << " | " << a << " - " << b << " | " << (d.difference >= 0 ? "+" : "")
+           << fixed(100 * d.difference, 1) << " | [" << fixed(100 * d.ci.low, 1) << ", " << fixed(100 * d.ci.high, 1)
+           << "] | " << d.pairs << " (" << d.groups << ") | " << fixed(100 * pa, 1) << " | " << fixed(100 * pb, 1) << " | "
+           << (needed < 0 ? std::string("- (no difference)") : std::to_string(needed)) << " |\n";
+      }
+
+  json jcost = json::object();
+  md << "\n## Compute\n\n| stage | cells finished | wall s | children CPU-s | runner overhead s | overhead, worst cell |\n"
+     << "| --- | --- | --- | --- | --- | --- |\n";
+  for (const char* st : {"data", "train", "eval"}) {
+    const StageCost& sc = cost[st];
+    jcost[st] = {{"cells", sc.cells}, {"wall_s", sc.wall}, {"children_cpu_s", sc.cpu}, {"runner_overhead_s", sc.overhead},
+                 {"runner_overhead_max_fraction", sc.max_fraction}};
+    md << "| " << st << " | " << sc.cells << " | " << fixed(sc.wall, 1) << " | " << fixed(sc.cpu, 1) << " | "
+       << fixed(sc.overhead, 3) << " | " << fixed(100 * sc.max_fraction, 2) << "% |\n";
+  }
+
+  sum.study_json = out_dir + "/study.json";
+  sum.table_md = out_dir + "/study.md";
+  sum.plot_png = out_dir + "/study.png";
+  const json study = {{"name", g.name}, {"grid", out_dir + "/grid.toml"}, {"cells_total", sum.cells},
+                      {"cells_done", sum.cells_done}, {"cells", jcells}, {"table", jtable}, {"comparisons", jcmp},
+                      {"compute", jcost}};
+  write_text(sum.study_json, study.dump(2) + "\n");
+  sum.markdown = md.str();
+  write_text(sum.table_md, sum.markdown);
+  draw_plot(g, table, sum.plot_png);
+  return sum;
+}
+
+}  // namespace gap::study
