@@ -112,8 +112,7 @@ void draw_plot(const Grid& g, const std::map<Key, MethodCell>& table, const std:
   const std::vector<plot::Color> palette = {{31, 119, 180}, {255, 127, 14}, {44, 160, 44}, {214, 39, 40},
                                             {148, 103, 189}, {140, 86, 75}, {227, 119, 194}, {127, 127, 127}};
   plot::Panel p;
-  p.title = g.name + ": success per method and setting (mean +- std over training seeds)";
-  p.x_label = "task / setting";
+  p.title = g.name + ": success rate in percent, mean +- std over training seeds";
   p.x_min = -0.5;
   p.x_max = static_cast<double>(columns.size()) - 0.5;
   p.y_min = 0;
@@ -154,10 +153,9 @@ void draw_plot(const Grid& g, const std::map<Key, MethodCell>& table, const std:
   }
   for (size_t c = 0; c < columns.size(); ++c) {
     const int x = map.px(static_cast<double>(c)) - 50;
-    fig.text(columns[c].first, x, top + ph + 22, 0.42);
-    fig.text(columns[c].second, x, top + ph + 40, 0.42);
+    fig.text(columns[c].first, x, top + ph + 24, 0.42);
+    fig.text(columns[c].second, x, top + ph + 44, 0.42);
   }
-  fig.text("success [%]", 8, top - 10, 0.45);
   fig.save_png(path);
 }
 

@@ -121,7 +121,7 @@ ChildRun run_child(const Command& cmd, const std::string& log, const std::vector
   spec.env = env;
   spec.output = log;
   spec.stdin_null = true;
-  spec.death_signal = SIGTERM;  // a killed runner leaves no orphan training behind
+  spec.death_signal = SIGKILL;  // a killed runner leaves nothing writing into a cell it will redo
   ChildRun r;
   const int64_t t0 = monotonic_us();
   const pid_t pid = spawn_child(spec);
@@ -343,6 +343,8 @@ CellOutcome run_cell(const Grid& grid, const std::vector<Cell>& cells, size_t in
 }
 
 int run_study(const Grid& grid, const RunOptions& o) {
+  const int64_t t0 = monotonic_us();
+  const double cpu0 = process_cpu_seconds();
   const std::vector<Cell> cells = plan_cells(grid);
   write_plan(grid, cells, o);
   enum class State { kPending, kRunning, kDone, kFailed, kBlocked };
@@ -361,7 +363,8 @@ int run_study(const Grid& grid, const RunOptions& o) {
   std::mutex mu;
   std::condition_variable cv;
   std::vector<std::thread> threads;
-  size_t running = 0, finished = already;
+  size_t running = 0, finished = already, ran = 0;
+  double cells_wall = 0;
   bool failed = false;
   std::unique_lock<std::mutex> lk(mu);
   for (;;) {
@@ -392,6 +395,8 @@ int run_study(const Grid& grid, const RunOptions& o) {
         failed = failed || !ok;
         ++finished;
         --running;
+        ran += r.result == CellResult::kRan;
+        cells_wall += r.wall_s;
         if (!o.quiet || !ok)
           (ok ? std::cout : std::cerr) << "[" << finished << "/" << cells.size() << "] " << r.message << "\n" << std::flush;
         cv.notify_all();
@@ -407,9 +412,20 @@ int run_study(const Grid& grid, const RunOptions& o) {
     done += s == State::kDone;
     blocked += s == State::kBlocked;
   }
+  std::string gathered;
   if (done == cells.size()) {
     const GatherSummary g = gather(o.out_dir);
-    if (!o.quiet) std::cout << g.markdown << "\nwrote " << g.study_json << ", " << g.table_md << ", " << g.plot_png << "\n";
+    gathered = g.markdown + "\nwrote " + g.study_json + ", " + g.table_md + ", " + g.plot_png + "\n";
+  }
+  // One line per invocation: the runner's cost around the cells (planning, checking finished
+  // cells, scheduling, gathering), next to the cells' own wall time.
+  const double wall = seconds_since(t0);
+  const json record = {{"finished_utc", utc_now()}, {"host", host_name()}, {"jobs", o.jobs}, {"cells", cells.size()},
+                       {"cells_run", ran}, {"cells_done", done}, {"wall_s", wall}, {"cells_wall_s", cells_wall},
+                       {"runner_process_cpu_s", process_cpu_seconds() - cpu0}};
+  std::ofstream(o.out_dir + "/runs.jsonl", std::ios::app) << record.dump() << "\n";
+  if (done == cells.size()) {
+    if (!o.quiet) std::cout << gathered;
     return 0;
   }
   std::cerr << grid.name << ": " << done << " of " << cells.size() << " cells finished"

@@ -1,0 +1,106 @@
+// gather on a study directory written by hand: known successes give known tables, pairs
+// and intervals (no executables needed).
+#include <catch2/catch.hpp>
+
+#include <unistd.h>
+
+#include <nlohmann/json.hpp>
+
+#include <filesystem>
+#include <fstream>
+
+#include "gap/study/gather.hpp"
+#include "gap/study/grid.hpp"
+#include "gap/study/plan.hpp"
+#include "gap/study/stats.hpp"
+
+using namespace gap::study;
+using nlohmann::json;
+namespace fs = std::filesystem;
+
+namespace {
+const char* kGrid = R"(
+[study]
+name = "hand"
+tasks = ["pick_place"]
+methods = ["concat", "gap"]
+train_seeds = [0, 1]
+[[setting]]
+placement = "ood"
+[eval]
+rollouts = 10
+[stats]
+bootstrap_samples = 2000
+)";
+
+/// results.json as gap-eval writes it: `successes` of 10 rollouts (episodes 0..9) succeed.
+void write_results(const fs::path& dir, const std::vector<int>& successes) {
+  json j;
+  j["rollouts"] = json::array();
+  for (int e = 0; e < 10; ++e)
+    j["rollouts"].push_back({{"policy", "policy"}, {"task", "pick_place"}, {"placement", "ood"}, {"perturbation", ""},
+                             {"seed", 0}, {"episode", e}, {"placement_seed", 100000 + e},
+                             {"success", std::find(successes.begin(), successes.end(), e) != successes.end()},
+                             {"steps", 10}, {"duration_s", 1.0}});
+  j["summary"] = json::array();
+  std::ofstream(dir / "results.json") << j.dump(2);
+}
+
+void write_done(const fs::path& dir, double wall, double overhead) {
+  fs::create_directories(dir);
+  std::ofstream(dir / "done.json") << json({{"wall_s", wall}, {"runner_overhead_s", overhead}, {"children_cpu_s", wall}}).dump();
+}
+}  // namespace
+
+TEST_CASE("gather: known successes give the table, the pairs, the intervals and the cost") {
+  const fs::path out = fs::temp_directory_path() / ("gap-test-gather-" + std::to_string(getpid()));
+  fs::remove_all(out);
+  fs::create_directories(out);
+  std::ofstream(out / "grid.toml") << kGrid;
+  const Grid g = load_grid((out / "grid.toml").string());
+  for (const auto& c : plan_cells(g)) {
+    const fs::path dir = cell_dir(out.string(), c);
+    write_done(dir, 10.0, 0.01);
+    if (c.stage != Stage::kEval) continue;
+    // concat: seed 0 succeeds on episodes 0-4, seed 1 on 0-5; gap: 0-7 and 0-8.
+    const int n = (c.method == "concat" ? 5 : 8) + static_cast<int>(c.train_seed);
+    std::vector<int> s;
+    for (int e = 0; e < n; ++e) s.push_back(e);
+    write_results(dir, s);
+  }
+  // A cell in progress (no done.json) is listed, not counted.
+  fs::create_directories(out / "eval/extra");
+  const GatherSummary sum = gather(out.string());
+  CHECK(sum.cells == 1 + 4 + 4);
+  CHECK(sum.cells_done == 9);
+  CHECK(fs::exists(sum.plot_png));
+  std::ifstream in(sum.study_json);
+  const json j = json::parse(in);
+  REQUIRE(j["table"].size() == 2);
+  const json& concat = j["table"][0];
+  CHECK(concat["method"] == "concat");
+  CHECK(concat["mean_percent"].get<double>() == Approx(55.0));
+  CHECK(concat["std_percent"].get<double>() == Approx(7.0710678118654755));
+  CHECK(concat["successes"] == 11);
+  CHECK(concat["rollouts"] == 20);
+  const Interval w = wilson_interval(11, 20);
+  CHECK(concat["wilson95_percent"][0].get<double>() == Approx(100 * w.low));
+  REQUIRE(j["comparisons"].size() == 1);  // gap - concat; no vision in this grid
+  const json& cmp = j["comparisons"][0];
+  CHECK(cmp["a"] == "gap");
+  CHECK(cmp["pairs"] == 20);
+  CHECK(cmp["train_seeds"] == 2);
+  CHECK(cmp["difference_points"].get<double>() == Approx(30.0));  // 17/20 - 11/20
+  CHECK(cmp["ci95_points"][0].get<double>() <= 30.0);
+  CHECK(cmp["ci95_points"][1].get<double>() >= 30.0);
+  CHECK(cmp["ci95_points"][0].get<double>() > 0.0);  // every pair has gap >= concat
+  CHECK(cmp["rollouts_needed_per_method"] == rollouts_to_detect(0.85, 0.55));
+  CHECK(j["compute"]["eval"]["cells"] == 4);
+  CHECK(j["compute"]["eval"]["runner_overhead_max_fraction"].get<double>() == Approx(0.001));
+  CHECK(sum.markdown.find("| gap | 85.0 +- 7.1 (n=2)") != std::string::npos);
+  CHECK(sum.markdown.find("| pick_place | ood | gap - concat | +30.0 |") != std::string::npos);
+  // The same directory gives the same files (bootstrap seed fixed).
+  std::ifstream in2(gather(out.string()).study_json);
+  CHECK(json::parse(in2) == j);
+  fs::remove_all(out);
+}
