@@ -16,6 +16,7 @@
 #include <random>
 #include <vector>
 
+#include "gap/common/app.hpp"
 #include "gap/common/channels.hpp"
 #include "gap/common/kinematics.hpp"
 #include "gap/common/lcm_node.hpp"
@@ -123,14 +124,73 @@ constexpr int kBrakeWindow = 20;
 // synchronised slow-down this long to bring it back.
 constexpr int kBrakeSpeedWindow = 200;
 
-/// ServoCore alone: compute time per tick and allocations, following moving EE chunks (or,
-/// `hostile`, teleport requests every 100 ms, where CartesianGuard works on most ticks).
-nlohmann::json bench_core(const gap::RobotModel& robot, int ticks, bool ensemble, bool hostile = false) {
-  gap::controller::ServoConfig cfg;
-  cfg.ensemble = ensemble;
-  gap::controller::ServoCore core(robot, cfg);
-  gap::arm_command_t cmd;
-  core.prepare(&cmd);
+/// The commanded tool twist J(q) dq against the Cartesian limits, tick by tick: the worst
+/// speed over the limits, and the peak acceleration and jerk by finite differences (ms
+/// ticks). Rates within a window of a position-limit brake are recorded apart: joint limits
+/// come first. Fixed-size storage: no allocation per tick.
+class ToolRates {
+ public:
+  explicit ToolRates(const gap::RobotModel& robot) : robot_(robot), kin_(robot) {}
+
+  void observe(int k, const gap::arm_command_t& cmd, int num_joints, uint32_t limit_flags) {
+    gap::JointVector q(num_joints), dq(num_joints);
+    for (int i = 0; i < num_joints; ++i) {
+      q[i] = cmd.q[static_cast<size_t>(i)];
+      dq[i] = cmd.dq[static_cast<size_t>(i)];
+    }
+    gap::Jacobian jac;
+    kin_.jacobian(q, &jac, nullptr);
+    const Eigen::Matrix<double, 6, 1> tw = jac * dq;
+    const double lin = tw.head<3>().norm() / robot_.cartesian().max_linear_velocity;
+    const double ang = tw.tail<3>().norm() / robot_.cartesian().max_angular_velocity;
+    worst_lin_ = std::max(worst_lin_, lin);
+    worst_ang_ = std::max(worst_ang_, ang);
+    const bool braking = (limit_flags & gap::controller::kLimitPosition) != 0;
+    since_brake_speed_ = braking ? 0 : since_brake_speed_ + 1;
+    if (since_brake_speed_ >= kBrakeSpeedWindow) {
+      worst_lin_free_ = std::max(worst_lin_free_, lin);
+      worst_ang_free_ = std::max(worst_ang_free_, ang);
+    }
+    since_brake_ = braking ? 0 : since_brake_ + 1;
+    const int b = since_brake_ < kBrakeWindow ? 1 : 0;
+    const Eigen::Matrix<double, 6, 1> acc = (tw - prev_tw_) / 1e-3;
+    if (k >= 1) {
+      peak_acc_[b][0] = std::max(peak_acc_[b][0], acc.head<3>().norm());
+      peak_acc_[b][1] = std::max(peak_acc_[b][1], acc.tail<3>().norm());
+    }
+    if (k >= 2) {
+      const Eigen::Matrix<double, 6, 1> jerk = (acc - prev_acc_) / 1e-3;
+      peak_jerk_[b][0] = std::max(peak_jerk_[b][0], jerk.head<3>().norm());
+      peak_jerk_[b][1] = std::max(peak_jerk_[b][1], jerk.tail<3>().norm());
+    }
+    prev_tw_ = tw;
+    prev_acc_ = acc;
+  }
+
+  nlohmann::json speed_json() const {
+    return {{"linear", worst_lin_}, {"angular", worst_ang_},
+            {"not_within_200ms_of_a_position_brake", {{"linear", worst_lin_free_}, {"angular", worst_ang_free_}}}};
+  }
+  nlohmann::json acceleration_json() const {
+    return {{"linear_m_s2", peak_acc_[0][0]}, {"angular_rad_s2", peak_acc_[0][1]},
+            {"while_position_braking", {{"linear_m_s2", peak_acc_[1][0]}, {"angular_rad_s2", peak_acc_[1][1]}}}};
+  }
+  nlohmann::json jerk_json() const {
+    return {{"linear_m_s3", peak_jerk_[0][0]}, {"angular_rad_s3", peak_jerk_[0][1]},
+            {"while_position_braking", {{"linear_m_s3", peak_jerk_[1][0]}, {"angular_rad_s3", peak_jerk_[1][1]}}}};
+  }
+
+ private:
+  const gap::RobotModel& robot_;
+  gap::Kinematics kin_;
+  double worst_lin_ = 0.0, worst_ang_ = 0.0, worst_lin_free_ = 0.0, worst_ang_free_ = 0.0;
+  double peak_acc_[2][2] = {{0.0, 0.0}, {0.0, 0.0}}, peak_jerk_[2][2] = {{0.0, 0.0}, {0.0, 0.0}};
+  int since_brake_ = 1000, since_brake_speed_ = 1000;
+  Eigen::Matrix<double, 6, 1> prev_tw_ = Eigen::Matrix<double, 6, 1>::Zero(), prev_acc_ = prev_tw_;
+};
+
+/// A resting arm at the origin, as ServoCore's first state.
+gap::arm_state_t initial_state(const gap::RobotModel& robot) {
   gap::arm_state_t st{};
   st.num_joints = robot.num_joints();
   st.q.assign(static_cast<size_t>(st.num_joints), 0.0);
@@ -139,15 +199,23 @@ nlohmann::json bench_core(const gap::RobotModel& robot, int ticks, bool ensemble
   st.utime = 1000000;
   st.gripper = 1.0;
   st.ee_orientation[0] = 1.0;
+  return st;
+}
+
+/// ServoCore alone: compute time per tick and allocations, following moving EE chunks (or,
+/// `hostile`, teleport requests every 100 ms, where CartesianGuard works on most ticks).
+nlohmann::json bench_core(const gap::RobotModel& robot, int ticks, bool ensemble, bool hostile = false) {
+  gap::controller::ServoConfig cfg;
+  cfg.ensemble = ensemble;
+  gap::controller::ServoCore core(robot, cfg);
+  gap::arm_command_t cmd;
+  core.prepare(&cmd);
+  gap::arm_state_t st = initial_state(robot);
   std::vector<gap::action_chunk_t> chunks;
   std::mt19937 rng(7);
   for (int k = 0; k <= ticks / 100; ++k)
     chunks.push_back(hostile ? teleport_chunk(k + 1, &rng) : moving_chunk(0, k + 1, 0.1 * k));
-  gap::Kinematics kin(robot);
-  double worst_lin = 0.0, worst_ang = 0.0, peak_acc[2][2] = {{0.0, 0.0}, {0.0, 0.0}}, peak_jerk[2][2] = {{0.0, 0.0}, {0.0, 0.0}};
-  int since_brake = 1000, since_brake_speed = 1000;
-  double worst_lin_free = 0.0, worst_ang_free = 0.0;
-  Eigen::Matrix<double, 6, 1> prev_tw = Eigen::Matrix<double, 6, 1>::Zero(), prev_acc = prev_tw;
+  ToolRates rates(robot);
   std::vector<double> tick_us(static_cast<size_t>(ticks)), tick_cpu_us(static_cast<size_t>(ticks)), chunk_us;
   chunk_us.reserve(chunks.size());
   core.tick(st, &cmd);
@@ -170,39 +238,7 @@ nlohmann::json bench_core(const gap::RobotModel& robot, int ticks, bool ensemble
     const int64_t t1 = now_ns();
     tick_us[static_cast<size_t>(k)] = static_cast<double>(t1 - t0) * 1e-3;
     tick_cpu_us[static_cast<size_t>(k)] = static_cast<double>(cpu_ns() - c0) * 1e-3;
-    if (hostile) {  // the commanded tool twist J(q) dq against the Cartesian limits
-      gap::JointVector q(st.num_joints), dq(st.num_joints);
-      for (int i = 0; i < st.num_joints; ++i) {
-        q[i] = cmd.q[static_cast<size_t>(i)];
-        dq[i] = cmd.dq[static_cast<size_t>(i)];
-      }
-      gap::Jacobian jac;
-      kin.jacobian(q, &jac, nullptr);
-      const Eigen::Matrix<double, 6, 1> tw = jac * dq;
-      worst_lin = std::max(worst_lin, tw.head<3>().norm() / robot.cartesian().max_linear_velocity);
-      worst_ang = std::max(worst_ang, tw.tail<3>().norm() / robot.cartesian().max_angular_velocity);
-      since_brake_speed = (core.limit_flags() & gap::controller::kLimitPosition) ? 0 : since_brake_speed + 1;
-      if (since_brake_speed >= kBrakeSpeedWindow) {
-        worst_lin_free = std::max(worst_lin_free, tw.head<3>().norm() / robot.cartesian().max_linear_velocity);
-        worst_ang_free = std::max(worst_ang_free, tw.tail<3>().norm() / robot.cartesian().max_angular_velocity);
-      }
-      // Tool acceleration and jerk by finite differences of the twist (ms ticks).
-      // Recorded apart within kBrakeWindow of a position-limit brake: joint limits come first.
-      since_brake = (core.limit_flags() & gap::controller::kLimitPosition) ? 0 : since_brake + 1;
-      const int b = since_brake < kBrakeWindow ? 1 : 0;
-      const Eigen::Matrix<double, 6, 1> acc = (tw - prev_tw) / 1e-3;
-      if (k >= 1) {
-        peak_acc[b][0] = std::max(peak_acc[b][0], acc.head<3>().norm());
-        peak_acc[b][1] = std::max(peak_acc[b][1], acc.tail<3>().norm());
-      }
-      if (k >= 2) {
-        const Eigen::Matrix<double, 6, 1> jerk = (acc - prev_acc) / 1e-3;
-        peak_jerk[b][0] = std::max(peak_jerk[b][0], jerk.head<3>().norm());
-        peak_jerk[b][1] = std::max(peak_jerk[b][1], jerk.tail<3>().norm());
-      }
-      prev_tw = tw;
-      prev_acc = acc;
-    }
+    if (hostile) rates.observe(k, cmd, st.num_joints, core.limit_flags());
   }
   const uint64_t allocs = count->total();
   count.reset();
@@ -219,18 +255,9 @@ nlohmann::json bench_core(const gap::RobotModel& robot, int ticks, bool ensemble
           {"cartesian_guard_replaced_fraction",
            guard.steps > 0 ? static_cast<double>(guard.interventions) / static_cast<double>(guard.steps) : 0.0},
           {"cartesian_guard_recoveries", guard.recoveries},
-          {"tool_speed_max_over_limit",
-           hostile ? nlohmann::json({{"linear", worst_lin}, {"angular", worst_ang},
-                                     {"not_within_200ms_of_a_position_brake", {{"linear", worst_lin_free}, {"angular", worst_ang_free}}}})
-                   : nlohmann::json(nullptr)},
-          {"tool_acceleration_max",
-           hostile ? nlohmann::json({{"linear_m_s2", peak_acc[0][0]}, {"angular_rad_s2", peak_acc[0][1]},
-                                     {"while_position_braking", {{"linear_m_s2", peak_acc[1][0]}, {"angular_rad_s2", peak_acc[1][1]}}}})
-                   : nlohmann::json(nullptr)},
-          {"tool_jerk_max",
-           hostile ? nlohmann::json({{"linear_m_s3", peak_jerk[0][0]}, {"angular_rad_s3", peak_jerk[0][1]},
-                                     {"while_position_braking", {{"linear_m_s3", peak_jerk[1][0]}, {"angular_rad_s3", peak_jerk[1][1]}}}})
-                   : nlohmann::json(nullptr)}};
+          {"tool_speed_max_over_limit", hostile ? rates.speed_json() : nlohmann::json(nullptr)},
+          {"tool_acceleration_max", hostile ? rates.acceleration_json() : nlohmann::json(nullptr)},
+          {"tool_jerk_max", hostile ? rates.jerk_json() : nlohmann::json(nullptr)}};
 }
 
 /// ServoNode over memq: ARM_STATE publish -> handler (decode, tick, encode, publish) per tick.
@@ -362,43 +389,56 @@ nlohmann::json bench_tracking(const gap::RobotModel& robot, const std::string& t
           {"sim_commands_missing", sim.counters().commands_missing}};
 }
 
-}  // namespace
-
-int main(int argc, char** argv) {
-  CLI::App app("gap-bench servo: servo tick compute time, allocations per tick, closed-loop tracking", "gap-bench servo");
+struct Options {
   int ticks = 100000;
-  std::vector<std::string> tasks;
+  std::vector<std::string> tasks;  // empty: every task
   int64_t seed = 1;
   double max_s = 30.0;
-  app.add_option("--ticks", ticks, "ticks for the compute-time measurements")->check(CLI::Range(1000, 10000000));
-  app.add_option("--task", tasks, "tracking task(s) (default: every task)");
-  app.add_option("--seed", seed, "placement seed of the tracking episodes");
-  app.add_option("--max-s", max_s, "longest tracking episode [s of sim time]");
-  CLI11_PARSE(app, argc, argv);
-  gap::set_log_level(gap::LogLevel::kError);
-  gap::rt_log_start();
-  const gap::RobotModel robot = gap::RobotModel::load(gap::default_robot_path());
-  nlohmann::json out;
-  out["benchmark"] = "servo";
-  out["core"] = bench_core(robot, ticks, false);
-  out["core_ensemble"] = bench_core(robot, ticks / 4, true);
-  out["core_hostile"] = bench_core(robot, ticks, false, true);
-  out["hostile_over_tracking_tick_p99"] =
-      out["core_hostile"]["tick_cpu_us"]["p99"].get<double>() / out["core"]["tick_cpu_us"]["p99"].get<double>();
-  out["node_memq"] = bench_node(robot, ticks / 2);
+};
+
+// The closed loop on each task; the worst task's p99 tool errors beside the rows.
+void tracking_section(const gap::RobotModel& robot, const Options& o, nlohmann::json& out) {
+  std::vector<std::string> tasks = o.tasks;
   if (tasks.empty())
     for (const auto& t : gap::sim_bridge::task_specs()) tasks.push_back(t.name);
   nlohmann::json tracking = nlohmann::json::array();
   double worst_cmd = 0.0, worst_chunk = 0.0;
   for (const auto& t : tasks) {
-    tracking.push_back(bench_tracking(robot, t, seed, max_s));
+    tracking.push_back(bench_tracking(robot, t, o.seed, o.max_s));
     worst_cmd = std::max(worst_cmd, tracking.back()["ee_error_vs_command_mm"]["p99"].get<double>());
     worst_chunk = std::max(worst_chunk, tracking.back()["ee_error_vs_chunk_mm"]["p99"].get<double>());
   }
   out["tracking"] = tracking;
   out["tracking_ee_error_vs_command_p99_mm_worst_task"] = worst_cmd;
   out["tracking_ee_error_vs_chunk_p99_mm_worst_task"] = worst_chunk;
+}
+
+int run_bench(const Options& o) {
+  gap::set_log_level(gap::LogLevel::kError);
+  gap::rt_log_start();
+  const gap::RobotModel robot = gap::RobotModel::load(gap::default_robot_path());
+  nlohmann::json out;
+  out["benchmark"] = "servo";
+  out["core"] = bench_core(robot, o.ticks, false);
+  out["core_ensemble"] = bench_core(robot, o.ticks / 4, true);
+  out["core_hostile"] = bench_core(robot, o.ticks, false, true);
+  out["hostile_over_tracking_tick_p99"] =
+      out["core_hostile"]["tick_cpu_us"]["p99"].get<double>() / out["core"]["tick_cpu_us"]["p99"].get<double>();
+  out["node_memq"] = bench_node(robot, o.ticks / 2);
+  tracking_section(robot, o, out);
   out["targets"] = {{"tick_us_p99_max", 20.0}, {"allocations_per_tick", 0}, {"ee_error_p99_mm_max", 5.0}};
   std::printf("%s\n", out.dump(2).c_str());
   return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app("gap-bench servo: servo tick compute time, allocations per tick, closed-loop tracking", "gap-bench servo");
+  Options o;
+  app.add_option("--ticks", o.ticks, "ticks for the compute-time measurements")->check(CLI::Range(1000, 10000000));
+  app.add_option("--task", o.tasks, "tracking task(s) (default: every task)");
+  app.add_option("--seed", o.seed, "placement seed of the tracking episodes");
+  app.add_option("--max-s", o.max_s, "longest tracking episode [s of sim time]");
+  return gap::run_main(app, argc, argv, [&] { return run_bench(o); });
 }

@@ -18,6 +18,7 @@
 
 #include "emu/dynamixel_bus_emulator.hpp"
 #include "emu/mit_bus_emulator.hpp"
+#include "gap/common/app.hpp"
 #include "gap/common/clock.hpp"
 #include "gap/common/log.hpp"
 #include "gap/common/stats.hpp"
@@ -294,22 +295,23 @@ json bench_serial(int cycles, bool simulate_wire) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  CLI::App app{"gap-bench drivers: MIT CAN codec and driver cycle cost; Dynamixel cycle rate at 4 Mbit/s", "gap-bench-drivers"};
+  CLI::App app{"gap-bench drivers: MIT CAN codec and driver cycle cost; Dynamixel cycle rate at 4 Mbit/s", "gap-bench drivers"};
   int codec_iterations = 200000;
   int can_cycles = 5000;
   int serial_cycles = 2000;
   app.add_option("--codec-iterations", codec_iterations)->capture_default_str();
   app.add_option("--can-cycles", can_cycles)->capture_default_str();
   app.add_option("--serial-cycles", serial_cycles)->capture_default_str();
-  CLI11_PARSE(app, argc, argv);
-  set_log_level(LogLevel::kWarn);
-  json out;
-  out["benchmark"] = "drivers";
-  out["can_codec"] = bench_codec(codec_iterations);
-  out["can_driver_compute"] = bench_driver_compute(can_cycles * 4);
-  out["can_cycle"] = bench_can_cycle(can_cycles);
-  out["serial_4mbit"] = bench_serial(serial_cycles, true);
-  out["serial_pty_only"] = bench_serial(serial_cycles, false);
-  std::printf("%s\n", out.dump(2).c_str());
-  return 0;
+  return gap::run_main(app, argc, argv, [&] {
+    set_log_level(LogLevel::kWarn);
+    json out;
+    out["benchmark"] = "drivers";
+    out["can_codec"] = bench_codec(codec_iterations);
+    out["can_driver_compute"] = bench_driver_compute(can_cycles * 4);
+    out["can_cycle"] = bench_can_cycle(can_cycles);
+    out["serial_4mbit"] = bench_serial(serial_cycles, true);
+    out["serial_pty_only"] = bench_serial(serial_cycles, false);
+    std::printf("%s\n", out.dump(2).c_str());
+    return 0;
+  });
 }

@@ -16,6 +16,7 @@
 #include <time.h>
 
 #include "cpd_trajectories.hpp"
+#include "gap/common/app.hpp"
 #include "gap/trainer/cpd.hpp"
 
 using namespace gap::trainer;
@@ -86,60 +87,43 @@ bool same(const CpdResult& a, const CpdResult& b) { return a.change_points == b.
 
 double frac(int64_t part, int64_t all) { return static_cast<double>(part) / static_cast<double>(std::max<int64_t>(all, 1)); }
 
-}  // namespace
+constexpr int kN = 10000, kNSmall = 400;
+constexpr double kLimitMs = 50.0;
 
-int main(int argc, char** argv) {
-  CLI::App app{"gap-bench cpd: exact CPD on 10000-step trajectories (bounds, threads) vs brute force at n = 400 (JSON on stdout)", "gap-bench cpd"};
-  CLI11_PARSE(app, argc, argv);
-  const int n = 10000, n_small = 400;
-  constexpr double kLimitMs = 50.0;
-  CpdParams p;  // the defaults: prune and float filter on, 1 thread, AVX-512 where present
-  CpdParams p2 = p;
-  p2.threads = 2;
-  CpdParams prune_only = p;
-  prune_only.float_filter = false;
-  CpdParams float_only = p;
-  float_only.prune = false;
-  CpdParams full = p;  // the reference: every candidate in double (the DP before the bounds)
-  full.prune = false;
-  full.float_filter = false;
-  CpdParams full2 = full;
-  full2.threads = 2;
-  CpdParams portable = full;
-  portable.simd = false;
-  const auto big = trajectory(n, 7);
+// The configurations compared: the default and each bound alone on the same DP, and the
+// reference that evaluates every candidate in double (the DP before the bounds).
+struct Configs {
+  CpdParams p, p2, prune_only, float_only, full, full2, portable;
+  Configs() {
+    p2.threads = 2;  // p: the defaults: prune and float filter on, 1 thread, AVX-512 where present
+    prune_only.float_filter = false;
+    float_only.prune = false;
+    full.prune = false;
+    full.float_filter = false;
+    full2 = full;
+    full2.threads = 2;
+    portable = full;
+    portable.simd = false;
+  }
+};
+
+// The random piecewise trajectory at n = 10000: every configuration, all of them required to
+// give the same result to the bit. `exact_cpu_ms` gets the default's median CPU time.
+nlohmann::json random_section(const Configs& k, double* exact_cpu_ms) {
+  const auto big = trajectory(kN, 7);
   CpdResult r, r2, rpo, rfo, rf, rf2, rp;
   // Warm up (page faults of the first allocation, CPU clock), then the measured repeats.
-  r = cpd_exact(big, p);
-  const Timing t1 = time_runs(21, [&] { r = cpd_exact(big, p); });
-  const Timing t2 = time_runs(21, [&] { r2 = cpd_exact(big, p2); });
-  const Timing tpo = time_runs(11, [&] { rpo = cpd_exact(big, prune_only); });
-  const Timing tfo = time_runs(5, [&] { rfo = cpd_exact(big, float_only); });
-  const Timing tf = time_runs(5, [&] { rf = cpd_exact(big, full); });
-  const Timing tf2 = time_runs(5, [&] { rf2 = cpd_exact(big, full2); });
-  const Timing tp = time_runs(3, [&] { rp = cpd_exact(big, portable); });
-  const auto line = straight(n, 9);
-  CpdResult s1, sf;
-  const Timing ts1 = time_runs(5, [&] { s1 = cpd_exact(line, p); });
-  const Timing tsf = time_runs(3, [&] { sf = cpd_exact(line, full); });
-  const auto zz = zigzag(n, 10);
-  CpdResult z1, z2, zpo, zf;
-  const Timing tz1 = time_runs(7, [&] { z1 = cpd_exact(zz, p); });
-  const Timing tz2 = time_runs(7, [&] { z2 = cpd_exact(zz, p2); });
-  const Timing tzpo = time_runs(3, [&] { zpo = cpd_exact(zz, prune_only); });
-  const Timing tzf = time_runs(3, [&] { zf = cpd_exact(zz, full); });
-  const auto small = trajectory(n_small, 8);
-  CpdResult a, af, b;
-  const Timing ta = time_runs(9, [&] { a = cpd_exact(small, p); });  // (too short for the bounds to matter)
-  const Timing taf = time_runs(9, [&] { af = cpd_exact(small, full); });
-  const Timing tb = time_runs(1, [&] { b = cpd_brute_force(small, p); });
-  const double scale = static_cast<double>(n) / n_small;
-  const double brute_ext = tb.median_cpu_ms * scale * scale * scale;
-  nlohmann::json j = {
-      {"bench", "cpd"},
-      {"n", n},
+  r = cpd_exact(big, k.p);
+  const Timing t1 = time_runs(21, [&] { r = cpd_exact(big, k.p); });
+  const Timing t2 = time_runs(21, [&] { r2 = cpd_exact(big, k.p2); });
+  const Timing tpo = time_runs(11, [&] { rpo = cpd_exact(big, k.prune_only); });
+  const Timing tfo = time_runs(5, [&] { rfo = cpd_exact(big, k.float_only); });
+  const Timing tf = time_runs(5, [&] { rf = cpd_exact(big, k.full); });
+  const Timing tf2 = time_runs(5, [&] { rf2 = cpd_exact(big, k.full2); });
+  const Timing tp = time_runs(3, [&] { rp = cpd_exact(big, k.portable); });
+  *exact_cpu_ms = t1.median_cpu_ms;
+  return {
       {"trajectory", "a random 7-d direction every 20-80 steps, noise 0.2 x direction scale (seed 7)"},
-      {"exact_limit_ms", kLimitMs},
       // The default path (pruned, 1 thread): median wall-clock and thread CPU; best of 21.
       {"exact_ms", t1.median_ms},
       {"exact_best_ms", t1.best_ms},
@@ -169,33 +153,77 @@ int main(int argc, char** argv) {
       {"portable_same_change_points", rp.change_points == rf.change_points},
       {"portable_cost_diff", rp.cost - rf.cost},
       {"change_points", r.change_points.size()},
-      {"cost", r.cost},
-      // One straight motion (one segment).
-      {"straight", to_json(ts1)},
-      {"straight_reference", to_json(tsf)},
-      {"straight_candidates_double_fraction", frac(s1.candidates, sf.candidates)},
-      {"straight_same_result", same(s1, sf)},
-      // Against the lower bound (the pruning's bad case): the float filter carries it.
-      {"zigzag_ms", tz1.median_ms},
-      {"zigzag", to_json(tz1)},
-      {"zigzag_2threads", to_json(tz2)},
-      {"zigzag_prune_only", to_json(tzpo)},
-      {"zigzag_reference", to_json(tzf)},
-      {"zigzag_candidates_double_fraction", frac(z1.candidates, zf.candidates)},
-      {"zigzag_prune_only_candidates_double_fraction", frac(zpo.candidates, zf.candidates)},
-      {"zigzag_same_result", same(z1, zf) && same(z2, zf) && same(zpo, zf)},
-      {"n_small", n_small},
-      {"exact_small_ms", ta.median_cpu_ms},
-      {"reference_small_ms", taf.median_cpu_ms},
-      {"brute_force_small_ms", tb.median_cpu_ms},
-      {"ratio_at_n_small", tb.median_cpu_ms / std::max(ta.median_cpu_ms, 1e-6)},
-      {"same_result_at_n_small", a.change_points == b.change_points && af.change_points == b.change_points},
-      {"cost_diff_at_n_small", a.cost - b.cost},
-      {"brute_force_extrapolated_ms_at_n", brute_ext},
-      {"ratio_extrapolated_at_n", brute_ext / std::max(t1.median_cpu_ms, 1e-6)},
-      {"small_times", "cpu ms (median)"},
-      {"scaling", "exact O(n^2) worst case (pruning skips provably worse starts), brute force O(n^3); "
-                  "extrapolation = brute_small * (n/n_small)^3"}};
+      {"cost", r.cost}};
+}
+
+// One straight motion (one segment).
+nlohmann::json straight_section(const Configs& k) {
+  const auto line = straight(kN, 9);
+  CpdResult s1, sf;
+  const Timing ts1 = time_runs(5, [&] { s1 = cpd_exact(line, k.p); });
+  const Timing tsf = time_runs(3, [&] { sf = cpd_exact(line, k.full); });
+  return {{"straight", to_json(ts1)},
+          {"straight_reference", to_json(tsf)},
+          {"straight_candidates_double_fraction", frac(s1.candidates, sf.candidates)},
+          {"straight_same_result", same(s1, sf)}};
+}
+
+// Against the lower bound (the pruning's bad case): the float filter carries it.
+nlohmann::json zigzag_section(const Configs& k) {
+  const auto zz = zigzag(kN, 10);
+  CpdResult z1, z2, zpo, zf;
+  const Timing tz1 = time_runs(7, [&] { z1 = cpd_exact(zz, k.p); });
+  const Timing tz2 = time_runs(7, [&] { z2 = cpd_exact(zz, k.p2); });
+  const Timing tzpo = time_runs(3, [&] { zpo = cpd_exact(zz, k.prune_only); });
+  const Timing tzf = time_runs(3, [&] { zf = cpd_exact(zz, k.full); });
+  return {{"zigzag_ms", tz1.median_ms},
+          {"zigzag", to_json(tz1)},
+          {"zigzag_2threads", to_json(tz2)},
+          {"zigzag_prune_only", to_json(tzpo)},
+          {"zigzag_reference", to_json(tzf)},
+          {"zigzag_candidates_double_fraction", frac(z1.candidates, zf.candidates)},
+          {"zigzag_prune_only_candidates_double_fraction", frac(zpo.candidates, zf.candidates)},
+          {"zigzag_same_result", same(z1, zf) && same(z2, zf) && same(zpo, zf)}};
+}
+
+// The brute force at n = 400, and extrapolated to n by n^3 against the default's CPU time.
+nlohmann::json brute_force_section(const Configs& k, double exact_cpu_ms) {
+  const auto small = trajectory(kNSmall, 8);
+  CpdResult a, af, b;
+  const Timing ta = time_runs(9, [&] { a = cpd_exact(small, k.p); });  // (too short for the bounds to matter)
+  const Timing taf = time_runs(9, [&] { af = cpd_exact(small, k.full); });
+  const Timing tb = time_runs(1, [&] { b = cpd_brute_force(small, k.p); });
+  const double scale = static_cast<double>(kN) / kNSmall;
+  const double brute_ext = tb.median_cpu_ms * scale * scale * scale;
+  return {{"n_small", kNSmall},
+          {"exact_small_ms", ta.median_cpu_ms},
+          {"reference_small_ms", taf.median_cpu_ms},
+          {"brute_force_small_ms", tb.median_cpu_ms},
+          {"ratio_at_n_small", tb.median_cpu_ms / std::max(ta.median_cpu_ms, 1e-6)},
+          {"same_result_at_n_small", a.change_points == b.change_points && af.change_points == b.change_points},
+          {"cost_diff_at_n_small", a.cost - b.cost},
+          {"brute_force_extrapolated_ms_at_n", brute_ext},
+          {"ratio_extrapolated_at_n", brute_ext / std::max(exact_cpu_ms, 1e-6)},
+          {"small_times", "cpu ms (median)"},
+          {"scaling", "exact O(n^2) worst case (pruning skips provably worse starts), brute force O(n^3); "
+                      "extrapolation = brute_small * (n/n_small)^3"}};
+}
+
+int run_bench() {
+  const Configs k;
+  double exact_cpu_ms = 0;
+  nlohmann::json j = {{"bench", "cpd"}, {"n", kN}, {"exact_limit_ms", kLimitMs}};
+  j.update(random_section(k, &exact_cpu_ms));
+  j.update(straight_section(k));
+  j.update(zigzag_section(k));
+  j.update(brute_force_section(k, exact_cpu_ms));
   std::cout << j.dump() << std::endl;
   return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"gap-bench cpd: exact CPD on 10000-step trajectories (bounds, threads) vs brute force at n = 400 (JSON on stdout)", "gap-bench cpd"};
+  return gap::run_main(app, argc, argv, run_bench);
 }

@@ -12,17 +12,16 @@
 #include <filesystem>
 #include <iostream>
 
+#include "gap/common/app.hpp"
 #include "gap/trainer/dataset_builder.hpp"
 #include "gap/trainer/synthetic_log.hpp"
 
 namespace fs = std::filesystem;
 using namespace gap::trainer;
 
-int main(int argc, char** argv) {
-  CLI::App app{"gap-bench dataset: gap-train dataset build speed on a synthetic lcm-logger log (JSON on stdout)", "gap-bench dataset"};
-  int episodes = 20;
-  app.add_option("episodes", episodes, "episodes in the synthetic log")->capture_default_str()->check(CLI::Range(1, 100000));
-  CLI11_PARSE(app, argc, argv);
+namespace {
+
+int run_bench(int episodes) {
   const fs::path dir = fs::temp_directory_path() / ("gap-bench-dataset-" + std::to_string(::getpid()));
   fs::create_directories(dir);
   SyntheticLogSpec spec;
@@ -59,4 +58,13 @@ int main(int argc, char** argv) {
   fs::remove_all(dir);
   std::cout << j.dump() << std::endl;
   return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"gap-bench dataset: gap-train dataset build speed on a synthetic lcm-logger log (JSON on stdout)", "gap-bench dataset"};
+  int episodes = 20;
+  app.add_option("episodes", episodes, "episodes in the synthetic log")->capture_default_str()->check(CLI::Range(1, 100000));
+  return gap::run_main(app, argc, argv, [&] { return run_bench(episodes); });
 }
