@@ -11,8 +11,7 @@ gap_add_library(inference
 # processes through gap-launch and sim_collect's LiveEpisodes.
 gap_add_library(inference_eval
   SOURCES src/evaluator.cpp src/live_eval.cpp
-  PUBLIC_LIBS gap::inference gap::sim_bridge gap::controller
-  PRIVATE_LIBS gap::sim_collect)
+  PUBLIC_LIBS gap::inference gap::sim_bridge gap::sim_collect gap::controller)
 
 # The checkpoint-backed backends need the policy library (trainer/policy).
 if(TARGET gap_trainer_policy)

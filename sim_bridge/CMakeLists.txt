@@ -27,6 +27,6 @@ gap_add_executable(gap-expert SOURCES apps/gap_expert.cpp LIBS gap::sim_bridge)
 
 # Collection composes the controller's ServoNode; a separate library keeps gap::sim_bridge
 # free of the controller (the controller's own tests may use the sim).
-gap_add_library(sim_collect SOURCES src/collect.cpp PUBLIC_LIBS gap::sim_bridge gap::controller
+gap_add_library(sim_collect SOURCES src/collect.cpp src/lockstep.cpp PUBLIC_LIBS gap::sim_bridge gap::controller
   PRIVATE_LIBS nlohmann_json::nlohmann_json)
 gap_add_executable(gap-collect SOURCES apps/gap_collect.cpp LIBS gap::sim_collect gap::sim_gl_osmesa)

@@ -1,30 +1,17 @@
 #include "gap/inference/evaluator.hpp"
 
 #include <gap/action_chunk_t.hpp>
-#include <gap/episode_t.hpp>
 
 #include <cstdio>
 #include <filesystem>
 
 #include "gap/common/channels.hpp"
 #include "gap/common/config.hpp"
-#include "gap/controller/servo_node.hpp"
-#include "gap/sim_bridge/bus_log.hpp"
 #include "gap/sim_bridge/expert.hpp"
-#include "gap/sim_bridge/tasks.hpp"
 
 namespace gap::inference {
 
 namespace {
-
-class ExpertActor final : public Actor {
- public:
-  explicit ExpertActor(gap::LcmNode& node) : expert_(node, gap::sim_bridge::ExpertConfig{}) {}
-  int64_t chunks() const override { return expert_.chunks_this_episode(); }
-
- private:
-  gap::sim_bridge::ExpertNode expert_;
-};
 
 /// Lets every rollout's InferNode use one loaded model (forwards all of PolicyBackend).
 class BorrowedPolicy final : public PolicyBackend {
@@ -139,9 +126,7 @@ ActorFactory intervention_actor(PolicyBackend* base, PhaseEstimator* base_phase,
   };
 }
 
-ActorFactory expert_actor() {
-  return [](gap::LcmNode& node) -> std::unique_ptr<Actor> { return std::make_unique<ExpertActor>(node); };
-}
+ActorFactory expert_actor() { return gap::sim_bridge::expert_actor(gap::sim_bridge::ExpertConfig{}); }
 
 ActorFactory policy_actor(PolicyBackend* policy, PhaseEstimator* phase, InferConfig config) {
   config.synchronous = true;  // lockstep: the policy runs inside the tick
@@ -152,24 +137,15 @@ ActorFactory policy_actor(PolicyBackend* policy, PhaseEstimator* phase, InferCon
 }
 
 struct Evaluator::Impl {
-  gap::RobotModel robot;
-  gap::sim_bridge::SimConfig sim_cfg;
-  gap::controller::ServoConfig servo_cfg;
-  gap::LcmNode node{"memq://"};
-  std::unique_ptr<gap::sim_bridge::SimNode> sim;
-  gap::Publisher<gap::episode_t> episode_pub{node, gap::channels::kEpisode};
-  std::unique_ptr<gap::sim_bridge::BusLogWriter> log;  // with EvalPlan::record_dir
+  Impl(const gap::RobotModel& robot, const gap::sim_bridge::SimConfig& sim, const gap::controller::ServoConfig& servo,
+       gap::sim_bridge::GlContextFactory gl)
+      : runner(robot, sim, servo, std::move(gl)) {}
+  gap::sim_bridge::LockstepRunner runner;
 };
 
 Evaluator::Evaluator(const gap::RobotModel& robot, const gap::sim_bridge::SimConfig& sim,
                      const gap::controller::ServoConfig& servo, gap::sim_bridge::GlContextFactory gl)
-    : impl_(std::make_unique<Impl>()) {
-  impl_->robot = robot;
-  impl_->sim_cfg = sim;
-  impl_->sim_cfg.clock = "lockstep";
-  impl_->servo_cfg = servo;
-  impl_->sim = std::make_unique<gap::sim_bridge::SimNode>(impl_->node, impl_->robot, impl_->sim_cfg, std::move(gl));
-}
+    : impl_(std::make_unique<Impl>(robot, sim, servo, std::move(gl))) {}
 
 Evaluator::~Evaluator() = default;
 
@@ -188,75 +164,20 @@ RolloutResult planned_rollout(const EvalPlan& plan, const std::string& label, in
 std::vector<RolloutResult> Evaluator::run(const std::string& label, const ActorFactory& make_actor,
                                           const EvalPlan& plan,
                                           const std::function<void(const RolloutResult&)>& on_rollout) {
-  Impl& m = *impl_;
-  const auto placement = gap::sim_bridge::parse_placement(plan.placement);
-  const auto perturbation = gap::sim_bridge::parse_perturbation(plan.perturbation);
-  if (gap::sim_bridge::find_task(plan.task) == nullptr) throw gap::ConfigError("gap-eval", "task", "unknown task '" + plan.task + "'");
-  if (!placement) throw gap::ConfigError("gap-eval", "placement", "must be id or ood");
-  if (!perturbation) throw gap::ConfigError("gap-eval", "perturbation", "unknown perturbation '" + plan.perturbation + "'");
+  gap::sim_bridge::reset_request(planned_rollout(plan, label, 0, 0), "gap-eval");  // a bad plan runs nothing
+  if (!plan.record_dir.empty()) std::filesystem::create_directories(plan.record_dir);
+  gap::sim_bridge::EpisodeOptions options;
+  options.time_limit_s = plan.time_limit_s;
   std::vector<RolloutResult> results;
-  if (!plan.record_dir.empty()) {
-    std::filesystem::create_directories(plan.record_dir);
-    if (!m.log) m.log = std::make_unique<gap::sim_bridge::BusLogWriter>(m.node);
-  }
   for (int s = 0; s < plan.seeds; ++s) {
     for (int e = 0; e < plan.episodes; ++e) {
-      RolloutResult r = planned_rollout(plan, label, s, e);
-      gap::sim_bridge::ResetRequest req;
-      req.task = plan.task;
-      req.seed = static_cast<uint64_t>(r.placement_seed);
-      req.placement = *placement;
-      req.perturbation = *perturbation;
-      m.sim->reset(req);
-      m.node.handle_pending();  // drop anything left from the previous rollout
-      const bool record = m.log && !plan.record_dir.empty();
-      if (record) {
+      if (!plan.record_dir.empty()) {
         char name[256];
         std::snprintf(name, sizeof(name), "%s_%s_s%d_e%d.lcmlog", label.c_str(), plan.placement.c_str(), s, e);
-        m.log->open((std::filesystem::path(plan.record_dir) / name).string());
-        m.log->set_time(m.sim->world().time_us());
+        options.log_path = (std::filesystem::path(plan.record_dir) / name).string();
       }
-      // Fresh servo and actor per rollout: nothing leaks from one rollout into the next.
-      auto servo = std::make_unique<gap::controller::ServoNode>(m.node, m.robot, m.servo_cfg);
-      auto actor = make_actor(m.node);
-      gap::sim_bridge::SimWorld& world = m.sim->world();
-      gap::episode_t ev{};
-      ev.utime = world.time_us();
-      ev.event = gap::episode_t::EVENT_START;
-      ev.episode = e;
-      ev.task = plan.task;
-      ev.seed = r.placement_seed;
-      ev.placement = plan.placement;
-      ev.perturbation = plan.perturbation;
-      m.episode_pub.publish(&ev);
-      m.node.handle_pending();
-      const double limit = plan.time_limit_s > 0 ? plan.time_limit_s : world.task().time_limit_s;
-      const int64_t start_us = world.time_us();
-      while (true) {
-        if (record) m.log->set_time(world.time_us());
-        m.sim->lockstep_tick();
-        actor->after_tick();
-        if (world.success()) {
-          r.success = true;
-          break;
-        }
-        if (world.elapsed_s() >= limit) break;
-      }
-      r.duration_s = static_cast<double>(world.time_us() - start_us) * 1e-6;
-      r.steps = actor->chunks();
-      ev.utime = world.time_us();
-      ev.event = gap::episode_t::EVENT_STOP;
-      ev.success = r.success;
-      ev.duration_s = r.duration_s;
-      ev.steps = static_cast<int32_t>(r.steps);
-      m.episode_pub.publish(&ev);
-      if (record) m.log->set_time(world.time_us());
-      m.node.handle_pending();
-      if (record) m.log->close();
-      actor.reset();
-      servo.reset();
-      results.push_back(r);
-      if (on_rollout) on_rollout(r);
+      results.push_back(impl_->runner.run(planned_rollout(plan, label, s, e), make_actor, options));
+      if (on_rollout) on_rollout(results.back());
     }
   }
   return results;

@@ -280,22 +280,14 @@ std::vector<RolloutResult> run_live(const std::string& label, const std::string&
     gap::sim_bridge::LiveEpisodes live(node);
     for (int s = 0; s < plan.seeds && !gap::stop_requested(); ++s) {
       for (int e = 0; e < plan.episodes && !gap::stop_requested(); ++e) {
-        RolloutResult r = planned_rollout(plan, label, s, e);
-        gap::sim_bridge::LiveEpisodes::Request q;
-        q.index = e;
-        q.task = plan.task;
-        q.seed = r.placement_seed;
-        q.placement = plan.placement;
-        q.perturbation = plan.perturbation;
-        q.time_limit_s = plan.time_limit_s;
-        q.reset_timeout_s = 30.0;
-        q.silence_timeout_s = 30.0;
+        gap::sim_bridge::LiveEpisodes::Options live_options;
+        live_options.time_limit_s = plan.time_limit_s;
+        live_options.reset_timeout_s = 30.0;
+        live_options.silence_timeout_s = 30.0;
         chunks.reset(gap::channels::kPolicyAction);
-        const auto ep = live.run(q, [&] { return chunks.count(gap::channels::kPolicyAction); }, check_alive);
+        const RolloutResult r = live.run(planned_rollout(plan, label, s, e), live_options,
+                                         [&] { return chunks.count(gap::channels::kPolicyAction); }, check_alive);
         if (gap::stop_requested()) break;  // an interrupted rollout is not a result
-        r.success = ep.success;
-        r.steps = ep.steps;
-        r.duration_s = ep.duration_s;
         results.push_back(r);
         if (on_rollout) on_rollout(r);
       }

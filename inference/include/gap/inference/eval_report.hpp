@@ -7,20 +7,13 @@
 #include <string>
 #include <vector>
 
+#include "gap/common/episode.hpp"
+
 namespace gap::inference {
 
-struct RolloutResult {
-  std::string policy;        ///< label of the policy (checkpoint stem or "expert")
-  std::string task;
-  std::string placement;     ///< "id" | "ood"
-  std::string perturbation;  ///< "" or the visual perturbation
-  int64_t seed = 0;          ///< evaluation seed (the set of placements)
-  int64_t episode = 0;       ///< index within the seed
-  int64_t placement_seed = 0;///< the simulator's reset seed
-  bool success = false;
-  int64_t steps = 0;         ///< policy steps (10 Hz)
-  double duration_s = 0.0;   ///< simulated seconds
-};
+/// One rollout: the episode record that collection uses too (gap/common/episode.hpp), with
+/// `policy` the policy's label (checkpoint stem or "expert") and `seed` the evaluation seed.
+using RolloutResult = gap::EpisodeResult;
 
 /// Success of one policy on one task (and placement / perturbation) over seeds.
 struct SuccessCell {

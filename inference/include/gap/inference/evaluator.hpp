@@ -1,7 +1,8 @@
 #pragma once
 /// @file evaluator.hpp
-/// gap-eval's rollouts: gap-sim + gap-servo + an actor (a trained policy through InferNode,
-/// or the scripted expert) in one process over memq://, in lockstep, so evaluation is
+/// gap-eval's rollouts: an actor (a trained policy through InferNode, or the scripted expert)
+/// through the lockstep episode loop that collection uses too (gap/sim_bridge/lockstep.hpp:
+/// gap-sim + gap-servo + the actor in one process over memq://), so evaluation is
 /// deterministic and as fast as the CPU allows, inference included (synchronous mode:
 /// simulated time stands still while the policy thinks).
 ///
@@ -19,23 +20,16 @@
 #include "gap/inference/eval_report.hpp"
 #include "gap/inference/infer_node.hpp"
 #include "gap/sim_bridge/camera.hpp"
+#include "gap/sim_bridge/lockstep.hpp"
 #include "gap/sim_bridge/sim_node.hpp"
 
 namespace gap::inference {
 
-/// Publishes POLICY_ACTION on the evaluator's node; created fresh for every rollout.
-class Actor {
- public:
-  virtual ~Actor() = default;
-  /// Called after each lockstep tick (for asynchronous work; most actors need nothing).
-  virtual void after_tick() {}
-  /// POLICY_ACTION chunks published in this rollout.
-  virtual int64_t chunks() const = 0;
-};
+/// An actor publishes POLICY_ACTION on the evaluator's node; one is created for every rollout.
+using gap::sim_bridge::Actor;
+using gap::sim_bridge::ActorFactory;
 
-using ActorFactory = std::function<std::unique_ptr<Actor>(gap::LcmNode& node)>;
-
-/// The scripted expert as an actor (a reference row in the tables).
+/// The scripted expert as an actor (a reference row in the tables), without execution noise.
 ActorFactory expert_actor();
 /// A policy through InferNode in synchronous mode; `policy` (and `phase`, may be null) are
 /// shared by all rollouts and must outlive the factory's actors.

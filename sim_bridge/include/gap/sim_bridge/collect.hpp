@@ -1,10 +1,11 @@
 #pragma once
 /// @file collect.hpp
-/// Demonstration collection (gap-collect): SimNode + gap::controller::ServoNode + ExpertNode
-/// in one process over memq://, in lockstep, writing every channel of each episode into a
-/// standard LCM log (lcm::LogFile; readable by lcm-logplayer), with EPISODE start/stop events
-/// and DIR/summary.json. Lives in gap::sim_collect (links gap::controller), so that
-/// gap::sim_bridge itself does not depend on the controller.
+/// Demonstration collection (gap-collect): the scripted expert through the lockstep episode
+/// loop (lockstep.hpp: SimNode + a fresh ServoNode + ExpertNode over memq://), writing every
+/// channel of each episode into a standard LCM log (lcm::LogFile; readable by lcm-logplayer),
+/// with EPISODE start/stop events and DIR/summary.json; or the same against a running stack
+/// (live). Lives in gap::sim_collect (links gap::controller), so that gap::sim_bridge itself
+/// does not depend on the controller.
 
 #include <cstdint>
 #include <functional>
@@ -13,6 +14,7 @@
 #include <vector>
 
 #include "gap/common/config.hpp"
+#include "gap/common/episode.hpp"
 #include "gap/common/robot_model.hpp"
 #include "gap/controller/servo_config.hpp"
 #include "gap/sim_bridge/expert.hpp"
@@ -39,22 +41,12 @@ struct CollectConfig {
   void bind(gap::ConfigSchema& schema);
 };
 
-/// One episode's outcome (one summary.json entry).
-struct EpisodeResult {
-  int64_t episode = 0;
-  std::string task;
-  int64_t seed = 0;
-  std::string placement;
-  std::string perturbation;
-  bool success = false;
-  double duration_s = 0;  ///< sim time from EPISODE start to success or the time limit
-  int64_t steps = 0;      ///< policy steps (POLICY_ACTION chunks) in the episode
-  int64_t ticks = 0;      ///< 1 kHz sim ticks
-  std::string log_file;   ///< "" when logs are off
-};
+/// Episode `index` of a collection run, before it runs (policy "expert", placement seed
+/// collect.seed + index): the lockstep and the live collection number episodes through this.
+gap::EpisodeResult collection_plan(const CollectConfig& collect, int64_t index);
 
 struct CollectSummary {
-  std::vector<EpisodeResult> episodes;
+  std::vector<gap::EpisodeResult> episodes;  ///< one summary.json entry each
   double success_rate = 0;
   double wall_s = 0;  ///< wall-clock time of the whole run
 };
@@ -65,9 +57,9 @@ class Collector {
   Collector(const gap::RobotModel& robot, const SimConfig& sim, const gap::controller::ServoConfig& servo,
             const ExpertConfig& expert, const CollectConfig& collect, GlContextFactory gl = {});
   ~Collector();
-  /// Runs one episode with `seed` (reset -> EPISODE start -> expert until success or the
-  /// time limit -> EPISODE stop). `index` names the log file.
-  EpisodeResult run_episode(int64_t index, int64_t seed);
+  /// Runs episode `index` of the run (collection_plan(collect, index)): reset -> EPISODE
+  /// start -> expert until success (+ settle_s) or the time limit -> EPISODE stop.
+  gap::EpisodeResult run_episode(int64_t index);
   /// Runs all configured episodes and writes out_dir/summary.json (and returns it).
   CollectSummary run();
 
@@ -80,15 +72,11 @@ class Collector {
 /// part of live collection that gap-eval --live shares.
 class LiveEpisodes {
  public:
-  struct Request {
-    int64_t index = 0;               ///< EPISODE.episode
-    std::string task;
-    int64_t seed = 0;
-    std::string placement = "id";    ///< id | ood
-    std::string perturbation;
-    double time_limit_s = 0.0;       ///< sim time; 0: the task's own limit
-    double reset_timeout_s = 10.0;   ///< wall clock for gap-sim to answer the reset
-    double silence_timeout_s = 10.0; ///< wall clock without SIM_TASK that ends the episode with an error
+  /// How long to wait for gap-sim (wall clock), beyond the plan.
+  struct Options {
+    double time_limit_s = 0.0;        ///< sim time; 0: the task's own limit
+    double reset_timeout_s = 10.0;    ///< for gap-sim to answer the reset
+    double silence_timeout_s = 10.0;  ///< without SIM_TASK, which ends the episode with an error
   };
   /// Subscribes and advertises on `node`, which must outlive this object.
   explicit LiveEpisodes(gap::LcmNode& node);
@@ -103,8 +91,9 @@ class LiveEpisodes {
   /// 10 Hz); `poll` (may be empty) is called every 50 ms and may throw to abort.
   /// @throws std::runtime_error when gap-sim does not answer the reset or falls silent;
   ///         gap::ConfigError for an unknown task, placement or perturbation.
-  EpisodeResult run(const Request& request, const std::function<int64_t()>& steps = {},
-                    const std::function<void()>& poll = {});
+  /// Returns `plan` (task, placement, perturbation, episode, placement_seed) with the outcome.
+  gap::EpisodeResult run(const gap::EpisodeResult& plan, const Options& options,
+                         const std::function<int64_t()>& steps = {}, const std::function<void()>& poll = {});
 
  private:
   struct Impl;
