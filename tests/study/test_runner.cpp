@@ -13,6 +13,7 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <memory>
 #include <sstream>
 #include <thread>
 
@@ -74,6 +75,12 @@ bool process_mentions(const std::string& text) {
   return false;
 }
 
+std::string shell_word(const std::string& s) {
+  std::string out = "'";
+  for (char c : s) out += c == '\'' ? std::string("'\\''") : std::string(1, c);
+  return out + "'";
+}
+
 json rollouts_of(const fs::path& results) { return json::parse(slurp(results)).at("rollouts"); }
 
 }  // namespace
@@ -108,7 +115,7 @@ TEST_CASE("runner: a study killed mid-cell resumes without recomputing finished 
   fs::create_directories(study / "eval/pick_place/gap/seed0/ood");
   std::ofstream(study / "eval/pick_place/gap/seed0/ood/junk.txt") << "partial";
 
-  const int rc = run({kStudy, "run", kGrid, "--out", study.string()}, out / "run2.log");
+  const int rc = run({kStudy, "run", kGrid, "--out", study.string(), "-j", "2"}, out / "run2.log");  // resumed 2 at once
   INFO(slurp(out / "run2.log"));
   REQUIRE(rc == 0);
   const auto after = finished_cells(study);
@@ -233,5 +240,148 @@ TEST_CASE("runner: bad grids and bad cell indices exit 2 with the file and the k
   CHECK(run({kStudy, "cell", kGrid, "--out", (out / "s").string(), "--id", "train/nope"}, out / "id.log") == 2);
   CHECK(run({kStudy, "--help"}, out / "help.log") == 0);
   CHECK(slurp(out / "help.log").find("gather") != std::string::npos);
+  fs::remove_all(out);
+}
+
+namespace {
+
+/// The first of `names` found in PATH, /usr/sbin or /usr/bin; "" if none.
+std::string find_program(const std::string& name) {
+  std::string path = getenv("PATH") ? getenv("PATH") : "";
+  path += ":/usr/sbin:/usr/bin:/sbin";
+  std::stringstream ss(path);
+  std::string dir;
+  while (std::getline(ss, dir, ':'))
+    if (!dir.empty() && access((dir + "/" + name).c_str(), X_OK) == 0) return dir + "/" + name;
+  return "";
+}
+
+std::string output_of(const std::vector<std::string>& argv, const std::vector<std::string>& env, const fs::path& tmp) {
+  run(argv, tmp, env);
+  return slurp(tmp);
+}
+
+}  // namespace
+
+TEST_CASE("runner: a live single-node Slurm started by the test runs the study's arrays") {
+  // munged, slurmctld and slurmd as this test's own processes: a private munge socket and
+  // key, a private slurm.conf (SLURM_CONF), ports, state and spool directories. Nothing of
+  // the system's (/etc/munge, /etc/slurm, systemd) is used or changed.
+  std::map<std::string, std::string> prog;
+  for (const char* p : {"munged", "slurmctld", "slurmd", "sbatch", "squeue", "sinfo"}) prog[p] = find_program(p);
+  for (const auto& [name, path] : prog)
+    if (path.empty()) {
+      WARN(name << " not installed (Debian: apt-get install slurm-wlm munge): the live Slurm test did not run");
+      return;
+    }
+  require_executables();
+  const fs::path out = fresh_dir("live-slurm");
+  const fs::path d = out / "slurm";
+  for (const char* sub : {"state", "spool", "log"}) fs::create_directories(d / sub);
+  {
+    std::ofstream key(d / "munge.key", std::ios::binary);
+    std::ifstream rnd("/dev/urandom", std::ios::binary);
+    std::vector<char> buf(1024);
+    rnd.read(buf.data(), static_cast<std::streamsize>(buf.size()));
+    key.write(buf.data(), static_cast<std::streamsize>(buf.size()));
+  }
+  fs::permissions(d / "munge.key", fs::perms::owner_read | fs::perms::owner_write);
+  char host[256] = {};
+  gethostname(host, sizeof host - 1);
+  std::string node(host);
+  node = node.substr(0, node.find('.'));
+  const char* user_env = getenv("USER");
+  const std::string user = getuid() == 0 ? "root" : (user_env ? user_env : "nobody");
+  const int port = 20000 + static_cast<int>(getpid() % 10000) * 2;
+  const unsigned cpus = std::max(1u, std::thread::hardware_concurrency());
+  const std::string conf = (d / "slurm.conf").string();
+  std::ofstream(conf) << "ClusterName=gaptest\nSlurmctldHost=" << node << "(127.0.0.1)\nSlurmUser=" << user
+                      << "\nSlurmdUser=" << user << "\nAuthType=auth/munge\nCredType=cred/munge\nAuthInfo=socket="
+                      << (d / "munge.sock").string() << "\nSlurmctldPort=" << port << "\nSlurmdPort=" << port + 1
+                      << "\nStateSaveLocation=" << (d / "state").string() << "\nSlurmdSpoolDir=" << (d / "spool").string()
+                      << "\nSlurmctldPidFile=" << (d / "slurmctld.pid").string() << "\nSlurmdPidFile=" << (d / "slurmd.pid").string()
+                      << "\nSlurmctldLogFile=" << (d / "log/slurmctld.log").string()
+                      << "\nSlurmdLogFile=" << (d / "log/slurmd.log").string()
+                      << "\nProctrackType=proctrack/linuxproc\nTaskPlugin=task/none\nJobAcctGatherType=jobacct_gather/none\n"
+                         "AccountingStorageType=accounting_storage/none\nMpiDefault=none\nSwitchType=switch/none\n"
+                         "SchedulerType=sched/builtin\nSelectType=select/cons_tres\nSelectTypeParameters=CR_Core\n"
+                         "ReturnToService=2\nNodeName="
+                      << node << " NodeAddr=127.0.0.1 CPUs=" << cpus
+                      << " State=UNKNOWN\nPartitionName=debug Nodes=ALL Default=YES MaxTime=INFINITE State=UP\n";
+  std::vector<std::string> env;
+  for (char** e = environ; *e != nullptr; ++e)
+    if (std::string(*e).rfind("SLURM_", 0) != 0) env.emplace_back(*e);
+  env.push_back("SLURM_CONF=" + conf);
+  auto daemon = [&](const std::vector<std::string>& argv, const char* log) {
+    return std::make_unique<gap::ChildProcess>(gap::ChildSpec{argv, env, true, SIGKILL, (d / log).string(), -1, true});
+  };
+  auto munged = daemon({prog["munged"], "-F", "-f", "--socket=" + (d / "munge.sock").string(), "--key-file=" + (d / "munge.key").string(),
+                        "--pid-file=" + (d / "munged.pid").string(), "--log-file=" + (d / "munged.log").string(),
+                        "--seed-file=" + (d / "munged.seed").string()},
+                       "munged.out");
+  for (int i = 0; i < 100 && !fs::exists(d / "munge.sock"); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  auto ctld = daemon({prog["slurmctld"], "-D", "-f", conf}, "slurmctld.out");
+  std::this_thread::sleep_for(std::chrono::seconds(1));
+  auto slurmd = daemon({prog["slurmd"], "-D", "-f", conf, "-N", node}, "slurmd.out");
+  std::string state;
+  for (int i = 0; i < 60; ++i) {
+    state = output_of({prog["sinfo"], "-h", "-o", "%t"}, env, out / "sinfo.txt");
+    if (state.rfind("idle", 0) == 0) break;
+    std::this_thread::sleep_for(std::chrono::seconds(1));
+  }
+  if (state.rfind("idle", 0) != 0) {
+    const std::string why = slurp(d / "log/slurmctld.log") + slurp(d / "log/slurmd.log") + slurp(d / "slurmd.out");
+    if (getuid() != 0) {
+      WARN("single-node Slurm did not come up as a non-root user (sinfo: " << state << "); logs:\n" << why);
+      return;
+    }
+    FAIL("single-node Slurm did not come up (sinfo: " << state << "); logs:\n" << why);
+  }
+  const fs::path study = out / "study";
+  REQUIRE(run({kStudy, "sbatch", kGrid, "--out", study.string(), "--cpus-per-task", "1", "--submit"}, out / "submit.log", env) == 0);
+  INFO(slurp(out / "submit.log"));
+  bool finished = false;
+  for (int i = 0; i < 600 && !finished; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(500));
+    finished = fs::exists(study / "study.json") &&
+               output_of({prog["squeue"], "-h", "-o", "%i"}, env, out / "squeue.txt").find_first_not_of(" \n") == std::string::npos;
+  }
+  INFO("squeue: " << output_of({prog["squeue"]}, env, out / "squeue.txt") << "\nslurmctld.log:\n" << slurp(d / "log/slurmctld.log"));
+  REQUIRE(finished);
+  CHECK(finished_cells(study).size() == 7);
+  size_t task_logs = 0;
+  for (const auto& e : fs::directory_iterator(study / "slurm/logs")) task_logs += e.path().extension() == ".out";
+  CHECK(task_logs == 1 + 2 + 4 + 1);  // every array task and the gather job wrote its log
+  const json s = json::parse(slurp(study / "study.json"));
+  CHECK(s["cells_done"] == 7);
+  slurmd.reset();
+  ctld.reset();
+  munged.reset();
+  fs::remove_all(out);
+}
+
+TEST_CASE("runner: GNU parallel runs a study stage by stage through its ssh-login path (-S 2/:, the local machine)") {
+  const std::string parallel = find_program("parallel");
+  if (parallel.empty()) {
+    WARN("GNU parallel not installed (apt-get install parallel): the test did not run");
+    return;
+  }
+  require_executables();
+  const fs::path out = fresh_dir("parallel");
+  const fs::path study = out / "study";
+  // What docs/study.md tells a user to type, with ':' (this machine) for the host list.
+  std::ostringstream script;
+  script << "set -euo pipefail\nS=" << shell_word(kStudy) << " G=" << shell_word(kGrid) << " O=" << shell_word(study.string()) << "\n"
+         << "$S plan \"$G\" --out \"$O\" > /dev/null\n"
+         << "for stage in data train eval; do\n"
+         << "  " << parallel << " --will-cite -S 2/: --halt now,fail=1 \"$S\" cell \"$G\" --out \"$O\" --index {} ::: "
+         << "$($S plan \"$G\" --out \"$O\" --stage $stage --indices --pending)\n"
+         << "done\n$S gather \"$O\" > /dev/null\n";
+  const int rc = run({"bash", "-c", script.str()}, out / "parallel.log");
+  INFO(slurp(out / "parallel.log"));
+  REQUIRE(rc == 0);
+  CHECK(finished_cells(study).size() == 7);
+  CHECK(fs::exists(study / "study.json"));
+  CHECK(slurp(out / "parallel.log").find("finished in") != std::string::npos);
   fs::remove_all(out);
 }
