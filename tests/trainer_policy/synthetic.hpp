@@ -25,6 +25,8 @@ struct SyntheticSpec {
   int horizon = 9;
   uint64_t seed = 1;
   double yaw_rate = 0.0;  ///< [rad per step] the tool turns about the vertical (orientation targets)
+  bool expert_phases = true;  ///< expert phase 0 up to length / 2, then 1; false: all -1 (unknown)
+  bool phase_labels = true;   ///< write rho / cpd and a "phases" section (as `gap-train phases`)
 };
 
 /// Writes the dataset into `dir` (replaced) and returns `dir`.
@@ -66,7 +68,7 @@ inline std::string make_synthetic_dataset(const std::string& dir, const Syntheti
         const float row[8] = {q[0], q[1], q[2], std::cos(0.5f * yaw(k)), 0.f, 0.f, std::sin(0.5f * yaw(k)), ga};
         ep.action.insert(ep.action.end(), row, row + 8);
       }
-      ep.expert_phase.push_back(t <= mid ? 0 : 1);
+      ep.expert_phase.push_back(!s.expert_phases ? -1 : t <= mid ? 0 : 1);
       const float d = static_cast<float>(t - mid);
       rho_all.push_back(std::exp(-d * d / 4.f));
       cpd_all.push_back(t == mid ? 1 : 0);
@@ -93,7 +95,7 @@ inline std::string make_synthetic_dataset(const std::string& dir, const Syntheti
     w.add_episode(ep);
   }
   w.finish("{}");
-  trainer::write_phase_labels(dir, rho_all, cpd_all, R"({"source":"synthetic"})");
+  if (s.phase_labels) trainer::write_phase_labels(dir, rho_all, cpd_all, R"({"source":"synthetic"})");
   return dir;
 }
 

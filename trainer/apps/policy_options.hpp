@@ -134,6 +134,11 @@ class PolicyOptions {
             "eq5: lambda (1 - rho) | linear: 1 - lambda rho");
     spelled("policy.gap.apply", "--gap-apply", &o.gap.apply, kGapApplySpellings, "where the GAP coefficient acts");
     spelled("policy.gap.reduce", "--gap-reduce", &o.gap.reduce, kGapReduceSpellings, "per-sample coefficients or their batch mean");
+    spelled("policy.gap.rho", "--gap-rho", &o.gap.rho, kGapRhoSpellings,
+            "source of rho: the dataset's (gap-train phases) | expert phase changes | a constant");
+    num("policy.gap.rho_value", "--gap-rho-value", &o.gap.rho_value, 0.0, 1.0, "rho of every sample for --gap-rho constant");
+    num("policy.gap.expert_window", "--gap-expert-window", &o.gap.expert_window, 0, 1000,
+        "--gap-rho expert: rho 1 within this many ticks of a change of expert phase");
     num("", "--stop-after", &o.stop_after_epochs, 0, 1000000, "stop after this many epochs (checkpoint kept; --resume continues)");
     text("", "--phase-model", &o.phase_model, "phase model file to store in the checkpoint");
     sw("", "--no-progress", &o.progress, false, "no progress bar");

@@ -89,12 +89,14 @@ Fusion parse_fusion(const std::string& s) { return parse_enum(s, kFusionSpelling
 GapFormula parse_gap_formula(const std::string& s) { return parse_enum(s, kGapFormulaSpellings, "GAP formula"); }
 GapApply parse_gap_apply(const std::string& s) { return parse_enum(s, kGapApplySpellings, "GAP application"); }
 GapReduce parse_gap_reduce(const std::string& s) { return parse_enum(s, kGapReduceSpellings, "GAP reduction"); }
+GapRho parse_gap_rho(const std::string& s) { return parse_enum(s, kGapRhoSpellings, "GAP rho source"); }
 ActionFrame parse_action_frame(const std::string& s) { return parse_enum(s, kActionFrameSpellings, "action frame"); }
 std::string to_string(Method m) { return enum_name(m, kMethodSpellings); }
 std::string to_string(Fusion f) { return enum_name(f, kFusionSpellings); }
 std::string to_string(GapFormula f) { return enum_name(f, kGapFormulaSpellings); }
 std::string to_string(GapApply a) { return enum_name(a, kGapApplySpellings); }
 std::string to_string(GapReduce r) { return enum_name(r, kGapReduceSpellings); }
+std::string to_string(GapRho r) { return enum_name(r, kGapRhoSpellings); }
 std::string to_string(ActionFrame a) { return enum_name(a, kActionFrameSpellings); }
 
 int effective_augment_shift(int augment_shift, const ModelConfig& model) noexcept {
@@ -204,7 +206,10 @@ std::string to_json(const TrainOptions& o) {
               {"active_fraction", o.gap.active_fraction},
               {"formula", to_string(o.gap.formula)},
               {"apply", to_string(o.gap.apply)},
-              {"reduce", to_string(o.gap.reduce)}};
+              {"reduce", to_string(o.gap.reduce)},
+              {"rho", to_string(o.gap.rho)},
+              {"rho_value", o.gap.rho_value},
+              {"expert_window", o.gap.expert_window}};
   j["model"] = json::parse(to_json(o.model));
   return j.dump();
 }

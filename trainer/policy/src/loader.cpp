@@ -2,6 +2,8 @@
 // tested and reused without libtorch.
 #include "gap/trainer_policy/loader.hpp"
 
+#include "gap/trainer/rho_labels.hpp"
+
 #include <opencv2/imgproc.hpp>
 
 #include <algorithm>
@@ -52,6 +54,35 @@ std::vector<int64_t> split_indices(const trainer::Dataset& ds, const std::string
     if (e.split == split)
       for (int64_t i = 0; i < e.length; ++i) out.push_back(e.start + i);
   return out;
+}
+
+std::vector<float> expert_transition_rho(const trainer::Dataset& ds, int window) {
+  std::vector<float> out(static_cast<size_t>(ds.num_samples()), 0.f);
+  const int32_t* phase = ds.expert_phase();
+  for (const auto& e : ds.episodes()) {
+    const int len = static_cast<int>(e.length);
+    for (const int k : trainer::expert_switches(phase + e.start, len)) {
+      const int lo = std::max(0, k - window), hi = std::min(len - 1, k + window);
+      for (int t = lo; t <= hi; ++t) out[static_cast<size_t>(e.start + t)] = 1.f;
+    }
+  }
+  return out;
+}
+
+bool has_expert_switches(const trainer::Dataset& ds) {
+  for (const auto& e : ds.episodes())
+    if (!trainer::expert_switches(ds.expert_phase() + e.start, static_cast<int>(e.length)).empty()) return true;
+  return false;
+}
+
+std::vector<float> gap_rho_values(const trainer::Dataset& ds, const GapOptions& g) {
+  const auto n = static_cast<size_t>(ds.num_samples());
+  switch (g.rho) {
+    case GapRho::kExpert: return expert_transition_rho(ds, g.expert_window);
+    case GapRho::kConstant: return std::vector<float>(n, static_cast<float>(g.rho_value));
+    case GapRho::kLstm: break;
+  }
+  return std::vector<float>(ds.rho(), ds.rho() + n);
 }
 
 void normalize_state(const float* s, const ModelConfig& c, float* out) noexcept {
@@ -259,6 +290,8 @@ struct BatchLoader::Impl {
   int C = 0, h = 0, w = 0, H = 0, L = 0;
   int local = 0;  // samples per rank
   int64_t n_batches = 0;
+  const float* rho = nullptr;      // [N] spec.rho or the dataset's
+  const float* ref_rho = nullptr;  // [N] spec.ref_rho or the dataset's
 
   // Epoch state, guarded by mu.
   std::mutex mu;
@@ -286,6 +319,12 @@ struct BatchLoader::Impl {
                                   " does not split over " + std::to_string(spec.world_size) + " ranks");
     if (!spec.drop_last && spec.world_size != 1)
       throw std::invalid_argument("policy loader: partial batches need world_size 1");
+    for (const auto* r : {&spec.rho, &spec.ref_rho})
+      if (*r && static_cast<int64_t>((*r)->size()) != ds.num_samples())
+        throw std::invalid_argument("policy loader: rho override has " + std::to_string((*r)->size()) +
+                                    " values for " + std::to_string(ds.num_samples()) + " samples");
+    rho = spec.rho ? spec.rho->data() : ds.rho();
+    ref_rho = spec.ref_rho ? spec.ref_rho->data() : ds.rho();
     if (static_cast<int>(ds.cameras().size()) != C || ds.horizon() != L)
       throw std::invalid_argument("policy loader: dataset does not match the model config");
     local = spec.global_batch / spec.world_size;
@@ -365,16 +404,24 @@ struct BatchLoader::Impl {
     out.state.resize(static_cast<size_t>(B * H * kS));
     out.action.resize(static_cast<size_t>(B * L * kA));
     out.rho.resize(static_cast<size_t>(B));
+    out.ref_rho.resize(static_cast<size_t>(B));
     out.keep.resize(static_cast<size_t>(B));
     out.index.resize(static_cast<size_t>(B));
     double rsum = 0.0;
-    for (int64_t k = 0; k < gsize; ++k) rsum += ds.rho()[ord[static_cast<size_t>(g0 + k)]];
+    int64_t nhi = 0;
+    for (int64_t k = 0; k < gsize; ++k) {
+      const int64_t i = ord[static_cast<size_t>(g0 + k)];
+      rsum += rho[i];
+      nhi += ref_rho[i] > 0.5f ? 1 : 0;
+    }
     out.global_rho_mean = gsize > 0 ? rsum / static_cast<double>(gsize) : 0.0;
+    out.global_ref_hi = gsize > 0 ? static_cast<double>(nhi) / static_cast<double>(gsize) : 0.0;
     for (int k = 0; k < B; ++k) {
       const int64_t pos = l0 + k;  // position in the epoch: the key of all randomness
       const int64_t i = ord[static_cast<size_t>(pos)];
       out.index[static_cast<size_t>(k)] = i;
-      out.rho[static_cast<size_t>(k)] = ds.rho()[i];
+      out.rho[static_cast<size_t>(k)] = rho[i];
+      out.ref_rho[static_cast<size_t>(k)] = ref_rho[i];
       out.keep[static_cast<size_t>(k)] =
           spec.mask && uniform01(draw(spec.seed, static_cast<uint64_t>(e), static_cast<uint64_t>(pos), 2)) < m.mask_prob ? 0.f : 1.f;
       const int64_t s0 = episode_start[static_cast<size_t>(i)];

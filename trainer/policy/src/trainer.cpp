@@ -20,9 +20,11 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <memory>
 #include <sstream>
 #include <stdexcept>
 #include <thread>
+#include <utility>
 
 namespace gap::trainer_policy {
 namespace fs = std::filesystem;
@@ -41,13 +43,17 @@ TorchBatch to_torch(const HostBatch& b, const torch::Device& dev) {
   t.action = torch::from_blob(const_cast<float*>(b.action.data()), {B, apb / 8, 8}, torch::kFloat32).clone();
   t.rho = torch::from_blob(const_cast<float*>(b.rho.data()), {B}, torch::kFloat32).clone();
   t.keep = torch::from_blob(const_cast<float*>(b.keep.data()), {B}, torch::kFloat32).clone();
+  if (static_cast<int64_t>(b.ref_rho.size()) == B)
+    t.ref_rho = torch::from_blob(const_cast<float*>(b.ref_rho.data()), {B}, torch::kFloat32).clone();
   t.global_rho_mean = b.global_rho_mean;
+  t.global_ref_hi = b.global_ref_hi;
   if (!dev.is_cpu()) {
     t.images = t.images.to(dev, /*non_blocking=*/true);
     t.state = t.state.to(dev, true);
     t.action = t.action.to(dev, true);
     t.rho = t.rho.to(dev, true);
     t.keep = t.keep.to(dev, true);
+    if (t.ref_rho.defined()) t.ref_rho = t.ref_rho.to(dev, true);
   }
   return t;
 }
@@ -193,6 +199,33 @@ StepLoss PolicyTrainer::forward_backward(const TorchBatch& b, bool gap_on) {
   return r;
 }
 
+double PolicyTrainer::proprio_lr(const TorchBatch& b, bool gap_on) const {
+  // Learning-rate scaling by the (global) batch mean: the factor Adam does not cancel.
+  if (gap_on && cfg_.method == Method::kGap && gap_.apply != GapApply::kGrad)
+    return lr_ * gap_coefficient(b.global_rho_mean, gap_);
+  return lr_;
+}
+
+namespace {
+// Copies `ps` into `into` (allocated on first use) / the norm of ps - into.
+void keep_copy(const std::vector<torch::Tensor>& ps, std::vector<torch::Tensor>& into) {
+  torch::NoGradGuard ng;
+  if (into.size() != ps.size()) {
+    into.clear();
+    for (const auto& p : ps) into.push_back(p.detach().clone());
+    return;
+  }
+  for (size_t i = 0; i < ps.size(); ++i) into[i].copy_(ps[i].detach());
+}
+double moved(const std::vector<torch::Tensor>& ps, const std::vector<torch::Tensor>& before) {
+  if (ps.empty()) return -1.0;
+  torch::NoGradGuard ng;
+  double s = 0.0;
+  for (size_t i = 0; i < ps.size(); ++i) s += (ps[i].detach() - before[i]).pow(2).sum().item<double>();
+  return std::sqrt(s);
+}
+}  // namespace
+
 StepLoss PolicyTrainer::step(const TorchBatch& b, bool gap_on, Collective* coll) {
   StepLoss r = forward_backward(b, gap_on);
   if (coll != nullptr) {
@@ -202,14 +235,19 @@ StepLoss PolicyTrainer::step(const TorchBatch& b, bool gap_on, Collective* coll)
     coll->allreduce_mean(grads);
   }
   if (proprio_group_ >= 0) {
-    double lr = lr_;
-    // Learning-rate scaling by the (global) batch mean: the factor Adam does not cancel.
-    if (gap_on && cfg_.method == Method::kGap && gap_.apply != GapApply::kGrad)
-      lr = lr_ * gap_coefficient(b.global_rho_mean, gap_);
+    const double lr = proprio_lr(b, gap_on);
     static_cast<torch::optim::AdamOptions&>(opt_->param_groups()[static_cast<size_t>(proprio_group_)].options()).lr(lr);
     r.lr_proprio = lr;
   }
+  if (measure_steps_) {
+    keep_copy(net_->vision_parameters(), before_vision_);
+    keep_copy(net_->proprio_parameters(), before_proprio_);
+  }
   adam_step(*opt_);
+  if (measure_steps_) {
+    r.step_vision = moved(net_->vision_parameters(), before_vision_);
+    r.step_proprio = moved(net_->proprio_parameters(), before_proprio_);
+  }
   return r;
 }
 
@@ -224,16 +262,16 @@ double PolicyTrainer::eval_loss(const TorchBatch& b) {
   return v;
 }
 
-PhaseNorms PolicyTrainer::phase_norms(const TorchBatch& b) {
+PhaseNorms PolicyTrainer::phase_norms(const TorchBatch& b, bool gap_on) {
   net_->eval();
   NetInputs in;
   in.images = b.images;
   in.state = b.state;
-  NetOutputs out = net_->forward(in);
   // Per-sample BC loss, then the mean over each phase group: gradient norms are then
   // comparable between groups of different sizes.
-  torch::Tensor per = (out.pred - b.action).pow(2).mean({1, 2});
-  torch::Tensor hi = (b.rho > 0.5).to(torch::kFloat32);
+  auto per_sample = [&](const NetInputs& x) { return (net_->forward(x).pred - b.action).pow(2).mean({1, 2}); };
+  torch::Tensor per = per_sample(in);
+  torch::Tensor hi = ((b.ref_rho.defined() ? b.ref_rho : b.rho) > 0.5).to(torch::kFloat32);
   torch::Tensor lo = 1.0 - hi;
   PhaseNorms r;
   r.n_hi = static_cast<int64_t>(hi.sum().item<double>());
@@ -242,21 +280,71 @@ PhaseNorms PolicyTrainer::phase_norms(const TorchBatch& b) {
   const auto pp = net_->proprio_parameters();
   std::vector<torch::Tensor> all = vp;
   all.insert(all.end(), pp.begin(), pp.end());
-  auto norms = [&](const torch::Tensor& mask, int64_t n, double& v, double& p, bool retain) {
+  // The part of the Adam step from the current optimiser state that gradient `g` of parameter
+  // `p` is responsible for: step(g) - step(0), both with Adam's own arithmetic (adam_step:
+  // weight decay, momentum, second moment updated by the gradient, bias corrections) at the
+  // learning rate `lr`; step(0) is what momentum alone would do. Undefined before p's first step.
+  const auto& o0 = static_cast<const torch::optim::AdamOptions&>(opt_->param_groups()[0].options());
+  const double b1 = std::get<0>(o0.betas()), b2 = std::get<1>(o0.betas()), eps = o0.eps(), wd = o0.weight_decay();
+  auto marginal = [&](const torch::Tensor& p, const torch::Tensor& g, double lr) -> torch::Tensor {
+    auto it = opt_->state().find(c10::guts::to_string(p.unsafeGetTensorImpl()));
+    if (it == opt_->state().end() || !it->second) return {};
+    const auto& st = static_cast<const torch::optim::AdamParamState&>(*it->second);
+    const double t = static_cast<double>(st.step() + 1);
+    const double bc1 = 1.0 - std::pow(b1, t), bc2 = 1.0 - std::pow(b2, t);
+    auto step = [&](const torch::Tensor& grad) {
+      const torch::Tensor ge = wd != 0.0 ? grad + wd * p.detach() : grad;
+      const torch::Tensor m = b1 * st.exp_avg() + (1.0 - b1) * ge;
+      const torch::Tensor v = b2 * st.exp_avg_sq() + (1.0 - b2) * ge * ge;
+      return (lr / bc1) * m / (v.sqrt() / std::sqrt(bc2) + eps);
+    };
+    return step(g) - step(torch::zeros_like(g));
+  };
+  // sqrt(sum of squares) over params [begin, end) of `g`; with `lr` > 0 of the part of the Adam
+  // step each gradient makes at that learning rate (-1 where Adam has no state yet).
+  auto norm_of = [&](const std::vector<torch::Tensor>& g, const std::vector<torch::Tensor>& ps, size_t begin,
+                     double lr) {
+    double sum = 0;
+    for (size_t i = 0; i < ps.size(); ++i) {
+      const torch::Tensor& gi = g[begin + i];
+      if (!gi.defined()) continue;
+      if (lr <= 0) {
+        sum += gi.pow(2).sum().item<double>();
+        continue;
+      }
+      const torch::Tensor u = marginal(ps[i], gi, lr);
+      if (!u.defined()) return -1.0;
+      sum += u.pow(2).sum().item<double>();
+    }
+    return std::sqrt(sum);
+  };
+  const double lr_v = o0.lr();
+  const double lr_p = proprio_lr(b, gap_on);
+  const bool hook = gap_on && cfg_.method == Method::kGap && gap_.apply != GapApply::kLr && !pp.empty();
+  torch::Tensor per_adj;
+  if (hook) {
+    NetInputs adj = in;
+    adj.grad_coef = gap_coefficients(b, gap_);
+    per_adj = per_sample(adj);
+  }
+  auto norms = [&](const torch::Tensor& mask, int64_t n, double& v, double& p, double& av, double& ap, bool retain) {
     if (n == 0) return;
     torch::Tensor l = (per * mask).sum() / static_cast<double>(n);
     auto g = torch::autograd::grad({l}, all, {}, retain, false, /*allow_unused=*/true);
-    double sv = 0, sp = 0;
-    for (size_t i = 0; i < g.size(); ++i) {
-      if (!g[i].defined()) continue;
-      const double s = g[i].pow(2).sum().item<double>();
-      (i < vp.size() ? sv : sp) += s;
+    v = norm_of(g, vp, 0, 0.0);
+    av = norm_of(g, vp, 0, lr_v);
+    if (pp.empty()) return;
+    p = norm_of(g, pp, vp.size(), 0.0);
+    if (hook) {  // the proprioception chunk's gradient as GAP's hook adjusts it
+      torch::Tensor la = (per_adj * mask).sum() / static_cast<double>(n);
+      g = torch::autograd::grad({la}, pp, {}, retain, false, /*allow_unused=*/true);
+      ap = norm_of(g, pp, 0, lr_p);
+    } else {
+      ap = norm_of(g, pp, vp.size(), lr_p);
     }
-    v = std::sqrt(sv);
-    if (!pp.empty()) p = std::sqrt(sp);
   };
-  norms(hi, r.n_hi, r.vision_hi, r.proprio_hi, true);
-  norms(lo, r.n_lo, r.vision_lo, r.proprio_lo, false);
+  norms(hi, r.n_hi, r.vision_hi, r.proprio_hi, r.adam_vision_hi, r.adam_proprio_hi, true);
+  norms(lo, r.n_lo, r.vision_lo, r.proprio_lo, r.adam_vision_lo, r.adam_proprio_lo, false);
   net_->train();
   return r;
 }
@@ -344,6 +432,16 @@ std::string to_json(const EpochRecord& r) {
          {"grad_proprio_lo", r.grad_proprio_lo},
          {"n_hi", r.n_hi},
          {"n_lo", r.n_lo},
+         {"adam_vision_hi", r.adam_vision_hi},
+         {"adam_vision_lo", r.adam_vision_lo},
+         {"adam_proprio_hi", r.adam_proprio_hi},
+         {"adam_proprio_lo", r.adam_proprio_lo},
+         {"step_vision", r.step_vision},
+         {"step_proprio", r.step_proprio},
+         {"step_vision_hi", r.step_vision_hi},
+         {"step_vision_lo", r.step_vision_lo},
+         {"step_proprio_hi", r.step_proprio_hi},
+         {"step_proprio_lo", r.step_proprio_lo},
          {"seconds", r.seconds},
          {"cpu_seconds", r.cpu_seconds},
          {"samples_per_s", r.samples_per_s}};
@@ -367,6 +465,13 @@ EpochRecord record_from_json(const json& j) {
   r.grad_proprio_lo = j.at("grad_proprio_lo").get<double>();
   r.n_hi = j.at("n_hi").get<int64_t>();
   r.n_lo = j.at("n_lo").get<int64_t>();
+  // The update measurements: absent in checkpoints before 2026-12-18 (-1: not measured).
+  for (auto [key, field] : {std::pair{"adam_vision_hi", &r.adam_vision_hi}, {"adam_vision_lo", &r.adam_vision_lo},
+                            {"adam_proprio_hi", &r.adam_proprio_hi}, {"adam_proprio_lo", &r.adam_proprio_lo},
+                            {"step_vision", &r.step_vision}, {"step_proprio", &r.step_proprio},
+                            {"step_vision_hi", &r.step_vision_hi}, {"step_vision_lo", &r.step_vision_lo},
+                            {"step_proprio_hi", &r.step_proprio_hi}, {"step_proprio_lo", &r.step_proprio_lo}})
+    *field = j.value(key, -1.0);
   r.seconds = j.at("seconds").get<double>();
   r.cpu_seconds = j.value("cpu_seconds", 0.0);  // absent in checkpoints before 2026-12-18
   r.samples_per_s = j.at("samples_per_s").get<double>();
@@ -448,9 +553,20 @@ TrainSummary train_policy(const TrainOptions& o) {
     has_phases = man.contains("phases") && man["phases"].is_object() && !man["phases"].empty();
   }
   // Without `gap-train phases` rho is all zeros and GAP would silently train as concat.
-  if (cfg.method == Method::kGap && !has_phases)
+  if (cfg.method == Method::kGap && o.gap.rho == GapRho::kLstm && !has_phases)
     throw std::invalid_argument("policy: --method gap needs phase labels (rho) in the dataset: run `gap-train phases "
-                                "--data " + o.data + "` first");
+                                "--data " + o.data + "` first (or choose --gap-rho expert | constant)");
+  const bool has_expert = has_expert_switches(ds);
+  if (cfg.method == Method::kGap && o.gap.rho == GapRho::kExpert && !has_expert)
+    throw std::invalid_argument("policy: --gap-rho expert needs expert phase labels (EXPERT_PHASE in the logs, "
+                                "expert_phase.i32) with at least one change of phase; " + o.data + " has none");
+  // GAP's rho (the dataset's unless --gap-rho says otherwise) and the diagnostics' reference
+  // rho, which is the same for every variant: the dataset's rho.f32, else the expert indicator.
+  std::shared_ptr<const std::vector<float>> gap_rho, ref_rho;
+  if (o.gap.rho != GapRho::kLstm) gap_rho = std::make_shared<const std::vector<float>>(gap_rho_values(ds, o.gap));
+  const char* split_rho = has_phases ? "dataset" : has_expert ? "expert" : "none";
+  if (!has_phases && has_expert)
+    ref_rho = std::make_shared<const std::vector<float>>(expert_transition_rho(ds, o.gap.expert_window));
   // The phase model travels with the policy: --phase-model, else the one `gap-train
   // phases` leaves in the dataset (DS/phase_model.bin), else none.
   std::string phase_model;
@@ -488,6 +604,8 @@ TrainSummary train_policy(const TrainOptions& o) {
   ls.seed = o.seed;
   ls.threads = o.loader_threads;
   ls.max_batches = o.max_steps_per_epoch;
+  ls.rho = gap_rho;
+  ls.ref_rho = ref_rho;
   BatchLoader loader(ds, train_idx, ls);
   const int64_t spe = loader.batches_per_epoch();
   if (spe < 1)
@@ -520,6 +638,15 @@ TrainSummary train_policy(const TrainOptions& o) {
     diag_loader = std::make_unique<BatchLoader>(ds, train_idx, dsp);
   }
   const std::string train_json = to_json(o);
+  // The training set's share of transition samples (reference rho > 0.5): batches above it
+  // count as "hi" for the step-norm split.
+  double ref_share = 0.0;
+  {
+    const float* rr = ref_rho ? ref_rho->data() : ds.rho();
+    for (const int64_t i : train_idx) ref_share += rr[i] > 0.5f ? 1.0 : 0.0;
+    ref_share /= static_cast<double>(std::max<size_t>(train_idx.size(), 1));
+  }
+  tr.set_measure_steps(lead && o.diag_batches > 0);
 
   TrainSummary sum;
   int64_t samples_this_run = 0;
@@ -534,10 +661,22 @@ TrainSummary train_policy(const TrainOptions& o) {
     HostBatch hb;
     int64_t k = 0, gap_steps = 0;
     double loss_sum = 0, aux_sum = 0, lr_sum = 0;
+    bool last_gap_on = false;
+    // Step norms: [vision, proprio] x [all, hi batches, lo batches], sums and counts.
+    double step_sum[2][3] = {{0, 0, 0}, {0, 0, 0}};
+    int64_t step_n[2][3] = {{0, 0, 0}, {0, 0, 0}};
     while (loader.next(hb)) {
       const TorchBatch tb = to_torch(hb, dev);
       const bool gap_on = cfg.method == Method::kGap && gap_active(step, total_steps, o.gap);
       const StepLoss sl = tr.step(tb, gap_on, coll.get());
+      last_gap_on = gap_on;
+      const double norms[2] = {sl.step_vision, sl.step_proprio};
+      for (int c = 0; c < 2; ++c)
+        if (norms[c] >= 0)
+          for (const int g : {0, tb.global_ref_hi > ref_share ? 1 : 2}) {
+            step_sum[c][g] += norms[c];
+            ++step_n[c][g];
+          }
       ++step;
       ++k;
       gap_steps += gap_on ? 1 : 0;
@@ -563,6 +702,13 @@ TrainSummary train_policy(const TrainOptions& o) {
     rec.lr_proprio = lr_sum / static_cast<double>(std::max<int64_t>(k, 1));
     rec.gap_fraction = static_cast<double>(gap_steps) / static_cast<double>(std::max<int64_t>(k, 1));
     rec.samples_per_s = static_cast<double>(k * o.batch) / std::max(rec.seconds, 1e-9);
+    {
+      double* out[2][3] = {{&rec.step_vision, &rec.step_vision_hi, &rec.step_vision_lo},
+                           {&rec.step_proprio, &rec.step_proprio_hi, &rec.step_proprio_lo}};
+      for (int c = 0; c < 2; ++c)
+        for (int g = 0; g < 3; ++g)
+          if (step_n[c][g] > 0) *out[c][g] = step_sum[c][g] / static_cast<double>(step_n[c][g]);
+    }
     if (lead) {
       if (val_loader) {
         val_loader->start_epoch(0);
@@ -576,12 +722,13 @@ TrainSummary train_policy(const TrainOptions& o) {
       }
       if (diag_loader) {
         diag_loader->start_epoch(0);
-        double s[4] = {0, 0, 0, 0};
-        int n[4] = {0, 0, 0, 0};
+        double s[8] = {0, 0, 0, 0, 0, 0, 0, 0};
+        int n[8] = {0, 0, 0, 0, 0, 0, 0, 0};
         while (diag_loader->next(hb)) {
-          const PhaseNorms pn = tr.phase_norms(to_torch(hb, dev));
-          const double v[4] = {pn.vision_hi, pn.vision_lo, pn.proprio_hi, pn.proprio_lo};
-          for (int q = 0; q < 4; ++q)
+          const PhaseNorms pn = tr.phase_norms(to_torch(hb, dev), last_gap_on);
+          const double v[8] = {pn.vision_hi,      pn.vision_lo,      pn.proprio_hi,      pn.proprio_lo,
+                               pn.adam_vision_hi, pn.adam_vision_lo, pn.adam_proprio_hi, pn.adam_proprio_lo};
+          for (int q = 0; q < 8; ++q)
             if (v[q] >= 0) {
               s[q] += v[q];
               ++n[q];
@@ -589,10 +736,9 @@ TrainSummary train_policy(const TrainOptions& o) {
           rec.n_hi += pn.n_hi;
           rec.n_lo += pn.n_lo;
         }
-        rec.grad_vision_hi = n[0] ? s[0] / n[0] : -1;
-        rec.grad_vision_lo = n[1] ? s[1] / n[1] : -1;
-        rec.grad_proprio_hi = n[2] ? s[2] / n[2] : -1;
-        rec.grad_proprio_lo = n[3] ? s[3] / n[3] : -1;
+        double* out[8] = {&rec.grad_vision_hi, &rec.grad_vision_lo, &rec.grad_proprio_hi, &rec.grad_proprio_lo,
+                          &rec.adam_vision_hi, &rec.adam_vision_lo, &rec.adam_proprio_hi, &rec.adam_proprio_lo};
+        for (int q = 0; q < 8; ++q) *out[q] = n[q] ? s[q] / n[q] : -1;
       }
       records.push_back(rec);
       if (o.progress) {
@@ -610,7 +756,7 @@ TrainSummary train_policy(const TrainOptions& o) {
       {
         // The JSONL is rewritten from the records so that a resumed run has one clean file.
         std::ofstream f(o.out + ".jsonl", std::ios::trunc);
-        f << R"({"type":"header","options":)" << train_json << "}\n";
+        f << R"({"type":"header","diag_split":")" << split_rho << R"(","options":)" << train_json << "}\n";
         for (const auto& r : records) f << to_json(r) << "\n";
         if (!f) throw std::runtime_error("cannot write " + o.out + ".jsonl");
       }

@@ -17,7 +17,9 @@ namespace gap::trainer_policy {
 /// A batch on the training device.
 struct TorchBatch {
   torch::Tensor images, state, action, rho, keep;
+  torch::Tensor ref_rho;  ///< [B] diagnostics' split (> 0.5: transition); undefined: rho
   double global_rho_mean = 0.0;
+  double global_ref_hi = 0.0;  ///< fraction of the global batch with ref_rho > 0.5
   int64_t size = 0;
 };
 /// Copies a host batch to `dev` (uint8 images stay uint8).
@@ -45,11 +47,16 @@ std::unique_ptr<Collective> make_collective(int world_size, int rank, const std:
 struct StepLoss {
   double total = 0.0, bc = 0.0, aux = 0.0;
   double lr_proprio = 0.0;
+  /// ||theta_after - theta_before|| of each chunk's parameters over this step's Adam update
+  /// (PolicyTrainer::set_measure_steps; -1 when not measured or the chunk is absent).
+  double step_vision = -1.0, step_proprio = -1.0;
 };
 
-/// Per-phase gradient norms (see EpochRecord).
+/// Per-phase gradient norms and Adam-preconditioned updates (see EpochRecord).
 struct PhaseNorms {
   double vision_hi = -1, vision_lo = -1, proprio_hi = -1, proprio_lo = -1;
+  /// || step(g) - step(0) || of each group's mean-loss gradient over each chunk (EpochRecord::adam_*).
+  double adam_vision_hi = -1, adam_vision_lo = -1, adam_proprio_hi = -1, adam_proprio_lo = -1;
   int64_t n_hi = 0, n_lo = 0;
 };
 
@@ -67,8 +74,19 @@ class PolicyTrainer {
   StepLoss step(const TorchBatch& b, bool gap_on, Collective* coll);
   /// BC loss without gradients, in eval mode.
   double eval_loss(const TorchBatch& b);
-  /// Gradient norms of the unadjusted BC loss per chunk and phase group, in eval mode.
-  PhaseNorms phase_norms(const TorchBatch& b);
+  /// Gradient norms of the unadjusted BC loss per chunk and phase group (ref_rho > 0.5 or
+  /// not), and the part of the next Adam step each group's gradient would make: g the gradient
+  /// of the group's mean loss as training adjusts it (GAP's hook when `gap_on` and apply
+  /// grad/both), step(g) Adam's update from the current optimiser state with that gradient at
+  /// the parameter group's learning rate (x GAP's batch coefficient when `gap_on` and apply
+  /// lr/both), step(0) the same with a zero gradient (momentum alone). In eval mode; changes
+  /// neither the parameters nor the optimiser state.
+  PhaseNorms phase_norms(const TorchBatch& b, bool gap_on = false);
+  /// Whether step() measures each chunk's update norm (StepLoss::step_*; a copy of the
+  /// parameters per step). Off by default.
+  void set_measure_steps(bool on) { measure_steps_ = on; }
+  /// The proprioception group's learning rate step() uses for `b` (GAP's lr scaling).
+  double proprio_lr(const TorchBatch& b, bool gap_on) const;
 
   PolicyNet& net() noexcept { return net_; }
   torch::optim::Adam& optimizer() noexcept { return *opt_; }
@@ -90,6 +108,8 @@ class PolicyTrainer {
   PolicyNet net_{nullptr};
   std::unique_ptr<torch::optim::Adam> opt_;
   int proprio_group_ = -1;
+  bool measure_steps_ = false;
+  std::vector<torch::Tensor> before_vision_, before_proprio_;  // step(): parameters before the update
 };
 
 /// Reads the config JSON of a checkpoint (no network is built).

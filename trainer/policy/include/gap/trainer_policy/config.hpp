@@ -26,6 +26,11 @@ enum class GapFormula { kEq5, kLinear };
 enum class GapApply { kGrad, kLr, kBoth };
 /// Per-sample coefficients or their batch mean (Algorithm 1).
 enum class GapReduce { kSample, kBatch };
+/// Where GAP's rho comes from (docs/policy.md, "GAP ablations"): `lstm` the dataset's rho.f32
+/// as `gap-train phases` wrote it (CPD + LSTM by default); `expert` a transition indicator from
+/// the expert's own phase labels (expert_phase.i32): 1 within GapOptions::expert_window ticks
+/// of a change of expert phase, else 0; `constant` GapOptions::rho_value for every sample.
+enum class GapRho { kLstm, kExpert, kConstant };
 /// Action targets: `kRelative` position relative to the current end-effector position
 /// (orientation absolute); `kRelativePose` position and orientation relative to the current
 /// pose (q_target = q_rel * q_current, base frame; needs the dataset's ee_quat); `kAbsolute`.
@@ -47,6 +52,8 @@ inline constexpr Spelling<GapFormula> kGapFormulaSpellings[] = {{"eq5", GapFormu
 inline constexpr Spelling<GapApply> kGapApplySpellings[] = {
     {"grad", GapApply::kGrad}, {"lr", GapApply::kLr}, {"both", GapApply::kBoth}};
 inline constexpr Spelling<GapReduce> kGapReduceSpellings[] = {{"sample", GapReduce::kSample}, {"batch", GapReduce::kBatch}};
+inline constexpr Spelling<GapRho> kGapRhoSpellings[] = {
+    {"lstm", GapRho::kLstm}, {"expert", GapRho::kExpert}, {"constant", GapRho::kConstant}};
 inline constexpr Spelling<ActionFrame> kActionFrameSpellings[] = {
     {"relative", ActionFrame::kRelative}, {"relative_pose", ActionFrame::kRelativePose}, {"absolute", ActionFrame::kAbsolute}};
 /// The names preset_config() knows.
@@ -99,6 +106,11 @@ struct GapOptions {
   GapFormula formula = GapFormula::kLinear;
   GapApply apply = GapApply::kGrad;
   GapReduce reduce = GapReduce::kSample;
+  GapRho rho = GapRho::kLstm;  ///< the source of rho (ablation; default: the dataset's rho.f32)
+  double rho_value = 0.5;      ///< rho of every sample for rho = constant
+  /// rho = expert: a sample is a transition (rho 1) when a change of expert phase (the first
+  /// tick k of a new phase, both phases known) lies within this many ticks, |t - k| <= window.
+  int expert_window = 2;
 };
 
 /// One training run (`gap-train policy`, `gap-train-policy`). The defaults here are the
@@ -150,6 +162,7 @@ Fusion parse_fusion(const std::string& s);
 GapFormula parse_gap_formula(const std::string& s);
 GapApply parse_gap_apply(const std::string& s);
 GapReduce parse_gap_reduce(const std::string& s);
+GapRho parse_gap_rho(const std::string& s);
 ActionFrame parse_action_frame(const std::string& s);
 /// Spellings, the inverse of the parsers.
 std::string to_string(Method m);
@@ -157,6 +170,7 @@ std::string to_string(Fusion f);
 std::string to_string(GapFormula f);
 std::string to_string(GapApply a);
 std::string to_string(GapReduce r);
+std::string to_string(GapRho r);
 std::string to_string(ActionFrame a);
 
 /// The shift in pixels that `augment_shift` means for the network input of `model`.

@@ -25,10 +25,12 @@ struct HostBatch {
   std::vector<uint8_t> images;  ///< [B][H][C][h][w][3] RGB at the network input size
   std::vector<float> state;     ///< [B][H][7] normalised
   std::vector<float> action;    ///< [B][L][8] normalised targets in the model's action frame
-  std::vector<float> rho;       ///< [B] transition probability of the current step
+  std::vector<float> rho;       ///< [B] transition probability of the current step (LoaderSpec::rho)
+  std::vector<float> ref_rho;   ///< [B] the diagnostics' reference rho (LoaderSpec::ref_rho)
   std::vector<float> keep;      ///< [B] 1 = proprioception kept, 0 = masked (method mask)
   std::vector<int64_t> index;   ///< [B] dataset sample indices
   double global_rho_mean = 0.0; ///< mean rho over the global batch (all ranks)
+  double global_ref_hi = 0.0;   ///< fraction of the global batch with ref_rho > 0.5
 };
 
 /// What a loader produces.
@@ -44,7 +46,24 @@ struct LoaderSpec {
   int threads = 2;          ///< background workers (0: assemble in next())
   int prefetch = 4;         ///< batches assembled ahead
   int64_t max_batches = 0;  ///< per epoch; 0 = all
+  /// rho of every dataset sample [N] that batches carry (HostBatch::rho, global_rho_mean):
+  /// GAP's source (gap_rho_values); null: the dataset's rho.f32.
+  std::shared_ptr<const std::vector<float>> rho;
+  /// The reference rho [N] by which diagnostics split samples into transitions (> 0.5) and
+  /// the rest (HostBatch::ref_rho, global_ref_hi); null: the dataset's rho.f32.
+  std::shared_ptr<const std::vector<float>> ref_rho;
 };
+
+/// The expert-phase transition indicator [N]: 1 for a sample within `window` ticks of a
+/// change of expert phase in its episode (|t - k| <= window, k the first tick of the new
+/// phase, both phases known: trainer::expert_switches), else 0. All zeros where the dataset
+/// has no expert phases (expert_phase.i32 all -1).
+std::vector<float> expert_transition_rho(const trainer::Dataset& ds, int window);
+/// GAP's rho of every sample [N] from the source `g.rho`: the dataset's rho.f32 (lstm), the
+/// expert indicator with `g.expert_window` (expert), or `g.rho_value` everywhere (constant).
+std::vector<float> gap_rho_values(const trainer::Dataset& ds, const GapOptions& g);
+/// Whether any sample of `ds` has a known expert phase (>= 0) next to a change of phase.
+bool has_expert_switches(const trainer::Dataset& ds);
 
 /// Sample indices of the episodes whose split is `split` ("train" or "val"), in order.
 std::vector<int64_t> split_indices(const trainer::Dataset& ds, const std::string& split);
