@@ -183,23 +183,13 @@ std::string this_exe_dir() {
 
 }  // namespace
 
-std::vector<RolloutResult> run_live(const std::string& label, const std::string& checkpoint, const EvalPlan& plan,
-                                    const LiveOptions& o, const std::function<void(const RolloutResult&)>& on_rollout,
-                                    LiveStack* stack) {
-  const bool expert = checkpoint == "expert";
-  const std::string bin_dir = o.bin_dir.empty() ? this_exe_dir() : o.bin_dir;
-  const std::string launch_exe = (fs::path(bin_dir) / "gap-launch").string();
-  if (access(launch_exe.c_str(), X_OK) != 0) throw std::runtime_error("gap-eval --live: no executable " + launch_exe);
-  std::error_code ec;
-  if (!expert && !fs::is_regular_file(checkpoint, ec))
-    throw std::runtime_error("gap-eval --live: no checkpoint file " + checkpoint);
-  const fs::path work = fs::absolute(o.work_dir.empty() ? fs::path("live") : fs::path(o.work_dir));
-  fs::create_directories(work);
-  const std::string url =
-      o.lcm_url.empty() ? "udpm://239.255.76.67:" + std::to_string(free_udp_port()) + "?ttl=0&recv_buf_size=8388608"
-                        : o.lcm_url;
+namespace {
 
-  // The stack: gap-sim (real time, no auto reset) -> gap-servo -> gap-infer | gap-expert.
+/// The stack for `checkpoint` ("expert": the scripted expert): gap-sim (real time, no auto
+/// reset) -> gap-servo -> gap-infer | gap-expert, each with its config file from
+/// o.config_dir (where there is one) and its share of o.overrides.
+std::vector<ProcessLine> live_processes(const std::string& checkpoint, const EvalPlan& plan, const LiveOptions& o) {
+  std::error_code ec;
   auto config_args = [&](const std::string& proc) {
     std::vector<std::string> a;
     const fs::path f = fs::path(o.config_dir) / (proc + ".toml");
@@ -215,25 +205,82 @@ std::vector<RolloutResult> run_live(const std::string& label, const std::string&
     return a;
   };
   std::vector<ProcessLine> procs;
-  {
-    auto a = config_args("sim");
-    for (const char* kv : {"sim.clock=realtime", "sim.auto_reset=false"}) {
-      a.push_back("--set");
-      a.push_back(kv);
-    }
-    a.push_back("--set");
-    a.push_back("sim.task=" + plan.task);
-    procs.push_back({"sim", "gap-sim", with_overrides(a, "sim"), "", gap::channels::kArmState});
+  auto sim = config_args("sim");
+  for (const std::string& kv : std::vector<std::string>{"sim.clock=realtime", "sim.auto_reset=false", "sim.task=" + plan.task}) {
+    sim.push_back("--set");
+    sim.push_back(kv);
   }
+  procs.push_back({"sim", "gap-sim", with_overrides(sim, "sim"), "", gap::channels::kArmState});
   procs.push_back({"servo", "gap-servo", with_overrides(config_args("servo"), "servo"), "sim", gap::channels::kServoStatus});
-  if (expert) {
+  if (checkpoint == "expert") {
     procs.push_back({"expert", "gap-expert", with_overrides(config_args("expert"), "expert"), "servo", ""});
   } else {
-    auto a = config_args("infer");
-    a.push_back("--checkpoint");
-    a.push_back(fs::absolute(checkpoint).string());
-    procs.push_back({"infer", "gap-infer", with_overrides(a, "infer"), "servo", ""});
+    auto infer = config_args("infer");
+    infer.push_back("--checkpoint");
+    infer.push_back(fs::absolute(checkpoint).string());
+    procs.push_back({"infer", "gap-infer", with_overrides(infer, "infer"), "servo", ""});
   }
+  return procs;
+}
+
+/// Waits until the sim's state, the servo's status and (for a policy) gap-infer's status have
+/// been heard, or a stop was requested. @throws std::runtime_error after `timeout_s`.
+void wait_until_ready(gap::LcmNode& node, const Heard& heard, bool expert, double timeout_s,
+                      const std::function<void()>& check_alive, const std::string& log) {
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
+  while (!gap::stop_requested()) {
+    node.handle_for(50);
+    check_alive();
+    if (heard.count(gap::channels::kArmState) > 0 && heard.count(gap::channels::kServoStatus) > 0 &&
+        (expert || heard.count(gap::channels::kInferStatus) > 0))
+      return;
+    if (std::chrono::steady_clock::now() > deadline)
+      throw std::runtime_error("the live stack did not come up within " + std::to_string(timeout_s) + " s; " +
+                               summary_of(log));
+  }
+}
+
+/// Every rollout of `plan` through LiveEpisodes, with the policy steps counted on POLICY_ACTION.
+std::vector<RolloutResult> live_rollouts(gap::LcmNode& node, const std::string& label, const EvalPlan& plan,
+                                         const std::function<void()>& check_alive,
+                                         const std::function<void(const RolloutResult&)>& on_rollout) {
+  Heard chunks(node, gap::channels::kPolicyAction);
+  gap::sim_bridge::LiveEpisodes live(node);
+  gap::sim_bridge::LiveEpisodes::Options live_options;
+  live_options.time_limit_s = plan.time_limit_s;
+  live_options.reset_timeout_s = 30.0;
+  live_options.silence_timeout_s = 30.0;
+  std::vector<RolloutResult> results;
+  for (int s = 0; s < plan.seeds && !gap::stop_requested(); ++s) {
+    for (int e = 0; e < plan.episodes && !gap::stop_requested(); ++e) {
+      chunks.reset(gap::channels::kPolicyAction);
+      const RolloutResult r = live.run(planned_rollout(plan, label, s, e), live_options,
+                                       [&] { return chunks.count(gap::channels::kPolicyAction); }, check_alive);
+      if (gap::stop_requested()) break;  // an interrupted rollout is not a result
+      results.push_back(r);
+      if (on_rollout) on_rollout(r);
+    }
+  }
+  return results;
+}
+
+}  // namespace
+
+std::vector<RolloutResult> run_live(const std::string& label, const std::string& checkpoint, const EvalPlan& plan,
+                                    const LiveOptions& o, const std::function<void(const RolloutResult&)>& on_rollout,
+                                    LiveStack* stack) {
+  const bool expert = checkpoint == "expert";
+  const std::string bin_dir = o.bin_dir.empty() ? this_exe_dir() : o.bin_dir;
+  const std::string launch_exe = (fs::path(bin_dir) / "gap-launch").string();
+  if (access(launch_exe.c_str(), X_OK) != 0) throw std::runtime_error("gap-eval --live: no executable " + launch_exe);
+  std::error_code ec;
+  if (!expert && !fs::is_regular_file(checkpoint, ec))
+    throw std::runtime_error("gap-eval --live: no checkpoint file " + checkpoint);
+  const fs::path work = fs::absolute(o.work_dir.empty() ? fs::path("live") : fs::path(o.work_dir));
+  fs::create_directories(work);
+  const std::string url =
+      o.lcm_url.empty() ? "udpm://239.255.76.67:" + std::to_string(free_udp_port()) + "?ttl=0&recv_buf_size=8388608"
+                        : o.lcm_url;
   std::string safe = label;
   for (char& ch : safe)
     if (!std::isalnum(static_cast<unsigned char>(ch)) && ch != '-' && ch != '_') ch = '_';
@@ -241,14 +288,14 @@ std::vector<RolloutResult> run_live(const std::string& label, const std::string&
   const std::string log = (work / (safe + ".launch.log")).string();
   {
     std::ofstream f(file);
-    f << launch_text("gap-eval-live-" + safe, url, o.stop_timeout_s, o.ready_timeout_s, procs);
+    f << launch_text("gap-eval-live-" + safe, url, o.stop_timeout_s, o.ready_timeout_s,
+                     live_processes(checkpoint, plan, o));
     if (!f) throw std::runtime_error("cannot write " + file);
   }
   if (stack != nullptr) *stack = LiveStack{file, log, url, -1};
 
   gap::LcmNode node(url);
   auto heard = std::make_unique<Heard>(node, "ARM_STATE|SERVO_STATUS|INFER_STATUS");
-  Heard chunks(node, gap::channels::kPolicyAction);
   // gap-launch stops up to 3 processes, each in up to 3 escalation steps.
   LaunchProcess launch(launch_exe, file, log, 9.0 * o.stop_timeout_s + 10.0);
   GAP_LOG_INFO("live stack for %s: %s on %s (output: %s)", label.c_str(), file.c_str(), url.c_str(), log.c_str());
@@ -263,41 +310,14 @@ std::vector<RolloutResult> run_live(const std::string& label, const std::string&
   };
   std::vector<RolloutResult> results;
   try {
-    // Ready: the sim's state, the servo's status and (for a policy) gap-infer's status heard.
-    const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(o.ready_timeout_s);
-    while (true) {
-      node.handle_for(50);
-      check_alive();
-      if (heard->count(gap::channels::kArmState) > 0 && heard->count(gap::channels::kServoStatus) > 0 &&
-          (expert || heard->count(gap::channels::kInferStatus) > 0))
-        break;
-      if (gap::stop_requested()) break;
-      if (std::chrono::steady_clock::now() > deadline)
-        throw std::runtime_error("the live stack did not come up within " + std::to_string(o.ready_timeout_s) +
-                                 " s; " + summary_of(log));
-    }
+    wait_until_ready(node, *heard, expert, o.ready_timeout_s, check_alive, log);
     heard.reset();  // no need to hear ARM_STATE at 1 kHz any longer
-    gap::sim_bridge::LiveEpisodes live(node);
-    for (int s = 0; s < plan.seeds && !gap::stop_requested(); ++s) {
-      for (int e = 0; e < plan.episodes && !gap::stop_requested(); ++e) {
-        gap::sim_bridge::LiveEpisodes::Options live_options;
-        live_options.time_limit_s = plan.time_limit_s;
-        live_options.reset_timeout_s = 30.0;
-        live_options.silence_timeout_s = 30.0;
-        chunks.reset(gap::channels::kPolicyAction);
-        const RolloutResult r = live.run(planned_rollout(plan, label, s, e), live_options,
-                                         [&] { return chunks.count(gap::channels::kPolicyAction); }, check_alive);
-        if (gap::stop_requested()) break;  // an interrupted rollout is not a result
-        results.push_back(r);
-        if (on_rollout) on_rollout(r);
-      }
-    }
+    results = live_rollouts(node, label, plan, check_alive, on_rollout);
   } catch (...) {
     heard.reset();
     finish(launch.stop());
     throw;
   }
-  heard.reset();
   const int st = launch.stop();
   finish(st);
   if (st != 0) GAP_LOG_WARN("gap-launch exited with %d while stopping; see %s", st, log.c_str());
