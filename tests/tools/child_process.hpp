@@ -1,6 +1,7 @@
 #pragma once
-// Test helper: run a command as a child in its own process group, collect its output in a
-// background thread, wait for lines with generous deadlines, signal it, reap it.
+// Test helper: run a command as a child in its own process group (gap::ChildProcess), collect
+// its output (stdout and stderr) in a background thread, wait for lines with generous
+// deadlines, signal it, reap it.
 #include <fcntl.h>
 #include <signal.h>
 #include <sys/wait.h>
@@ -8,35 +9,38 @@
 
 #include <chrono>
 #include <condition_variable>
+#include <memory>
 #include <mutex>
+#include <stdexcept>
 #include <string>
 #include <thread>
 #include <vector>
+
+#include "gap/common/child_process.hpp"
+
+extern char** environ;
 
 namespace gap::tools::testing {
 
 class ChildProcess {
  public:
+  /// `extra_env` ("K=V") is added to this process's environment (replacing the same keys).
   explicit ChildProcess(const std::vector<std::string>& argv, const std::vector<std::string>& extra_env = {}) {
     int fds[2];
-    if (pipe(fds) != 0) throw std::runtime_error("pipe");
-    std::vector<std::string> store = argv;
-    std::vector<char*> args;
-    for (auto& s : store) args.push_back(s.data());
-    args.push_back(nullptr);
-    std::vector<std::string> env_store = extra_env;
-    pid_ = fork();
-    if (pid_ == 0) {
-      setpgid(0, 0);
-      dup2(fds[1], 1);
-      dup2(fds[1], 2);
+    // Close-on-exec: only the child's stdout / stderr (dup2'd) keep the write end open.
+    if (pipe2(fds, O_CLOEXEC) != 0) throw std::runtime_error("pipe");
+    gap::ChildSpec spec;
+    spec.argv = argv;
+    spec.env = extra_env.empty() ? std::vector<std::string>{} : environment_with(extra_env);
+    spec.own_group = true;
+    spec.output_fd = fds[1];
+    try {
+      child_ = std::make_unique<gap::ChildProcess>(spec);
+    } catch (...) {
       close(fds[0]);
       close(fds[1]);
-      for (auto& e : env_store) putenv(e.data());
-      execvp(args[0], args.data());
-      _exit(127);
+      throw;
     }
-    setpgid(pid_, pid_);
     close(fds[1]);
     fd_ = fds[0];
     reader_ = std::thread([this] {
@@ -51,14 +55,17 @@ class ChildProcess {
     });
   }
   ~ChildProcess() {
-    if (!reaped_) {
-      kill(-pid_, SIGKILL);
+    if (child_->poll() < 0) {
+      child_->signal(SIGKILL);  // its whole group
       wait_exit(10.0);
     }
     if (reader_.joinable()) reader_.join();
     close(fd_);
   }
-  pid_t pid() const { return pid_; }
+  ChildProcess(const ChildProcess&) = delete;
+  ChildProcess& operator=(const ChildProcess&) = delete;
+
+  pid_t pid() const { return child_->pid(); }
   std::string output() {
     std::lock_guard<std::mutex> lock(mutex_);
     return output_;
@@ -73,38 +80,41 @@ class ChildProcess {
     for (size_t pos = output_.find(text); pos != std::string::npos; pos = output_.find(text, pos + 1)) ++n;
     return n;
   }
-  void signal(int sig) { kill(pid_, sig); }
+  /// `sig` to the child itself (not its group: what it does with its own children is what
+  /// the tests look at).
+  void signal(int sig) {
+    if (child_->poll() < 0) kill(child_->pid(), sig);
+  }
   /// Wait for exit; returns the waitpid status, or -1 on timeout.
   int wait_exit(double timeout_s) {
     const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
     while (std::chrono::steady_clock::now() < deadline) {
-      int status = 0;
-      if (waitpid(pid_, &status, WNOHANG) == pid_) {
-        reaped_ = true;
-        status_ = status;
+      if (child_->poll() >= 0) {
         if (reader_.joinable()) reader_.join();
-        return status;
+        return child_->wait_status();
       }
       std::this_thread::sleep_for(std::chrono::milliseconds(20));
     }
     return -1;
   }
-  bool running() {
-    int status = 0;
-    if (reaped_) return false;
-    if (waitpid(pid_, &status, WNOHANG) == pid_) {
-      reaped_ = true;
-      status_ = status;
-      return false;
-    }
-    return true;
-  }
+  bool running() { return child_->poll() < 0; }
 
  private:
-  pid_t pid_ = -1;
+  static std::vector<std::string> environment_with(const std::vector<std::string>& extra) {
+    std::vector<std::string> env;
+    for (char** e = environ; *e != nullptr; ++e) {
+      const std::string kv = *e;
+      const std::string key = kv.substr(0, kv.find('=') + 1);
+      bool replaced = false;
+      for (const auto& x : extra) replaced = replaced || x.compare(0, key.size(), key) == 0;
+      if (!replaced) env.push_back(kv);
+    }
+    env.insert(env.end(), extra.begin(), extra.end());
+    return env;
+  }
+
+  std::unique_ptr<gap::ChildProcess> child_;
   int fd_ = -1;
-  bool reaped_ = false;
-  int status_ = 0;
   std::thread reader_;
   std::mutex mutex_;
   std::condition_variable cv_;
