@@ -116,7 +116,7 @@ void draw_plot(const Grid& g, const std::map<Key, MethodCell>& table, const std:
   p.x_min = -0.5;
   p.x_max = static_cast<double>(columns.size()) - 0.5;
   p.y_min = 0;
-  p.y_max = 105;
+  p.y_max = 120;  // room for the legend above 100
   p.y_ticks = {0, 20, 40, 60, 80, 100};
   const double spread = 0.6 / static_cast<double>(std::max<size_t>(1, g.methods.size()));
   struct Bar {
@@ -253,8 +253,10 @@ GatherSummary gather(const std::string& out_dir_in) {
        << g.stats.bootstrap_samples << " replicates, seed " << g.stats.bootstrap_seed
        << "). Rollouts needed: per method, to detect the observed rates' difference with a two-sided two-proportion "
           "test at alpha 0.05 with power 0.8.\n\n"
-       << "| task | setting | a - b | difference | 95% CI | pairs (seeds) | a | b | rollouts needed |\n"
-       << "| --- | --- | --- | --- | --- | --- | --- | --- | --- |\n";
+       << "The second interval pools the training seeds (rollouts resampled only): the difference between the two "
+          "shows how much of the uncertainty is the training seed's.\n\n"
+       << "| task | setting | a - b | difference | 95% CI | 95% CI, rollouts only | pairs (seeds) | a | b | rollouts needed |\n"
+       << "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n";
   }
   for (const auto& [a, b] : g.stats.comparisons)
     for (const auto& t : g.tasks)
@@ -276,17 +278,23 @@ GatherSummary gather(const std::string& out_dir_in) {
           }
         if (pairs.empty()) continue;
         const PairedDifference d = paired_bootstrap(pairs, g.stats.bootstrap_samples, static_cast<uint64_t>(g.stats.bootstrap_seed));
+        // The same with the training seeds pooled: the interval if only the rollouts varied.
+        std::vector<PairedOutcome> pooled = pairs;
+        for (auto& p : pooled) p.group = 0;
+        const PairedDifference dr = paired_bootstrap(pooled, g.stats.bootstrap_samples, static_cast<uint64_t>(g.stats.bootstrap_seed));
         const double n = static_cast<double>(pairs.size());
         const double pa = static_cast<double>(sa) / n, pb = static_cast<double>(sb) / n;
         const int64_t needed = rollouts_to_detect(pa, pb);
         jcmp.push_back({{"task", t}, {"setting", s.name}, {"a", a}, {"b", b}, {"pairs", d.pairs}, {"train_seeds", d.groups},
                         {"a_percent", 100 * pa}, {"b_percent", 100 * pb}, {"difference_points", 100 * d.difference},
                         {"ci95_points", {100 * d.ci.low, 100 * d.ci.high}},
+                        {"ci95_points_rollouts_only", {100 * dr.ci.low, 100 * dr.ci.high}},
                         {"rollouts_needed_per_method", needed < 0 ? json(nullptr) : json(needed)},
                         {"unpaired_a", ia->second.rollouts() - d.pairs}, {"unpaired_b", ib->second.rollouts() - d.pairs}});
         md << "| " << t << " | " << s.name << " | " << a << " - " << b << " | " << (d.difference >= 0 ? "+" : "")
            << fixed(100 * d.difference, 1) << " | [" << fixed(100 * d.ci.low, 1) << ", " << fixed(100 * d.ci.high, 1)
-           << "] | " << d.pairs << " (" << d.groups << ") | " << fixed(100 * pa, 1) << " | " << fixed(100 * pb, 1) << " | "
+           << "] | [" << fixed(100 * dr.ci.low, 1) << ", " << fixed(100 * dr.ci.high, 1) << "] | " << d.pairs << " ("
+           << d.groups << ") | " << fixed(100 * pa, 1) << " | " << fixed(100 * pb, 1) << " | "
            << (needed < 0 ? std::string("- (no difference)") : std::to_string(needed)) << " |\n";
       }
 
@@ -300,6 +308,28 @@ GatherSummary gather(const std::string& out_dir_in) {
     md << "| " << st << " | " << sc.cells << " | " << fixed(sc.wall, 1) << " | " << fixed(sc.cpu, 1) << " | "
        << fixed(sc.overhead, 3) << " | " << fixed(100 * sc.max_fraction, 2) << "% |\n";
   }
+
+  // gap-study run's own time around the cells (runs.jsonl, one line per invocation).
+  json jruns = json::array();
+  double setup = 0, gathering = 0;
+  {
+    std::ifstream in(out_dir + "/runs.jsonl");
+    std::string line;
+    while (std::getline(in, line)) {
+      try {
+        const json r = json::parse(line);
+        setup += r.value("setup_s", 0.0);
+        gathering += r.value("gather_s", 0.0);
+        jruns.push_back(r);
+      } catch (const json::exception&) {
+        // A line cut short by a kill: skip it.
+      }
+    }
+  }
+  jcost["runs"] = jruns;
+  if (!jruns.empty())
+    md << "\n`gap-study run` invocations: " << jruns.size() << "; outside the cells they spent " << fixed(setup, 3)
+       << " s planning and checking finished cells and " << fixed(gathering, 3) << " s gathering.\n";
 
   sum.study_json = out_dir + "/study.json";
   sum.table_md = out_dir + "/study.md";

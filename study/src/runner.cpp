@@ -366,6 +366,7 @@ int run_study(const Grid& grid, const RunOptions& o) {
   size_t running = 0, finished = already, ran = 0;
   double cells_wall = 0;
   bool failed = false;
+  const double setup_s = seconds_since(t0);
   std::unique_lock<std::mutex> lk(mu);
   for (;;) {
     // Cells whose dependency failed will not run.
@@ -413,6 +414,7 @@ int run_study(const Grid& grid, const RunOptions& o) {
     blocked += s == State::kBlocked;
   }
   std::string gathered;
+  const int64_t gather_t0 = monotonic_us();
   if (done == cells.size()) {
     const GatherSummary g = gather(o.out_dir);
     gathered = g.markdown + "\nwrote " + g.study_json + ", " + g.table_md + ", " + g.plot_png + "\n";
@@ -422,6 +424,7 @@ int run_study(const Grid& grid, const RunOptions& o) {
   const double wall = seconds_since(t0);
   const json record = {{"finished_utc", utc_now()}, {"host", host_name()}, {"jobs", o.jobs}, {"cells", cells.size()},
                        {"cells_run", ran}, {"cells_done", done}, {"wall_s", wall}, {"cells_wall_s", cells_wall},
+                       {"setup_s", setup_s}, {"gather_s", seconds_since(gather_t0)},
                        {"runner_process_cpu_s", process_cpu_seconds() - cpu0}};
   std::ofstream(o.out_dir + "/runs.jsonl", std::ios::app) << record.dump() << "\n";
   if (done == cells.size()) {
