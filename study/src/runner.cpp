@@ -431,7 +431,7 @@ int run_study(const Grid& grid, const RunOptions& o) {
     if (!o.quiet) std::cout << gathered;
     return 0;
   }
-  std::cerr << grid.name << ": " << done << " of " << cells.size() << " cells finished"
+  std::cerr << grid.name << (stop_requested() ? ": stopped by a signal; " : ": ") << done << " of " << cells.size() << " cells finished"
             << (blocked ? ", " + std::to_string(blocked) + " not run (a dependency failed)" : std::string()) << "; run again to continue\n";
   return 1;
 }
