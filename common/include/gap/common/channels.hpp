@@ -9,6 +9,7 @@ inline constexpr const char* kArmState = "ARM_STATE";          ///< gap::arm_sta
 inline constexpr const char* kArmCommand = "ARM_COMMAND";      ///< gap::arm_command_t, 1 kHz
 inline constexpr const char* kCameraWrist = "CAMERA_WRIST";    ///< gap::image_t
 inline constexpr const char* kCameraFront = "CAMERA_FRONT";    ///< gap::image_t
+inline constexpr const char* kCameraStatus = "CAMERA_STATUS";  ///< gap::camera_status_t, ~1 Hz per camera
 inline constexpr const char* kPolicyAction = "POLICY_ACTION";  ///< gap::action_chunk_t, 10 Hz
 /// gap::action_chunk_t, 10 Hz: the scripted expert's clean chunk while it executes a
 /// perturbed one on POLICY_ACTION (DART-style collection); the label of the dataset.
