@@ -221,6 +221,17 @@ Grid read(const toml::table& root, const std::string& source) {
     r.integer(*t, "seed_base", "eval.", &g.eval.seed_base, 0, 4611686018427387903LL);
     r.strings(*t, "args", "eval.", &g.eval.args);
   }
+  // gap-eval's placement seed is seed_base + 1000 * eval seed + episode (evaluator.cpp), the
+  // demonstrations' collect.seed + episode: keep the rollouts distinct from each other and
+  // from every demonstration's placement.
+  if (g.eval.seeds > 1 && g.eval.rollouts > 1000)
+    r.fail("eval.rollouts", "at most 1000 with eval.seeds > 1 (gap-eval's placement seeds of two eval seeds would overlap)");
+  const int64_t eval_first = g.eval.seed_base, eval_last = g.eval.seed_base + 1000 * (g.eval.seeds - 1) + g.eval.rollouts - 1;
+  const int64_t demo_first = g.collect.seed, demo_last = g.collect.seed + g.collect.episodes - 1;
+  if (eval_first <= demo_last && demo_first <= eval_last)
+    r.fail("eval.seed_base", "evaluation placement seeds " + std::to_string(eval_first) + ".." + std::to_string(eval_last) +
+                                 " overlap the demonstrations' " + std::to_string(demo_first) + ".." + std::to_string(demo_last) +
+                                 " (collect.seed, collect.episodes): the policies would be evaluated on training placements");
   bool comparisons_given = false;
   if (const toml::table* t = r.table(root, "stats", "")) {
     r.only_keys(*t, "stats.", {"comparisons", "bootstrap_samples", "bootstrap_seed"});

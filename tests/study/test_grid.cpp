@@ -120,5 +120,7 @@ TEST_CASE("grid: a bad grid names the file, the key and what is wrong") {
   CHECK_THAT(error_of("[study]\ntasks = [\"a\"]\nmethods = [\"gap\"]\ntrain_seeds = [-1]"), Contains("study.train_seeds"));
   CHECK_THAT(error_of("[study]\ntasks = [\"a\"]\nmethods = [{name = \"x\"}]\ntrain_seeds = [0]"),
              Contains("study.methods[0].method") && Contains("missing"));
+  CHECK_THAT(error_of(base + "[collect]\nseed = 99990\nepisodes = 20"), Contains("eval.seed_base") && Contains("overlap"));
+  CHECK_THAT(error_of(base + "[eval]\nseeds = 2\nrollouts = 1001"), Contains("eval.rollouts"));
   CHECK_THROWS_AS(load_grid("/nonexistent/grid.toml"), gap::ConfigError);
 }
