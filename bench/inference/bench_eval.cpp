@@ -6,6 +6,7 @@
 #include <filesystem>
 #include <nlohmann/json.hpp>
 
+#include "gap/common/app.hpp"
 #include "gap/common/clock.hpp"
 #include "gap/inference/checkpoint_backend.hpp"
 #include "gap/inference/evaluator.hpp"
@@ -36,36 +37,44 @@ nlohmann::json run(const std::string& label, const ActorFactory& actor, bool cam
   return {{"actor", label}, {"cameras", cameras}, {"episodes", episodes}, {"sim_s", sim_s}, {"wall_s", wall},
           {"realtime_factor", sim_s / wall}, {"successes", successes}};
 }
+struct Options {
+  std::string ckpt, task = "pick_place", work = "/tmp/gap-bench-eval";
+  int episodes = 2, threads = 2;
+  double time_limit = 10.0;
+};
+
+int run_bench(Options o) {
+  if (o.ckpt.empty() && std::filesystem::exists(o.work + "/cpu-small.ckpt")) o.ckpt = o.work + "/cpu-small.ckpt";
+  if (o.ckpt.empty()) {
+    SyntheticCheckpointOptions so;
+    so.threads = o.threads;
+    o.ckpt = make_synthetic_checkpoint(o.work, so);
+  }
+  auto backends = load_checkpoint(o.ckpt, "cpu", o.threads);
+  InferConfig cfg;
+  cfg.threads = o.threads;
+  nlohmann::json out;
+  out["benchmark"] = "eval";
+  out["task"] = o.task;
+  out["policy_cpu_small"] =
+      run("cpu-small", policy_actor(backends.policy.get(), backends.phase.get(), cfg), true, o.task, o.episodes, o.time_limit);
+  out["expert_with_cameras"] = run("expert", expert_actor(), true, o.task, o.episodes, o.time_limit);
+  out["expert_no_cameras"] = run("expert", expert_actor(), false, o.task, o.episodes, o.time_limit);
+  out["target_policy_realtime_factor"] = 2.0;
+  std::printf("%s\n", out.dump(2).c_str());
+  return 0;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   CLI::App app{"gap-bench eval: lockstep evaluation speed with inference in the loop (JSON on stdout)", "gap-bench eval"};
-  std::string ckpt, task = "pick_place", work = "/tmp/gap-bench-eval";
-  int episodes = 2, threads = 2;
-  double time_limit = 10.0;
-  app.add_option("--checkpoint", ckpt, "cpu-small checkpoint (default: build a synthetic one)");
-  app.add_option("--task", task)->capture_default_str();
-  app.add_option("--episodes", episodes)->capture_default_str();
-  app.add_option("--time-limit", time_limit, "seconds of sim time per rollout (a failing policy runs to it)")->capture_default_str();
-  app.add_option("--threads", threads)->capture_default_str();
-  app.add_option("--work", work)->capture_default_str();
-  CLI11_PARSE(app, argc, argv);
-  if (ckpt.empty() && std::filesystem::exists(work + "/cpu-small.ckpt")) ckpt = work + "/cpu-small.ckpt";
-  if (ckpt.empty()) {
-    SyntheticCheckpointOptions o;
-    o.threads = threads;
-    ckpt = make_synthetic_checkpoint(work, o);
-  }
-  auto backends = load_checkpoint(ckpt, "cpu", threads);
-  InferConfig cfg;
-  cfg.threads = threads;
-  nlohmann::json out;
-  out["benchmark"] = "eval";
-  out["task"] = task;
-  out["policy_cpu_small"] = run("cpu-small", policy_actor(backends.policy.get(), backends.phase.get(), cfg), true, task, episodes, time_limit);
-  out["expert_with_cameras"] = run("expert", expert_actor(), true, task, episodes, time_limit);
-  out["expert_no_cameras"] = run("expert", expert_actor(), false, task, episodes, time_limit);
-  out["target_policy_realtime_factor"] = 2.0;
-  std::printf("%s\n", out.dump(2).c_str());
-  return 0;
+  Options o;
+  app.add_option("--checkpoint", o.ckpt, "cpu-small checkpoint (default: build a synthetic one)");
+  app.add_option("--task", o.task)->capture_default_str();
+  app.add_option("--episodes", o.episodes)->capture_default_str();
+  app.add_option("--time-limit", o.time_limit, "seconds of sim time per rollout (a failing policy runs to it)")->capture_default_str();
+  app.add_option("--threads", o.threads)->capture_default_str();
+  app.add_option("--work", o.work)->capture_default_str();
+  return gap::run_main(app, argc, argv, [&] { return run_bench(o); });
 }

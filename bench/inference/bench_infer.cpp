@@ -16,6 +16,7 @@
 #include <fstream>
 #include <nlohmann/json.hpp>
 
+#include "gap/common/app.hpp"
 #include "gap/common/channels.hpp"
 #include "gap/common/clock.hpp"
 #include "gap/inference/checkpoint_backend.hpp"
@@ -25,8 +26,6 @@
 using namespace gap::inference;
 
 namespace {
-
-std::array<double, 3> loadavg() { return gap::load_average(); }
 
 /// Process CPU time (all threads, user + system) [ms].
 double cpu_ms() { return gap::process_cpu_seconds() * 1e3; }
@@ -170,56 +169,39 @@ nlohmann::json measure(const std::string& ckpt, int threads, int ticks, int roun
   return out;
 }
 
-}  // namespace
-
-int main(int argc, char** argv) {
-  CLI::App app{"gap-bench infer: policy tick latency of the cpu-small and paper presets, frame cache on and off\n"
-               "(JSON on stdout)", "gap-bench infer"};
+struct Options {
   std::string small, paper, work = "/tmp/gap-bench-infer";
   int threads = 2, ticks = 200, paper_ticks = 40, rounds = 4;
-  app.add_option("--cpu-small", small, "cpu-small checkpoint (default: build a synthetic one)");
-  app.add_option("--paper", paper, "paper checkpoint (default: build a synthetic one)");
-  app.add_option("--threads", threads, "intra-op threads")->capture_default_str();
-  app.add_option("--ticks", ticks, "measured cpu-small ticks per cache setting")->capture_default_str();
-  app.add_option("--paper-ticks", paper_ticks, "measured paper ticks per cache setting")->capture_default_str();
-  app.add_option("--rounds", rounds, "alternating blocks per cache setting")->capture_default_str()->check(CLI::Range(1, 1000));
-  app.add_option("--work", work, "scratch directory")->capture_default_str();
-  CLI11_PARSE(app, argc, argv);
-  const auto load_start = loadavg();
-  SyntheticCheckpointOptions o;
-  o.threads = threads;
-  // Latency does not depend on training: synthetic checkpoints are built once and reused.
-  if (small.empty() && std::filesystem::exists(work + "/cpu-small.ckpt")) small = work + "/cpu-small.ckpt";
-  if (paper.empty() && std::filesystem::exists(work + "/paper.ckpt")) paper = work + "/paper.ckpt";
-  if (small.empty()) {
-    o.preset = "cpu-small";
-    small = make_synthetic_checkpoint(work, o);
+};
+
+// Latency does not depend on training: synthetic checkpoints are built once (in --work) and
+// reused; --cpu-small / --paper name real ones instead.
+void find_or_make_checkpoints(Options& o) {
+  SyntheticCheckpointOptions so;
+  so.threads = o.threads;
+  if (o.small.empty() && std::filesystem::exists(o.work + "/cpu-small.ckpt")) o.small = o.work + "/cpu-small.ckpt";
+  if (o.paper.empty() && std::filesystem::exists(o.work + "/paper.ckpt")) o.paper = o.work + "/paper.ckpt";
+  if (o.small.empty()) {
+    so.preset = "cpu-small";
+    o.small = make_synthetic_checkpoint(o.work, so);
   }
-  if (paper.empty()) {
-    o.preset = "paper";
-    o.batch = 2;
-    o.max_steps_per_epoch = 1;
-    o.episodes = 2;
-    o.steps_per_episode = 12;
-    paper = make_synthetic_checkpoint(work, o);
+  if (o.paper.empty()) {
+    so.preset = "paper";
+    so.batch = 2;
+    so.max_steps_per_epoch = 1;
+    so.episodes = 2;
+    so.steps_per_episode = 12;
+    o.paper = make_synthetic_checkpoint(o.work, so);
   }
-  nlohmann::json out;
-  out["benchmark"] = "infer";
-  out["threads"] = threads;
-  const long cores = sysconf(_SC_NPROCESSORS_ONLN);
-  out["cores"] = cores;
-  out["loadavg_start"] = load_start;
-  const double cpu0 = cpu_ms();
-  const int64_t wall0 = gap::monotonic_us();
-  out["cpu_small"] = measure(small, threads, ticks, rounds);
-  out["paper"] = measure(paper, threads, paper_ticks, rounds);
-  const auto load_end = loadavg();
+}
+
+// Too high: the 1-minute load average above the cores, or the neighbours' load at the start
+// plus the cores this run kept busy above them (+0.5 for the average's noise: the rule of
+// gap-bench's "environment" section). A load of 1.7 on 2 cores already left one core to
+// this run (CPU time = wall time with 2 threads), which the first rule alone misses.
+void judge_load(const std::array<double, 3>& load_start, double own_busy, long cores, nlohmann::json& out) {
+  const auto load_end = gap::load_average();
   out["loadavg_end"] = load_end;
-  // Too high: the 1-minute load average above the cores, or the neighbours' load at the start
-  // plus the cores this run kept busy above them (+0.5 for the average's noise: the rule of
-  // gap-bench's "environment" section). A load of 1.7 on 2 cores already left one core to
-  // this run (CPU time = wall time with 2 threads), which the first rule alone misses.
-  const double own_busy = (cpu_ms() - cpu0) / (static_cast<double>(gap::monotonic_us() - wall0) / 1000.0);
   out["cores_busy_here"] = own_busy;
   const double demand = std::max(load_start[0] + own_busy, load_end[0]);
   out["cpu_demand"] = demand;
@@ -230,10 +212,43 @@ int main(int argc, char** argv) {
     out["note"] = "load too high: the 1-minute load average, or the load at the start plus this run's busy cores, "
                   "exceeded the cores; other processes competed for the CPU, so these latencies are not to be "
                   "compared with the quiet-machine targets";
+}
+
+int run_bench(Options o) {
+  const auto load_start = gap::load_average();
+  find_or_make_checkpoints(o);
+  nlohmann::json out;
+  out["benchmark"] = "infer";
+  out["threads"] = o.threads;
+  const long cores = sysconf(_SC_NPROCESSORS_ONLN);
+  out["cores"] = cores;
+  out["loadavg_start"] = load_start;
+  const double cpu0 = cpu_ms();
+  const int64_t wall0 = gap::monotonic_us();
+  out["cpu_small"] = measure(o.small, o.threads, o.ticks, o.rounds);
+  out["paper"] = measure(o.paper, o.threads, o.paper_ticks, o.rounds);
+  const double own_busy = (cpu_ms() - cpu0) / (static_cast<double>(gap::monotonic_us() - wall0) / 1000.0);
+  judge_load(load_start, own_busy, cores, out);
   out["target_paper_p50_ms"] = 30.0;
   out["target_cpu_small_p99_ms"] = 10.0;
   out["paper_within_target"] = out["paper"]["cache_on"]["latency_ms_p50"].get<double>() <= 30.0;
   out["cpu_small_within_target"] = out["cpu_small"]["cache_on"]["latency_ms_p99"].get<double>() <= 10.0;
   std::printf("%s\n", out.dump(2).c_str());
   return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"gap-bench infer: policy tick latency of the cpu-small and paper presets, frame cache on and off\n"
+               "(JSON on stdout)", "gap-bench infer"};
+  Options o;
+  app.add_option("--cpu-small", o.small, "cpu-small checkpoint (default: build a synthetic one)");
+  app.add_option("--paper", o.paper, "paper checkpoint (default: build a synthetic one)");
+  app.add_option("--threads", o.threads, "intra-op threads")->capture_default_str();
+  app.add_option("--ticks", o.ticks, "measured cpu-small ticks per cache setting")->capture_default_str();
+  app.add_option("--paper-ticks", o.paper_ticks, "measured paper ticks per cache setting")->capture_default_str();
+  app.add_option("--rounds", o.rounds, "alternating blocks per cache setting")->capture_default_str()->check(CLI::Range(1, 1000));
+  app.add_option("--work", o.work, "scratch directory")->capture_default_str();
+  return gap::run_main(app, argc, argv, [&] { return run_bench(o); });
 }

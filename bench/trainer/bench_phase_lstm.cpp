@@ -10,16 +10,17 @@
 #include <iostream>
 #include <random>
 
+#include "gap/common/app.hpp"
 #include "gap/trainer/cpd.hpp"
 #include "gap/trainer/phase_lstm.hpp"
 
 using namespace gap::trainer;
 
-int main(int argc, char** argv) {
-  CLI::App app{"gap-bench phase_lstm: training time and accuracy of the rho LSTM on 100 synthetic episodes (JSON on stdout)", "gap-bench phase_lstm"};
-  int epochs = 0;
-  app.add_option("epochs", epochs, "training epochs (0: the trainer's default)")->capture_default_str()->check(CLI::Range(0, 100000));
-  CLI11_PARSE(app, argc, argv);
+namespace {
+
+// 100 episodes of 200 steps: a new random velocity every 15-45 steps, with noise; labelled by
+// the exact CPD, as gap-train phases labels them.
+std::vector<PhaseSequence> synthetic_sequences() {
   std::mt19937 rng(11);
   std::normal_distribution<double> g(0.0, 1.0);
   std::uniform_int_distribution<int> seglen(15, 45);
@@ -39,6 +40,11 @@ int main(int argc, char** argv) {
     s.change_points = cpd_exact(motion_steps(s.states), CpdParams{}).change_points;
     seqs.push_back(std::move(s));
   }
+  return seqs;
+}
+
+int run_bench(int epochs) {
+  const std::vector<PhaseSequence> seqs = synthetic_sequences();
   NormStats st;
   st.mean.assign(7, 0.0f);
   st.std.assign(7, 0.005f);
@@ -65,4 +71,13 @@ int main(int argc, char** argv) {
                       {"final_loss", log.loss.empty() ? 0.0 : log.loss.back()}};
   std::cout << j.dump() << std::endl;
   return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"gap-bench phase_lstm: training time and accuracy of the rho LSTM on 100 synthetic episodes (JSON on stdout)", "gap-bench phase_lstm"};
+  int epochs = 0;
+  app.add_option("epochs", epochs, "training epochs (0: the trainer's default)")->capture_default_str()->check(CLI::Range(0, 100000));
+  return gap::run_main(app, argc, argv, [&] { return run_bench(epochs); });
 }

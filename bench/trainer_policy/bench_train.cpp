@@ -20,6 +20,7 @@
 #include <string>
 #include <vector>
 
+#include "gap/common/app.hpp"
 #include "gap/common/clock.hpp"
 #include "gap/trainer_policy/train.hpp"
 #include "synthetic.hpp"
@@ -32,14 +33,6 @@ using namespace gap::trainer_policy;
 using nlohmann::json;
 
 namespace {
-
-// /proc/loadavg's three averages as text.
-std::string loadavg() {
-  const auto a = gap::load_average();
-  char b[64];
-  std::snprintf(b, sizeof b, "%.2f %.2f %.2f", a[0], a[1], a[2]);
-  return b;
-}
 
 double seconds_since(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
@@ -242,10 +235,7 @@ EpochStats steady(const json& run) {
   return st;
 }
 
-}  // namespace
-
-int main(int argc, char** argv) {
-  CLI::App app{"gap-bench train: policy training speed vs stock PyTorch (kernels and whole epochs); time to train on 50 demos"};
+struct Options {
   std::vector<int> thread_counts = {1, 2};
   int batch_small = 64, batch_paper = 8, steps_small = 10, steps_paper = 2, warmup = 2;
   int repeats = 3, epochs = 2, workers = 2;
@@ -256,227 +246,269 @@ int main(int argc, char** argv) {
   bool skip_dense = false;
   int dense_iters = 20;
   std::string profile_dir, resize = "once";
-  app.add_option("--threads", thread_counts, "intra-op thread counts, each measured for both sides")
+};
+
+void add_options(CLI::App& app, Options& o) {
+  app.add_option("--threads", o.thread_counts, "intra-op thread counts, each measured for both sides")
       ->delimiter(',')->capture_default_str();
-  app.add_option("--batch-small", batch_small)->capture_default_str();
-  app.add_option("--batch-paper", batch_paper)->capture_default_str();
-  app.add_option("--steps-small", steps_small, "kernels: timed steps per run")->capture_default_str();
-  app.add_option("--steps-paper", steps_paper)->capture_default_str();
-  app.add_option("--warmup", warmup)->capture_default_str();
-  app.add_option("--repeats", repeats, "alternating runs of each side; best and median are reported")->capture_default_str();
-  app.add_option("--epochs", epochs, "epochs per run (the first includes start-up; the rest are timed)")->capture_default_str();
-  app.add_option("--workers", workers, "Python DataLoader worker processes")->capture_default_str();
-  app.add_option("--resize", resize, "Python: resize frames once at start-up (as the C++ loader) or per_sample in "
+  app.add_option("--batch-small", o.batch_small)->capture_default_str();
+  app.add_option("--batch-paper", o.batch_paper)->capture_default_str();
+  app.add_option("--steps-small", o.steps_small, "kernels: timed steps per run")->capture_default_str();
+  app.add_option("--steps-paper", o.steps_paper)->capture_default_str();
+  app.add_option("--warmup", o.warmup)->capture_default_str();
+  app.add_option("--repeats", o.repeats, "alternating runs of each side; best and median are reported")->capture_default_str();
+  app.add_option("--epochs", o.epochs, "epochs per run (the first includes start-up; the rest are timed)")->capture_default_str();
+  app.add_option("--workers", o.workers, "Python DataLoader worker processes")->capture_default_str();
+  app.add_option("--resize", o.resize, "Python: resize frames once at start-up (as the C++ loader) or per_sample in "
                  "the workers")->check(CLI::IsMember({"once", "per_sample"}))->capture_default_str();
-  app.add_option("--epoch-demos-small", epoch_demos_small, "episodes of the epoch dataset, cpu-small")->capture_default_str();
-  app.add_option("--epoch-demos-paper", epoch_demos_paper, "episodes of the epoch dataset, paper")->capture_default_str();
-  app.add_option("--epoch-length-small", epoch_length_small, "steps per episode, cpu-small")->capture_default_str();
-  app.add_option("--epoch-length-paper", epoch_length_paper, "steps per episode, paper (one epoch of its train "
+  app.add_option("--epoch-demos-small", o.epoch_demos_small, "episodes of the epoch dataset, cpu-small")->capture_default_str();
+  app.add_option("--epoch-demos-paper", o.epoch_demos_paper, "episodes of the epoch dataset, paper")->capture_default_str();
+  app.add_option("--epoch-length-small", o.epoch_length_small, "steps per episode, cpu-small")->capture_default_str();
+  app.add_option("--epoch-length-paper", o.epoch_length_paper, "steps per episode, paper (one epoch of its train "
                  "split: 5 steps of 8 at the defaults, ~15 s at 1 thread)")->capture_default_str();
-  app.add_option("--python", python, "Python with Debian's python3-torch")->capture_default_str();
-  app.add_option("--demos", demos)->capture_default_str();
-  app.add_option("--demo-length", demo_length, "steps per demonstration")->capture_default_str();
-  app.add_option("--demo-epochs", demo_epochs, "epochs actually run")->capture_default_str();
-  app.add_option("--demo-batch", demo_batch)->capture_default_str();
-  app.add_option("--demo-full-epochs", demo_full_epochs, "epochs the time is extrapolated to")->capture_default_str();
-  app.add_option("--scratch", scratch, "directory for the synthetic datasets")->capture_default_str();
-  app.add_flag("--skip-python", skip_python);
-  app.add_flag("--skip-paper", skip_paper);
-  app.add_flag("--skip-demo", skip_demo);
-  app.add_flag("--skip-kernels", skip_kernels);
-  app.add_flag("--skip-epochs", skip_epochs);
-  app.add_flag("--skip-dense", skip_dense, "skip the dense-kernel comparison per shape");
-  app.add_option("--dense-iters", dense_iters, "dense: calls per timing block")->capture_default_str();
-  app.add_option("--profile-dir", profile_dir,
+  app.add_option("--python", o.python, "Python with Debian's python3-torch")->capture_default_str();
+  app.add_option("--demos", o.demos)->capture_default_str();
+  app.add_option("--demo-length", o.demo_length, "steps per demonstration")->capture_default_str();
+  app.add_option("--demo-epochs", o.demo_epochs, "epochs actually run")->capture_default_str();
+  app.add_option("--demo-batch", o.demo_batch)->capture_default_str();
+  app.add_option("--demo-full-epochs", o.demo_full_epochs, "epochs the time is extrapolated to")->capture_default_str();
+  app.add_option("--scratch", o.scratch, "directory for the synthetic datasets")->capture_default_str();
+  app.add_flag("--skip-python", o.skip_python);
+  app.add_flag("--skip-paper", o.skip_paper);
+  app.add_flag("--skip-demo", o.skip_demo);
+  app.add_flag("--skip-kernels", o.skip_kernels);
+  app.add_flag("--skip-epochs", o.skip_epochs);
+  app.add_flag("--skip-dense", o.skip_dense, "skip the dense-kernel comparison per shape");
+  app.add_option("--dense-iters", o.dense_iters, "dense: calls per timing block")->capture_default_str();
+  app.add_option("--profile-dir", o.profile_dir,
                  "write autograd-profiler chrome traces of the first kernels repeat (SIDE-PRESET-tT.trace; compare two "
                  "with bench/trainer_policy/compare_profiles.py)");
-  CLI11_PARSE(app, argc, argv);
+}
+
+// A preset as measured here: its batch and steps (kernels) and its epoch dataset's shape.
+struct Preset {
+  std::string name;
+  int batch, steps, epoch_demos, epoch_length;
+};
+
+std::vector<Preset> presets_of(const Options& o) {
+  std::vector<Preset> presets = {{"cpu-small", o.batch_small, o.steps_small, o.epoch_demos_small, o.epoch_length_small}};
+  if (!o.skip_paper) presets.push_back({"paper", o.batch_paper, o.steps_paper, o.epoch_demos_paper, o.epoch_length_paper});
+  return presets;
+}
+
+// One side's runs -> best / median summary; `speed` is samples per second.
+struct Runs {
+  std::vector<double> speed, cpu_speed;
+  json best;
+};
+
+json summarize(const Runs& r) {
+  json j = r.best;
+  j["samples_per_s_runs"] = r.speed;
+  j["samples_per_cpu_s_runs"] = r.cpu_speed;
+  j["samples_per_s_best"] = r.speed.empty() ? -1.0 : *std::max_element(r.speed.begin(), r.speed.end());
+  j["samples_per_s_median"] = median_of(r.speed);
+  j["samples_per_cpu_s_best"] = r.cpu_speed.empty() ? -1.0 : *std::max_element(r.cpu_speed.begin(), r.cpu_speed.end());
+  j["samples_per_cpu_s_median"] = median_of(r.cpu_speed);
+  return j;
+}
+
+// a's speed over b's (best, median, per CPU-second) as "ratio<suffix>" ... into `into`.
+void ratios(json& into, const std::string& suffix, const json& a, const json& b) {
+  if (a.value("samples_per_s_best", -1.0) <= 0 || b.value("samples_per_s_best", -1.0) <= 0) return;
+  into["ratio" + suffix] = a["samples_per_s_best"].get<double>() / b["samples_per_s_best"].get<double>();
+  into["ratio_median" + suffix] = a["samples_per_s_median"].get<double>() / b["samples_per_s_median"].get<double>();
+  into["ratio_cpu" + suffix] = a["samples_per_cpu_s_median"].get<double>() / b["samples_per_cpu_s_median"].get<double>();
+}
+
+const char* const kNote =
+    "kernels: samples/s of one training step (method gap, concat, 2 cameras, H=5, L=9, Adam) on a random batch in "
+    "memory; sides: cpp (as gap-train-policy trains: dense kernel by BLAS, small_bmm attention, adam_step), cpp_aten (ATen's "
+    "kernels only: torch::linear, bmm, torch::optim::Adam, what Python runs), python (stock nn.Linear / nn.TransformerEncoderLayer). "
+    "epochs: whole training epochs over the train split of a synthetic dataset on disk (96x96 frames, 2 cameras): "
+    "cpp = gap-train-policy (mmap'd dataset, frames resized once, loader threads), python = DataLoader with worker "
+    "processes; epoch_s = mean of a run's epochs after the first; best / median over the alternating repeats. "
+    "ratio = cpp speed / python speed (best runs), ratio_median of the medians, ratio_cpu per CPU-second. "
+    "dense: dense()'s kernels per shape of the network, forward + backward, best of 3 blocks.";
+
+// "dense": dense()'s two kernels at every shape, per thread count and preset.
+json dense_section(const Options& o, const std::vector<Preset>& presets) {
+  json dn = json::array();
+  for (int threads : o.thread_counts) {
+    set_compute_threads(threads);
+    for (const auto& p : presets) {
+      json r = bench_dense_shapes(p.name, p.batch, p.name == "paper" ? o.dense_iters / 2 : o.dense_iters);
+      r["threads"] = threads;
+      dn.push_back(r);
+    }
+  }
+  return dn;
+}
+
+// One kernels run of side `sd` (cpp, cpp_aten or python); the C++ kernel switches are put
+// back to the defaults afterwards.
+json kernels_run(const Options& o, const Preset& p, const std::string& sd, int threads, const std::string& prof) {
+  if (sd == "python") return bench_python(o.python, p.name, p.batch, p.steps, o.warmup, threads, "blas", prof);
+  set_dense_kernel(sd == "cpp" ? DenseKernel::kAuto : DenseKernel::kBlas);
+  set_small_bmm(sd == "cpp");
+  set_fused_adam(sd == "cpp");
+  json x = bench_cpp(p.name, p.batch, p.steps, o.warmup, prof);
+  set_dense_kernel(DenseKernel::kAuto);
+  set_small_bmm(true);
+  set_fused_adam(true);
+  return x;
+}
+
+// "kernels": one training step on a batch in memory, the sides alternating, per thread
+// count and preset.
+json kernels_section(const Options& o, const std::vector<Preset>& presets) {
+  json kern = json::array();
+  for (int threads : o.thread_counts)
+    for (const auto& p : presets) {
+      set_compute_threads(threads);
+      std::map<std::string, Runs> runs;
+      const std::vector<std::string> sides = o.skip_python ? std::vector<std::string>{"cpp", "cpp_aten"}
+                                                           : std::vector<std::string>{"cpp", "cpp_aten", "python"};
+      for (int k = 0; k < o.repeats; ++k)
+        for (const auto& sd : sides) {
+          const std::string prof = k == 0 && !o.profile_dir.empty()
+                                       ? o.profile_dir + "/" + sd + "-" + p.name + "-t" + std::to_string(threads) + ".trace"
+                                       : "";
+          const json x = kernels_run(o, p, sd, threads, prof);
+          Runs& r = runs[sd];
+          r.speed.push_back(x.value("samples_per_s", -1.0));
+          r.cpu_speed.push_back(x.value("samples_per_cpu_s", -1.0));
+          if (r.best.is_null() || x.value("samples_per_s", -1.0) >= r.best.value("samples_per_s", -1.0)) r.best = x;
+        }
+      json row{{"preset", p.name}, {"threads", threads}, {"batch", p.batch}, {"repeats", o.repeats}};
+      for (const auto& sd : sides) row[sd] = summarize(runs[sd]);
+      if (!o.skip_python) {
+        ratios(row, "", row["cpp"], row["python"]);
+        ratios(row, "_aten", row["cpp_aten"], row["python"]);
+        row["same_param_count"] = row["cpp"]["params"] == row["python"]["params"];
+      }
+      kern.push_back(row);
+    }
+  return kern;
+}
+
+// One epochs run of side `sd` (cpp or python) added to `r`: its steady epochs' speed, and
+// the run itself if it is the fastest so far.
+void epochs_run(const Options& o, const Preset& p, const std::string& data, const std::string& sd, int threads,
+                Runs& r) {
+  const json x = sd == "cpp" ? epochs_cpp(data, p.name, p.batch, o.epochs, threads, o.scratch)
+                             : epochs_python(o.python, data, p.name, p.batch, o.epochs, threads, o.workers, o.resize,
+                                             o.scratch);
+  const EpochStats st = steady(x);
+  const double sp = st.seconds > 0 ? st.samples / st.seconds : -1.0;
+  r.speed.push_back(sp);
+  r.cpu_speed.push_back(st.cpu_seconds > 0 ? st.samples / st.cpu_seconds : -1.0);
+  json y = x;
+  y["epoch_s"] = st.seconds;
+  y["epoch_cpu_s"] = st.cpu_seconds;
+  y["samples_per_epoch"] = st.samples;
+  if (r.best.is_null() || sp >= r.best.value("samples_per_s_of_run", -1.0)) {
+    r.best = y;
+    r.best["samples_per_s_of_run"] = sp;
+  }
+}
+
+// "epochs": whole epochs from a synthetic dataset on disk, the sides alternating, per preset
+// and thread count.
+json epochs_section(const Options& o, const std::vector<Preset>& presets) {
+  json eps = json::array();
+  for (const auto& p : presets) {
+    gap::trainer_policy::testing::SyntheticSpec spec;
+    spec.episodes = p.epoch_demos;
+    spec.length = p.epoch_length;
+    spec.size = 96;  // gap-train dataset's default resolution
+    spec.cameras = 2;
+    const std::string data = gap::trainer_policy::testing::make_synthetic_dataset(o.scratch + "/epochs-" + p.name, spec);
+    for (int threads : o.thread_counts) {
+      std::map<std::string, Runs> runs;
+      const std::vector<std::string> sides = o.skip_python ? std::vector<std::string>{"cpp"}
+                                                           : std::vector<std::string>{"cpp", "python"};
+      for (int k = 0; k < o.repeats; ++k)
+        for (const auto& sd : sides) epochs_run(o, p, data, sd, threads, runs[sd]);
+      json row{{"preset", p.name}, {"threads", threads}, {"batch", p.batch}, {"repeats", o.repeats},
+               {"epochs_per_run", o.epochs}, {"episodes", p.epoch_demos}, {"episode_length", p.epoch_length}};
+      if (!o.skip_python) row["python_workers"] = o.workers, row["python_resize"] = o.resize;
+      for (const auto& sd : sides) row[sd] = summarize(runs[sd]);
+      if (!o.skip_python) ratios(row, "", row["cpp"], row["python"]);
+      eps.push_back(row);
+    }
+  }
+  return eps;
+}
+
+// "demo": cpu-small GAP on `demos` demonstrations, a few epochs of a full run's schedule,
+// extrapolated to the full run.
+json demo_section(const Options& o) {
+  const int threads = o.thread_counts.empty() ? 2 : o.thread_counts.back();
+  gap::trainer_policy::testing::SyntheticSpec spec;
+  spec.episodes = o.demos;
+  spec.length = o.demo_length;
+  spec.size = 96;  // gap-train dataset's default resolution
+  spec.cameras = 2;
+  const auto t0 = std::chrono::steady_clock::now();
+  const std::string data = gap::trainer_policy::testing::make_synthetic_dataset(o.scratch + "/data", spec);
+  const double build_s = seconds_since(t0);
+  TrainOptions t;
+  t.data = data;
+  t.out = o.scratch + "/policy.pt";
+  std::filesystem::remove(t.out);
+  t.model = preset_config("cpu-small");
+  t.model.method = Method::kGap;
+  t.epochs = o.demo_full_epochs;  // the schedule of a full run ...
+  t.stop_after_epochs = o.demo_epochs;  // ... of which these epochs are run
+  t.batch = o.demo_batch;
+  t.threads = threads;
+  t.progress = false;
+  const auto t1 = std::chrono::steady_clock::now();
+  const TrainSummary s = train_policy(t);
+  const double train_s = seconds_since(t1);
+  const double per_epoch = train_s / std::max(1, s.epochs_done);
+  return {{"demos", o.demos},
+          {"steps_per_demo", o.demo_length},
+          {"samples", o.demos * o.demo_length},
+          {"image", "2 cameras 96x96 -> 32x32"},
+          {"batch", o.demo_batch},
+          {"threads", threads},
+          {"epochs_run", s.epochs_done},
+          {"dataset_build_s", build_s},
+          {"train_s", train_s},
+          {"seconds_per_epoch", per_epoch},
+          {"samples_per_s", s.samples_per_s},
+          {"extrapolated_epochs", o.demo_full_epochs},
+          {"extrapolated_train_s", per_epoch * o.demo_full_epochs},
+          {"val_loss_last", s.records.empty() ? -1.0 : s.records.back().val_loss},
+          {"train_loss_last", s.records.empty() ? -1.0 : s.records.back().train_loss}};
+}
+
+// The load average is gap-bench's to record (its "environment": start, max, end).
+int run_bench(const Options& o) {
   json out;
   out["bench"] = "train";
   out["blas"] = blas_library();
   out["dense_kernel"] = dense_kernel() == DenseKernel::kBlas ? "blas" : "onednn";
   out["mkldnn"] = at::hasMKLDNN() && at::globalContext().userEnabledMkldnn();
-  out["loadavg_start"] = loadavg();
-  out["note"] =
-      "kernels: samples/s of one training step (method gap, concat, 2 cameras, H=5, L=9, Adam) on a random batch in "
-      "memory; sides: cpp (as gap-train-policy trains: dense kernel by BLAS, small_bmm attention, adam_step), cpp_aten (ATen's "
-      "kernels only: torch::linear, bmm, torch::optim::Adam, what Python runs), python (stock nn.Linear / nn.TransformerEncoderLayer). "
-      "epochs: whole training epochs over the train split of a synthetic dataset on disk (96x96 frames, 2 cameras): "
-      "cpp = gap-train-policy (mmap'd dataset, frames resized once, loader threads), python = DataLoader with worker "
-      "processes; epoch_s = mean of a run's epochs after the first; best / median over the alternating repeats. "
-      "ratio = cpp speed / python speed (best runs), ratio_median of the medians, ratio_cpu per CPU-second. "
-      "dense: dense()'s kernels per shape of the network, forward + backward, best of 3 blocks.";
-  struct P {
-    std::string name;
-    int batch, steps, epoch_demos, epoch_length;
-  };
-  std::vector<P> presets = {{"cpu-small", batch_small, steps_small, epoch_demos_small, epoch_length_small}};
-  if (!skip_paper) presets.push_back({"paper", batch_paper, steps_paper, epoch_demos_paper, epoch_length_paper});
-
-  // One side's runs -> best / median summary; `speed` is samples per second.
-  struct Runs {
-    std::vector<double> speed, cpu_speed;
-    json best;
-  };
-  auto summarize = [](const Runs& r) {
-    json j = r.best;
-    j["samples_per_s_runs"] = r.speed;
-    j["samples_per_cpu_s_runs"] = r.cpu_speed;
-    j["samples_per_s_best"] = r.speed.empty() ? -1.0 : *std::max_element(r.speed.begin(), r.speed.end());
-    j["samples_per_s_median"] = median_of(r.speed);
-    j["samples_per_cpu_s_best"] = r.cpu_speed.empty() ? -1.0 : *std::max_element(r.cpu_speed.begin(), r.cpu_speed.end());
-    j["samples_per_cpu_s_median"] = median_of(r.cpu_speed);
-    return j;
-  };
-  auto ratios = [](json& into, const std::string& suffix, const json& a, const json& b) {
-    if (a.value("samples_per_s_best", -1.0) <= 0 || b.value("samples_per_s_best", -1.0) <= 0) return;
-    into["ratio" + suffix] = a["samples_per_s_best"].get<double>() / b["samples_per_s_best"].get<double>();
-    into["ratio_median" + suffix] = a["samples_per_s_median"].get<double>() / b["samples_per_s_median"].get<double>();
-    into["ratio_cpu" + suffix] = a["samples_per_cpu_s_median"].get<double>() / b["samples_per_cpu_s_median"].get<double>();
-  };
-
-  if (!skip_dense) {
-    json dn = json::array();
-    for (int threads : thread_counts) {
-      set_compute_threads(threads);
-      for (const auto& p : presets) {
-        json r = bench_dense_shapes(p.name, p.batch, p.name == "paper" ? dense_iters / 2 : dense_iters);
-        r["threads"] = threads;
-        dn.push_back(r);
-      }
-    }
-    out["dense"] = dn;
-  }
-
-  if (!skip_kernels) {
-    json kern = json::array();
-    for (int threads : thread_counts)
-      for (const auto& p : presets) {
-        set_compute_threads(threads);
-        std::map<std::string, Runs> runs;
-        const std::vector<std::string> sides = skip_python ? std::vector<std::string>{"cpp", "cpp_aten"}
-                                                           : std::vector<std::string>{"cpp", "cpp_aten", "python"};
-        for (int k = 0; k < repeats; ++k)
-          for (const auto& sd : sides) {
-            const std::string prof = k == 0 && !profile_dir.empty()
-                                         ? profile_dir + "/" + sd + "-" + p.name + "-t" + std::to_string(threads) + ".trace"
-                                         : "";
-            json x;
-            if (sd == "python") {
-              x = bench_python(python, p.name, p.batch, p.steps, warmup, threads, "blas", prof);
-            } else {
-              set_dense_kernel(sd == "cpp" ? DenseKernel::kAuto : DenseKernel::kBlas);
-              set_small_bmm(sd == "cpp");
-              set_fused_adam(sd == "cpp");
-              x = bench_cpp(p.name, p.batch, p.steps, warmup, prof);
-              set_dense_kernel(DenseKernel::kAuto);
-              set_small_bmm(true);
-              set_fused_adam(true);
-            }
-            Runs& r = runs[sd];
-            r.speed.push_back(x.value("samples_per_s", -1.0));
-            r.cpu_speed.push_back(x.value("samples_per_cpu_s", -1.0));
-            if (r.best.is_null() || x.value("samples_per_s", -1.0) >= r.best.value("samples_per_s", -1.0)) r.best = x;
-          }
-        json row{{"preset", p.name}, {"threads", threads}, {"batch", p.batch}, {"repeats", repeats}};
-        for (const auto& sd : sides) row[sd] = summarize(runs[sd]);
-        if (!skip_python) {
-          ratios(row, "", row["cpp"], row["python"]);
-          ratios(row, "_aten", row["cpp_aten"], row["python"]);
-          row["same_param_count"] = row["cpp"]["params"] == row["python"]["params"];
-        }
-        kern.push_back(row);
-      }
-    out["kernels"] = kern;
-  }
-
-  if (!skip_epochs) {
-    namespace fs = std::filesystem;
-    json eps = json::array();
-    for (const auto& p : presets) {
-      gap::trainer_policy::testing::SyntheticSpec spec;
-      spec.episodes = p.epoch_demos;
-      spec.length = p.epoch_length;
-      spec.size = 96;  // gap-train dataset's default resolution
-      spec.cameras = 2;
-      const std::string data =
-          gap::trainer_policy::testing::make_synthetic_dataset(scratch + "/epochs-" + p.name, spec);
-      for (int threads : thread_counts) {
-        std::map<std::string, Runs> runs;
-        const std::vector<std::string> sides = skip_python ? std::vector<std::string>{"cpp"}
-                                                           : std::vector<std::string>{"cpp", "python"};
-        for (int k = 0; k < repeats; ++k)
-          for (const auto& sd : sides) {
-            const json x = sd == "cpp" ? epochs_cpp(data, p.name, p.batch, epochs, threads, scratch)
-                                       : epochs_python(python, data, p.name, p.batch, epochs, threads, workers, resize, scratch);
-            const EpochStats st = steady(x);
-            Runs& r = runs[sd];
-            const double sp = st.seconds > 0 ? st.samples / st.seconds : -1.0;
-            r.speed.push_back(sp);
-            r.cpu_speed.push_back(st.cpu_seconds > 0 ? st.samples / st.cpu_seconds : -1.0);
-            json y = x;
-            y["epoch_s"] = st.seconds;
-            y["epoch_cpu_s"] = st.cpu_seconds;
-            y["samples_per_epoch"] = st.samples;
-            if (r.best.is_null() || sp >= r.best.value("samples_per_s_of_run", -1.0)) {
-              r.best = y;
-              r.best["samples_per_s_of_run"] = sp;
-            }
-          }
-        json row{{"preset", p.name}, {"threads", threads}, {"batch", p.batch}, {"repeats", repeats},
-                 {"epochs_per_run", epochs}, {"episodes", p.epoch_demos}, {"episode_length", p.epoch_length}};
-        if (!skip_python) row["python_workers"] = workers, row["python_resize"] = resize;
-        for (const auto& sd : sides) row[sd] = summarize(runs[sd]);
-        if (!skip_python) ratios(row, "", row["cpp"], row["python"]);
-        eps.push_back(row);
-      }
-    }
-    out["epochs"] = eps;
-  }
-
-  if (!skip_demo) {
-    namespace fs = std::filesystem;
-    const int threads = thread_counts.empty() ? 2 : thread_counts.back();
-    gap::trainer_policy::testing::SyntheticSpec spec;
-    spec.episodes = demos;
-    spec.length = demo_length;
-    spec.size = 96;  // gap-train dataset's default resolution
-    spec.cameras = 2;
-    const auto t0 = std::chrono::steady_clock::now();
-    const std::string data = gap::trainer_policy::testing::make_synthetic_dataset(scratch + "/data", spec);
-    const double build_s = seconds_since(t0);
-    TrainOptions o;
-    o.data = data;
-    o.out = scratch + "/policy.pt";
-    fs::remove(o.out);
-    o.model = preset_config("cpu-small");
-    o.model.method = Method::kGap;
-    o.epochs = demo_full_epochs;  // the schedule of a full run ...
-    o.stop_after_epochs = demo_epochs;  // ... of which these epochs are run
-    o.batch = demo_batch;
-    o.threads = threads;
-    o.progress = false;
-    const auto t1 = std::chrono::steady_clock::now();
-    const TrainSummary s = train_policy(o);
-    const double train_s = seconds_since(t1);
-    const double per_epoch = train_s / std::max(1, s.epochs_done);
-    out["demo"] = {{"demos", demos},
-                   {"steps_per_demo", demo_length},
-                   {"samples", demos * demo_length},
-                   {"image", "2 cameras 96x96 -> 32x32"},
-                   {"batch", demo_batch},
-                   {"threads", threads},
-                   {"epochs_run", s.epochs_done},
-                   {"dataset_build_s", build_s},
-                   {"train_s", train_s},
-                   {"seconds_per_epoch", per_epoch},
-                   {"samples_per_s", s.samples_per_s},
-                   {"extrapolated_epochs", demo_full_epochs},
-                   {"extrapolated_train_s", per_epoch * demo_full_epochs},
-                   {"val_loss_last", s.records.empty() ? -1.0 : s.records.back().val_loss},
-                   {"train_loss_last", s.records.empty() ? -1.0 : s.records.back().train_loss}};
-  }
-  out["loadavg_end"] = loadavg();
+  out["note"] = kNote;
+  const std::vector<Preset> presets = presets_of(o);
+  if (!o.skip_dense) out["dense"] = dense_section(o, presets);
+  if (!o.skip_kernels) out["kernels"] = kernels_section(o, presets);
+  if (!o.skip_epochs) out["epochs"] = epochs_section(o, presets);
+  if (!o.skip_demo) out["demo"] = demo_section(o);
   std::printf("%s\n", out.dump(2).c_str());
   return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"gap-bench train: policy training speed vs stock PyTorch (kernels and whole epochs); time to train on 50 demos",
+               "gap-bench train"};
+  Options o;
+  add_options(app, o);
+  return gap::run_main(app, argc, argv, [&] { return run_bench(o); });
 }
