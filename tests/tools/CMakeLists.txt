@@ -8,3 +8,13 @@ gap_add_test(test_tools_record SOURCES test_record.cpp LIBS gap::tools TIMEOUT 1
 add_dependencies(test_tools_record gap-record gap-test-ping)
 gap_add_test(test_tools_lcm_spy SOURCES test_lcm_spy.cpp LIBS gap::common TIMEOUT 120)
 add_dependencies(test_tools_lcm_spy gap_lcmtypes_jar)
+# gap-bench's command line for every benchmark gap_add_bench registered (bench/ is configured
+# before tests/): --help exits 0 without running, an unknown flag exits 2.
+get_property(gap_bench_names GLOBAL PROPERTY GAP_BENCHES)
+list(JOIN gap_bench_names "," gap_bench_list)
+gap_add_test(test_tools_bench_cli SOURCES test_bench_cli.cpp LIBS gap_test_support TIMEOUT 120)
+target_compile_definitions(test_tools_bench_cli PRIVATE GAP_BENCHES="${gap_bench_list}")
+add_dependencies(test_tools_bench_cli gap-bench)
+foreach(b ${gap_bench_names})
+  add_dependencies(test_tools_bench_cli gap-bench-${b})
+endforeach()
