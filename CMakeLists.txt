@@ -34,6 +34,7 @@ add_subdirectory(common)
 add_subdirectory(sim_bridge)
 add_subdirectory(controller)
 add_subdirectory(drivers)
+add_subdirectory(camera)   # gap-camera: V4L2 / file / synthetic cameras, OpenCV only
 add_subdirectory(trainer)
 add_subdirectory(inference)
 add_subdirectory(tools)
