@@ -29,6 +29,84 @@ void publish_estop(LcmNode& node, bool engage) {
   e.reason = engage ? "test stop" : "test release";
   node.lcm().publish(channels::kEstop, &e);
 }
+// gap-servo (ServoNode) on a driver's DriverNode, one memq:// bus, stepped by the driver's
+// manual clock: the loop of the e2e tests.
+template <class Rig>
+struct ServoOnDriver {
+  LcmNode lcm{"memq://"};
+  Rig& rig;
+  ManualClock clock;
+  DriverNode driver_node;
+  controller::ServoNode servo;
+  LatestSubscription<arm_state_t> states;
+  Publisher<action_chunk_t> chunks;
+  int64_t seq = 0;
+
+  explicit ServoOnDriver(Rig& r)
+      : rig(r),
+        clock(r.now),
+        driver_node(lcm, *r.driver, 10.0, &clock),
+        servo(lcm, r.model, servo_config()),
+        states(lcm, channels::kArmState),
+        chunks(lcm, channels::kPolicyAction) {}
+
+  static controller::ServoConfig servo_config() {
+    controller::ServoConfig sc;
+    sc.robot = std::string(GAP_SOURCE_DIR) + "/robots/gap6/robot.toml";
+    return sc;
+  }
+  void step() {
+    clock.advance_us(1000);
+    driver_node.step(clock.now_us());  // ARM_COMMAND of the last state in, cycle, ARM_STATE out
+    lcm.handle_pending();              // the servo answers ARM_STATE
+    servo.poll(monotonic_us());
+  }
+  /// A chunk of 10 steps at dt 0.1 s answering the newest state, holding one target.
+  action_chunk_t chunk(int64_t session, int8_t kind) {
+    const arm_state_t& st = *states.latest();
+    action_chunk_t c;
+    c.utime = st.utime;
+    c.seq = seq++;
+    c.obs_utime = st.utime;
+    c.session = session;
+    c.source = "test";
+    c.dt = 0.1;
+    c.horizon = 10;
+    c.kind = kind;
+    c.num_joints = 0;
+    return c;
+  }
+  /// `ticks` cycles, publishing make_chunk() every 100 ms (from the first).
+  template <class MakeChunk>
+  void run(int ticks, MakeChunk&& make_chunk) {
+    for (int k = 0; k < ticks; ++k) {
+      if (k % 100 == 0) {
+        action_chunk_t c = make_chunk();
+        chunks.publish(&c);
+      }
+      step();
+    }
+  }
+  /// 2.5 s of chunks holding the tool at `target` with orientation `q0`; the tool position reached.
+  Eigen::Vector3d hold_tool_at(const Eigen::Vector3d& target, const Eigen::Quaterniond& q0, int64_t session,
+                               double gripper) {
+    run(2500, [&] {
+      action_chunk_t c = chunk(session, action_chunk_t::KIND_EE_ABSOLUTE);
+      for (int i = 0; i < c.horizon; ++i) {
+        c.position.push_back({target.x(), target.y(), target.z()});
+        c.orientation.push_back({q0.w(), q0.x(), q0.y(), q0.z()});
+        c.gripper.push_back(gripper);
+      }
+      return c;
+    });
+    return tool_position();
+  }
+  Eigen::Vector3d tool_position() const {
+    const arm_state_t& st = *states.latest();
+    return {st.ee_position[0], st.ee_position[1], st.ee_position[2]};
+  }
+};
+
 }  // namespace
 
 TEST_CASE("node: publishes ARM_STATE every cycle and DRIVER_STATUS at its rate", "[node]") {
@@ -74,63 +152,36 @@ TEST_CASE("node: ESTOP engage stops, release is the recovery command", "[node]")
 }
 
 TEST_CASE("e2e: gap-servo + gap-driver-can + emulator track a chunk sequence", "[e2e]") {
-  LcmNode lcm("memq://");
   // A pose away from the stretched-out singularity at q = 0.
   const std::vector<double> start = {0.0, 0.5, -0.9, 0.0, -0.6, 0.0};  // tool at (0.59, 0, 0.52)
   drivers::testing::CanRig rig(start);
-  ManualClock clock(rig.now);
-  DriverNode driver_node(lcm, *rig.driver, 10.0, &clock);
-  controller::ServoConfig sc;
-  sc.robot = std::string(GAP_SOURCE_DIR) + "/robots/gap6/robot.toml";
-  controller::ServoNode servo(lcm, rig.model, sc);
-  LatestSubscription<arm_state_t> states(lcm, channels::kArmState);
-  Publisher<action_chunk_t> chunks(lcm, channels::kPolicyAction);
-
-  auto step = [&]() {
-    clock.advance_us(1000);
-    driver_node.step(clock.now_us());  // ARM_COMMAND of the last state in, cycle, ARM_STATE out
-    lcm.handle_pending();              // the servo answers ARM_STATE
-    servo.poll(monotonic_us());
-  };
-  for (int k = 0; k < 300; ++k) step();
+  ServoOnDriver<drivers::testing::CanRig> loop(rig);
+  for (int k = 0; k < 300; ++k) loop.step();
   REQUIRE(rig.driver->driver_state() == DriverState::kEnabled);
-  REQUIRE(states.latest() != nullptr);
+  REQUIRE(loop.states.latest() != nullptr);
 
   // Joint-space chunks (KIND_JOINT): three targets, 2 s each, a fresh chunk every 100 ms.
   const std::vector<std::vector<double>> targets = {{0.2, 0.5, -0.9, 0.0, -0.6, 0.0},
                                                     {0.2, 0.3, -0.6, 0.3, -0.8, 0.2},
                                                     {-0.1, 0.4, -0.7, 0.0, -0.5, -0.2}};
-  int64_t seq = 0;
   double worst_final_error = 0.0;
   for (const auto& target : targets) {
-    for (int k = 0; k < 2000; ++k) {
-      if (k % 100 == 0) {
-        const arm_state_t& st = *states.latest();
-        action_chunk_t c;
-        c.utime = st.utime;
-        c.seq = seq++;
-        c.obs_utime = st.utime;
-        c.session = 7;
-        c.source = "test";
-        c.dt = 0.1;
-        c.horizon = 10;
-        c.kind = action_chunk_t::KIND_JOINT;
-        c.num_joints = 6;
-        for (int i = 0; i < c.horizon; ++i) {
-          c.position.push_back({0.0, 0.0, 0.0});
-          c.orientation.push_back({1.0, 0.0, 0.0, 0.0});
-          c.gripper.push_back(1.0);
-          c.joint_q.push_back(target);
-        }
-        chunks.publish(&c);
+    loop.run(2000, [&] {
+      action_chunk_t c = loop.chunk(7, action_chunk_t::KIND_JOINT);
+      c.num_joints = 6;
+      for (int i = 0; i < c.horizon; ++i) {
+        c.position.push_back({0.0, 0.0, 0.0});
+        c.orientation.push_back({1.0, 0.0, 0.0, 0.0});
+        c.gripper.push_back(1.0);
+        c.joint_q.push_back(target);
       }
-      step();
-    }
-    const arm_state_t& st = *states.latest();
+      return c;
+    });
+    const arm_state_t& st = *loop.states.latest();
     double err = 0.0;
     for (size_t i = 0; i < 6; ++i) err = std::max(err, std::fabs(st.q[i] - target[i]));
     worst_final_error = std::max(worst_final_error, err);
-    const auto& ss = servo.status();
+    const auto& ss = loop.servo.status();
     INFO("servo state " << int(ss.state) << " chunks " << ss.chunks_received << " rejected " << ss.chunks_rejected
          << " driver flags " << st.fault_flags);
     CHECK(err < 0.01);
@@ -151,57 +202,19 @@ TEST_CASE("e2e: gap-servo + gap-driver-can + emulator track a chunk sequence", "
 }
 
 TEST_CASE("e2e: gap-servo + gap-driver-can + emulator track end-effector chunks", "[e2e]") {
-  LcmNode lcm("memq://");
   drivers::testing::CanRig rig({0.0, 0.5, -0.9, 0.0, -0.6, 0.0});  // tool at (0.59, 0, 0.52)
-  ManualClock clock(rig.now);
-  DriverNode driver_node(lcm, *rig.driver, 10.0, &clock);
-  controller::ServoConfig sc;
-  sc.robot = std::string(GAP_SOURCE_DIR) + "/robots/gap6/robot.toml";
-  controller::ServoNode servo(lcm, rig.model, sc);
-  LatestSubscription<arm_state_t> states(lcm, channels::kArmState);
-  Publisher<action_chunk_t> chunks(lcm, channels::kPolicyAction);
-  auto step = [&]() {
-    clock.advance_us(1000);
-    driver_node.step(clock.now_us());
-    lcm.handle_pending();
-    servo.poll(monotonic_us());
-  };
-  for (int k = 0; k < 300; ++k) step();
+  ServoOnDriver<drivers::testing::CanRig> loop(rig);
+  for (int k = 0; k < 300; ++k) loop.step();
   REQUIRE(rig.driver->driver_state() == DriverState::kEnabled);
-  const arm_state_t s0 = *states.latest();
-  const Eigen::Vector3d p0(s0.ee_position[0], s0.ee_position[1], s0.ee_position[2]);
-  const Eigen::Quaterniond q0 = quat_from_wxyz(s0.ee_orientation);
+  const Eigen::Vector3d p0 = loop.tool_position();
+  const Eigen::Quaterniond q0 = quat_from_wxyz(loop.states.latest()->ee_orientation);
   const std::vector<Eigen::Vector3d> targets = {p0 + Eigen::Vector3d(-0.05, 0.0, 0.0),
                                                 p0 + Eigen::Vector3d(-0.05, 0.05, 0.0),
                                                 p0 + Eigen::Vector3d(0.0, 0.05, -0.05)};
-  int64_t seq = 0;
-  for (const auto& target : targets) {
-    for (int k = 0; k < 2500; ++k) {  // 2.5 s per target, a fresh chunk every 100 ms
-      if (k % 100 == 0) {
-        const arm_state_t& st = *states.latest();
-        action_chunk_t c;
-        c.utime = st.utime;
-        c.seq = seq++;
-        c.obs_utime = st.utime;
-        c.session = 7;
-        c.source = "test";
-        c.dt = 0.1;
-        c.horizon = 10;
-        c.kind = action_chunk_t::KIND_EE_ABSOLUTE;
-        for (int i = 0; i < c.horizon; ++i) {
-          c.position.push_back({target.x(), target.y(), target.z()});
-          c.orientation.push_back({q0.w(), q0.x(), q0.y(), q0.z()});
-          c.gripper.push_back(1.0);
-        }
-        c.num_joints = 0;
-        chunks.publish(&c);
-      }
-      step();
-    }
-    const arm_state_t& st = *states.latest();
-    const Eigen::Vector3d p(st.ee_position[0], st.ee_position[1], st.ee_position[2]);
+  for (const auto& target : targets) {  // 2.5 s per target, a fresh chunk every 100 ms
+    const Eigen::Vector3d p = loop.hold_tool_at(target, q0, 7, 1.0);
     INFO("target " << target.transpose() << " reached " << p.transpose() << " servo state "
-                   << int(servo.status().state));
+                   << int(loop.servo.status().state));
     CHECK((p - target).norm() < 0.01);
   }
   CHECK(rig.driver->driver_state() == DriverState::kEnabled);
@@ -209,54 +222,16 @@ TEST_CASE("e2e: gap-servo + gap-driver-can + emulator track end-effector chunks"
 }
 
 TEST_CASE("e2e: gap-servo + gap-driver-serial + Dynamixel emulator track end-effector chunks", "[e2e]") {
-  LcmNode lcm("memq://");
   drivers::testing::SerialRig rig({0.0, 0.5, -0.9, 0.0, -0.6, 0.0});
-  ManualClock clock(rig.now);
-  DriverNode driver_node(lcm, *rig.driver, 10.0, &clock);
-  controller::ServoConfig sc;
-  sc.robot = std::string(GAP_SOURCE_DIR) + "/robots/gap6/robot.toml";
-  controller::ServoNode servo(lcm, rig.model, sc);
-  LatestSubscription<arm_state_t> states(lcm, channels::kArmState);
-  Publisher<action_chunk_t> chunks(lcm, channels::kPolicyAction);
-  auto step = [&]() {
-    clock.advance_us(1000);
-    driver_node.step(clock.now_us());
-    lcm.handle_pending();
-    servo.poll(monotonic_us());
-  };
-  for (int k = 0; k < 300; ++k) step();
+  ServoOnDriver<drivers::testing::SerialRig> loop(rig);
+  for (int k = 0; k < 300; ++k) loop.step();
   REQUIRE(rig.driver->driver_state() == DriverState::kEnabled);
-  const arm_state_t s0 = *states.latest();
-  const Eigen::Vector3d p0(s0.ee_position[0], s0.ee_position[1], s0.ee_position[2]);
-  const Eigen::Quaterniond q0 = quat_from_wxyz(s0.ee_orientation);
+  const Eigen::Vector3d p0 = loop.tool_position();
+  const Eigen::Quaterniond q0 = quat_from_wxyz(loop.states.latest()->ee_orientation);
   const std::vector<Eigen::Vector3d> targets = {p0 + Eigen::Vector3d(-0.05, 0.0, 0.0),
                                                 p0 + Eigen::Vector3d(-0.05, 0.05, -0.03)};
-  int64_t seq = 0;
   for (const auto& target : targets) {
-    for (int k = 0; k < 2500; ++k) {
-      if (k % 100 == 0) {
-        const arm_state_t& st = *states.latest();
-        action_chunk_t c;
-        c.utime = st.utime;
-        c.seq = seq++;
-        c.obs_utime = st.utime;
-        c.session = 9;
-        c.source = "test";
-        c.dt = 0.1;
-        c.horizon = 10;
-        c.kind = action_chunk_t::KIND_EE_ABSOLUTE;
-        for (int i = 0; i < c.horizon; ++i) {
-          c.position.push_back({target.x(), target.y(), target.z()});
-          c.orientation.push_back({q0.w(), q0.x(), q0.y(), q0.z()});
-          c.gripper.push_back(0.3);
-        }
-        c.num_joints = 0;
-        chunks.publish(&c);
-      }
-      step();
-    }
-    const arm_state_t& st = *states.latest();
-    const Eigen::Vector3d p(st.ee_position[0], st.ee_position[1], st.ee_position[2]);
+    const Eigen::Vector3d p = loop.hold_tool_at(target, q0, 9, 0.3);
     INFO("target " << target.transpose() << " reached " << p.transpose());
     CHECK((p - target).norm() < 0.01);
   }
