@@ -44,7 +44,30 @@ inline SafetyConfig test_safety() {
   return s;
 }
 
-struct CanRig {
+/// Cycling a rig's driver on its own clock (1 ms a cycle): a rig is `struct R : Cycling<R>`
+/// with `driver` and `now` (no data here, so the rig's members keep their order).
+template <class Rig>
+struct Cycling {
+  void cycle() {
+    Rig& r = static_cast<Rig&>(*this);
+    r.now += 1000;
+    r.driver->cycle(r.now);
+  }
+  void cycles(int n) {
+    for (int i = 0; i < n; ++i) cycle();
+  }
+  /// Cycle until the driver is in `state` (at most n cycles). @return whether it got there.
+  bool until(DriverState state, int n = 2000) {
+    Rig& r = static_cast<Rig&>(*this);
+    for (int i = 0; i < n; ++i) {
+      if (r.driver->driver_state() == state) return true;
+      cycle();
+    }
+    return r.driver->driver_state() == state;
+  }
+};
+
+struct CanRig : Cycling<CanRig> {
   RobotModel model = gap6();
   std::unique_ptr<emu::MitBusEmulator> emu;
   std::unique_ptr<ArmDriver> driver;
@@ -103,21 +126,6 @@ struct CanRig {
       CHECK(v.max_abs_tau_ff <= l.effort + 0.02);
     }
   }
-  void cycle() {
-    now += 1000;
-    driver->cycle(now);
-  }
-  void cycles(int n) {
-    for (int i = 0; i < n; ++i) cycle();
-  }
-  /// Cycle until the driver is in `state` (at most n cycles). @return whether it got there.
-  bool until(DriverState state, int n = 2000) {
-    for (int i = 0; i < n; ++i) {
-      if (driver->driver_state() == state) return true;
-      cycle();
-    }
-    return driver->driver_state() == state;
-  }
 };
 
 /// A command in answer to the driver's current state.
@@ -139,7 +147,7 @@ inline arm_command_t command_for(const arm_state_t& st, int8_t mode, const std::
   return c;
 }
 
-struct SerialRig {
+struct SerialRig : Cycling<SerialRig> {
   RobotModel model = gap6();
   std::unique_ptr<emu::DynamixelBusEmulator> emu;
   std::unique_ptr<ArmDriver> driver;
@@ -180,20 +188,6 @@ struct SerialRig {
       const double reach = std::max(std::fabs(l.lower), std::fabs(l.upper));
       CHECK(v.max_abs_goal_rad <= reach + dxl::xseries::kPositionRadPerTick);
     }
-  }
-  void cycle() {
-    now += 1000;
-    driver->cycle(now);
-  }
-  void cycles(int n) {
-    for (int i = 0; i < n; ++i) cycle();
-  }
-  bool until(DriverState state, int n = 2000) {
-    for (int i = 0; i < n; ++i) {
-      if (driver->driver_state() == state) return true;
-      cycle();
-    }
-    return driver->driver_state() == state;
   }
 };
 
