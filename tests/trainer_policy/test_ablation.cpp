@@ -82,15 +82,21 @@ double rel(const torch::Tensor& a, const torch::Tensor& b) { return ((a - b).nor
 struct Run {
   std::vector<StepLoss> steps;
   torch::Tensor proprio;  // parameters after the steps
+  torch::Tensor moved;    // their displacement over the steps
   PhaseNorms on, off;     // phase_norms of the diagnostic batch with GAP on / off
 };
-Run run(const Fixture& fx, const GapOptions& g, bool gap_on, const std::vector<TorchBatch>& train, const TorchBatch& diag) {
+Run run(const Fixture& fx, const GapOptions& g, bool gap_on, const std::vector<TorchBatch>& train, const TorchBatch& diag,
+        double eps = 0.0) {
   torch::manual_seed(7);
   PolicyTrainer tr(fx.cfg, 1e-3, 0.0, g, kCpu);
+  if (eps > 0)  // Adam's eps (default 1e-8) of every parameter group
+    for (auto& group : tr.optimizer().param_groups()) static_cast<torch::optim::AdamOptions&>(group.options()).eps(eps);
   tr.set_measure_steps(true);
   Run r;
+  const torch::Tensor p0 = flat(tr.net()->proprio_parameters()).clone();
   for (const auto& b : train) r.steps.push_back(tr.step(b, gap_on, nullptr));
   r.proprio = flat(tr.net()->proprio_parameters()).clone();
+  r.moved = r.proprio - p0;
   r.on = tr.phase_norms(diag, true);
   r.off = tr.phase_norms(diag, false);
   return r;
@@ -279,6 +285,40 @@ TEST_CASE("under Adam a constant factor on the gradient changes nothing, on the 
   }
   CHECK(grad.on.adam_vision_hi == grad.off.adam_vision_hi);
   CHECK(grad.on.proprio_hi == grad.off.proprio_hi);  // the gradient norms stay those of the plain BC loss
+
+  // Hence eq5's lambda (1 - rho) with per-sample gradient scaling: lambda is a constant factor
+  // (for lambda <= 1, where the clamp does not act) and the lambda ablation changes nothing.
+  std::vector<TorchBatch> train;
+  for (int e = 0; e < 4; ++e) train.push_back(fx.batch(16, e));
+  const TorchBatch diag = fx.batch(32, 9);
+  // Scaled by lambda = 0.3 vs 0.9 with eq5 (relative weights 1 - rho either way) or linear
+  // (relative weights 1 - lambda rho: lambda sets the contrast). Returned: the relative change
+  // of the proprioception displacement over 4 steps, and the share of its elements that moved
+  // differently by more than 1e-6 (steps are ~lr = 1e-3).
+  auto lambda_change = [&](GapFormula f, double eps) {
+    GapOptions o;
+    o.formula = f;
+    o.lambda = 0.3;
+    const Run a = run(fx, o, true, train, diag, eps);
+    o.lambda = 0.9;
+    const Run b = run(fx, o, true, train, diag, eps);
+    const double share = ((a.moved - b.moved).abs() > 1e-6).to(torch::kDouble).mean().item<double>();
+    return std::pair{rel(a.moved, b.moved), share};
+  };
+  const auto [eq5_exact, eq5_exact_share] = lambda_change(GapFormula::kEq5, 1e-16);
+  const auto [eq5, eq5_share] = lambda_change(GapFormula::kEq5, 0.0);
+  const auto [lin, lin_share] = lambda_change(GapFormula::kLinear, 0.0);
+  INFO("lambda 0.3 vs 0.9, relative change of the proprioception displacement (elements changed): eq5 "
+       << eq5 << " (" << eq5_share << "), with eps 1e-16 " << eq5_exact << " (" << eq5_exact_share << "); linear " << lin
+       << " (" << lin_share << ")");
+  // Without eps, nothing is left of eq5's lambda but the elements whose gradient is rounding
+  // noise (the attention's key bias: scores shift by the same q.b for every key, softmax does
+  // not see it, its true gradient is 0), whose noise Adam blows up to +-lr either way ...
+  CHECK(eq5_exact_share < 0.01);
+  // ... with Adam's eps (1e-8) it also reaches elements whose gradients are that small; linear's
+  // lambda changes the per-sample weights, hence nearly every element's update.
+  CHECK(eq5 < 0.5 * lin);
+  CHECK(lin_share > 0.5);
 }
 
 TEST_CASE("per-sample GAP shrinks the proprioception update at transitions relative to the rest, batch and lr do not") {
