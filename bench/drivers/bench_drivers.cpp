@@ -38,6 +38,21 @@ double percentile(std::vector<double> v, double q) {
   return v[std::min(v.size() - 1, static_cast<size_t>(q * static_cast<double>(v.size())))];
 }
 
+/// A command holding every joint at 0 (the benches move cmd.q), gripper half open.
+arm_command_t zero_command(int num_joints, int8_t mode, double kp, double kd) {
+  arm_command_t cmd;
+  cmd.num_joints = num_joints;
+  cmd.mode = mode;
+  const auto n = static_cast<size_t>(num_joints);
+  cmd.q.assign(n, 0.0);
+  cmd.dq.assign(n, 0.0);
+  cmd.tau.assign(n, 0.0);
+  cmd.kp.assign(n, kp);
+  cmd.kd.assign(n, kd);
+  cmd.gripper = 0.5;
+  return cmd;
+}
+
 json bench_codec(int iterations) {
   const mit::ActuatorModel& m = *mit::find_model("AK80-9");
   can_frame tx[7], rx[7];
@@ -95,16 +110,8 @@ json bench_can_cycle(int cycles) {
   auto driver = make_can_driver(c, model, "bench", CanTransport::from_fd(sv[0], "socketpair"));
   int64_t now = 1000;
   for (int k = 0; k < 500 && driver->driver_state() != DriverState::kEnabled; ++k) driver->cycle(now += 1000);
-  arm_command_t cmd;
-  cmd.num_joints = model.num_joints();
-  cmd.mode = arm_command_t::MODE_POSITION;
+  arm_command_t cmd = zero_command(model.num_joints(), arm_command_t::MODE_POSITION, 0.0, 0.0);
   const auto n = static_cast<size_t>(cmd.num_joints);
-  cmd.q.assign(n, 0.0);
-  cmd.dq.assign(n, 0.0);
-  cmd.tau.assign(n, 0.0);
-  cmd.kp.assign(n, 0.0);
-  cmd.kd.assign(n, 0.0);
-  cmd.gripper = 0.5;
   std::vector<double> total, own;
   total.reserve(static_cast<size_t>(cycles));
   own.reserve(static_cast<size_t>(cycles));
@@ -199,16 +206,8 @@ json bench_driver_compute(int cycles) {
   ArmDriver driver(model, s, std::make_unique<LoopbackBackend>(model.num_joints() + 1));
   int64_t now = 1000;
   for (int k = 0; k < 100; ++k) driver.cycle(now += 1000);
-  arm_command_t cmd;
-  cmd.num_joints = model.num_joints();
-  cmd.mode = arm_command_t::MODE_IMPEDANCE;
+  arm_command_t cmd = zero_command(model.num_joints(), arm_command_t::MODE_IMPEDANCE, 50.0, 1.0);
   const auto n = static_cast<size_t>(cmd.num_joints);
-  cmd.q.assign(n, 0.0);
-  cmd.dq.assign(n, 0.0);
-  cmd.tau.assign(n, 0.0);
-  cmd.kp.assign(n, 50.0);
-  cmd.kd.assign(n, 1.0);
-  cmd.gripper = 0.5;
   std::vector<double> us;
   us.reserve(static_cast<size_t>(cycles));
   for (int k = 0; k < cycles; ++k) {
