@@ -2,7 +2,9 @@
 #include "gap/study/runner.hpp"
 
 #include <fcntl.h>
+#include <poll.h>
 #include <signal.h>
+#include <sys/syscall.h>
 #include <sys/file.h>
 #include <sys/resource.h>
 #include <sys/wait.h>
@@ -113,8 +115,19 @@ struct ChildRun {
   bool interrupted = false;
 };
 
-/// Runs one command to its end with its output in `log`. Polls (5 ms) instead of blocking
-/// so that a stop request (SIGINT / SIGTERM to the runner) reaches the child.
+/// Waits up to `timeout_ms` for `pid` to end: poll() on its pidfd (woken the moment it
+/// exits; Linux >= 5.3), else a 5 ms sleep.
+void wait_a_while(int pidfd, int timeout_ms) {
+  if (pidfd >= 0) {
+    pollfd p{pidfd, POLLIN, 0};
+    poll(&p, 1, timeout_ms);
+  } else {
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+}
+
+/// Runs one command to its end with its output in `log`. Waits in slices of 200 ms, not
+/// blocking, so that a stop request (SIGINT / SIGTERM to the runner) reaches the child.
 ChildRun run_child(const Command& cmd, const std::string& log, const std::vector<std::string>& env) {
   ChildSpec spec;
   spec.argv = cmd.argv;
@@ -125,6 +138,11 @@ ChildRun run_child(const Command& cmd, const std::string& log, const std::vector
   ChildRun r;
   const int64_t t0 = monotonic_us();
   const pid_t pid = spawn_child(spec);
+#ifdef SYS_pidfd_open
+  const int pidfd = static_cast<int>(syscall(SYS_pidfd_open, pid, 0));
+#else
+  const int pidfd = -1;
+#endif
   bool signalled = false;
   for (;;) {
     int status = 0;
@@ -141,8 +159,9 @@ ChildRun run_child(const Command& cmd, const std::string& log, const std::vector
       signalled = true;
       r.interrupted = true;
     }
-    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    wait_a_while(pidfd, 200);
   }
+  if (pidfd >= 0) close(pidfd);
   r.wall_s = seconds_since(t0);
   return r;
 }
