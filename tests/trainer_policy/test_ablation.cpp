@@ -219,6 +219,19 @@ TEST_CASE("rho sources in training: refused without their labels, trained with t
     CHECK(r.at("n_hi").get<int64_t>() > 0);
     CHECK(r.at("n_lo").get<int64_t>() > 0);
   }
+  // --diag-rho dataset needs the labels; --diag-rho expert splits by expert phase changes anyway.
+  o.gap.rho = GapRho::kConstant;
+  o.diag_rho = "dataset";
+  CHECK_THROWS_AS(train_policy(o), std::invalid_argument);
+  const std::string lab = fs::path(dataset_dir()).string();
+  TrainOptions de = small_run(lab, dir + "/diag-expert.pt", Method::kConcat);
+  de.epochs = 1;
+  de.diag_rho = "expert";
+  train_policy(de);
+  CHECK(jsonl_line(de.out + ".jsonl", 0).at("diag_split") == "expert");
+  const nlohmann::json r = jsonl_line(de.out + ".jsonl", 1);
+  CHECK(r.at("n_hi").get<int64_t>() > 0);
+  CHECK(r.at("n_hi").get<int64_t>() < r.at("n_lo").get<int64_t>());  // 5 of 24 ticks per episode
   // Without expert phases, --gap-rho expert is refused too.
   SyntheticSpec sn;
   sn.expert_phases = false;

@@ -139,6 +139,8 @@ class PolicyOptions {
     num("policy.gap.rho_value", "--gap-rho-value", &o.gap.rho_value, 0.0, 1.0, "rho of every sample for --gap-rho constant");
     num("policy.gap.expert_window", "--gap-expert-window", &o.gap.expert_window, 0, 1000,
         "--gap-rho expert: rho 1 within this many ticks of a change of expert phase");
+    choice("policy.diag_rho", "--diag-rho", &o.diag_rho, {"auto", "dataset", "expert"},
+           "which samples the diagnostics count as transitions (auto: the dataset's rho, else expert phase changes)");
     num("", "--stop-after", &o.stop_after_epochs, 0, 1000000, "stop after this many epochs (checkpoint kept; --resume continues)");
     text("", "--phase-model", &o.phase_model, "phase model file to store in the checkpoint");
     sw("", "--no-progress", &o.progress, false, "no progress bar");

@@ -202,6 +202,7 @@ std::string to_json(const TrainOptions& o) {
   j["loader_threads"] = o.loader_threads;
   j["augment_shift"] = o.augment_shift;
   j["max_steps_per_epoch"] = o.max_steps_per_epoch;
+  j["diag_rho"] = o.diag_rho;
   j["gap"] = {{"lambda", o.gap.lambda},
               {"active_fraction", o.gap.active_fraction},
               {"formula", to_string(o.gap.formula)},

@@ -561,11 +561,17 @@ TrainSummary train_policy(const TrainOptions& o) {
     throw std::invalid_argument("policy: --gap-rho expert needs expert phase labels (EXPERT_PHASE in the logs, "
                                 "expert_phase.i32) with at least one change of phase; " + o.data + " has none");
   // GAP's rho (the dataset's unless --gap-rho says otherwise) and the diagnostics' reference
-  // rho, which is the same for every variant: the dataset's rho.f32, else the expert indicator.
+  // rho, the same for every variant whatever its --gap-rho (--diag-rho; auto: the dataset's
+  // rho.f32, else the expert indicator).
   std::shared_ptr<const std::vector<float>> gap_rho, ref_rho;
   if (o.gap.rho != GapRho::kLstm) gap_rho = std::make_shared<const std::vector<float>>(gap_rho_values(ds, o.gap));
-  const char* split_rho = has_phases ? "dataset" : has_expert ? "expert" : "none";
-  if (!has_phases && has_expert)
+  if (o.diag_rho != "auto" && o.diag_rho != "dataset" && o.diag_rho != "expert")
+    throw std::invalid_argument("policy: --diag-rho must be auto, dataset or expert");
+  if ((o.diag_rho == "dataset" && !has_phases) || (o.diag_rho == "expert" && !has_expert))
+    throw std::invalid_argument("policy: --diag-rho " + o.diag_rho + ": " + o.data + " has no " +
+                                (o.diag_rho == "dataset" ? "phase labels (gap-train phases)" : "change of expert phase"));
+  const std::string split_rho = o.diag_rho != "auto" ? o.diag_rho : has_phases ? "dataset" : has_expert ? "expert" : "none";
+  if (split_rho == "expert")
     ref_rho = std::make_shared<const std::vector<float>>(expert_transition_rho(ds, o.gap.expert_window));
   // The phase model travels with the policy: --phase-model, else the one `gap-train
   // phases` leaves in the dataset (DS/phase_model.bin), else none.

@@ -140,6 +140,10 @@ struct TrainOptions {
   int max_steps_per_epoch = 0;   ///< 0: the whole training set per epoch
   int max_val_batches = 20;
   int diag_batches = 2;          ///< batches used for the per-phase gradient norms
+  /// The diagnostics' reference rho (which samples count as transitions): "auto" the dataset's
+  /// rho.f32 when it has phase labels, else the expert indicator (GapOptions::expert_window);
+  /// "dataset" or "expert" that one (refused when the dataset lacks it).
+  std::string diag_rho = "auto";
   int stop_after_epochs = 0;     ///< >0: stop (checkpoint written) after this many epochs
   bool progress = true;          ///< progress bar on stderr
   std::string phase_model;       ///< optional phase-model file stored in the checkpoint
