@@ -7,6 +7,7 @@ gap_add_library(camera
     src/source.cpp
     src/v4l2_source.cpp
     src/camera_stream.cpp
+    src/area_resize.cpp
   PUBLIC_LIBS gap::common opencv_core
   PRIVATE_LIBS opencv_imgproc opencv_imgcodecs opencv_videoio)
 gap_add_executable(gap-camera SOURCES apps/gap_camera.cpp LIBS gap::camera)

@@ -11,6 +11,7 @@
 
 #include "gap/common/channels.hpp"
 #include "gap/common/log.hpp"
+#include "area_resize.hpp"
 
 namespace gap::camera {
 
@@ -48,6 +49,7 @@ CameraStream::CameraStream(gap::LcmNode& node, const CameraConfig& config, std::
   output_ = cv::Mat(config.height, config.width, CV_8UC(ch), image_.data.data());
   resized3_.create(config.height, config.width, CV_8UC3);
   resized1_.create(config.height, config.width, CV_8UC1);
+  resizer_ = std::make_unique<AreaResizer>();
   error_.reserve(kErrorCapacity);
 
   status_.camera = config.name;
@@ -187,7 +189,7 @@ bool CameraStream::convert(const cv::Mat& in) noexcept {
     const cv::Mat* src = &roi;
     if (rect.width != W || rect.height != H) {
       cv::Mat& dst = in.channels() == 3 ? resized3_ : resized1_;
-      cv::resize(roi, dst, dst.size(), 0, 0, cv::INTER_AREA);
+      resizer_->resize(roi, dst);  // area average, allocation-free (cv::resize allocates per call)
       src = &dst;
     }
     const bool mono_in = src->channels() == 1;

@@ -20,6 +20,8 @@
 
 namespace gap::camera {
 
+class AreaResizer;
+
 /// Counters since start (the totals of camera_status_t).
 struct StreamCounters {
   int64_t frames_captured = 0;
@@ -81,6 +83,7 @@ class CameraStream {
   cv::Mat output_;     ///< a header over image_.data
   cv::Mat resized3_;   ///< scratch for a resized 3-channel frame
   cv::Mat resized1_;   ///< scratch for a resized mono frame
+  std::unique_ptr<AreaResizer> resizer_;  ///< allocation-free area resize (src/area_resize.hpp)
   int64_t last_published_utime_ = 0;
   int8_t stamp_source_ = camera_status_t::STAMP_NONE;
   std::string error_;  ///< a source's message (reserved, so that reporting reuses it)
