@@ -3,52 +3,35 @@
 // release, and stop cleanly (exit 0) on SIGTERM. Deadlines are generous (VM hiccups).
 #include <catch2/catch.hpp>
 
-#include <fcntl.h>
 #include <signal.h>
-#include <spawn.h>
 #include <sys/stat.h>
-#include <sys/wait.h>
 #include <unistd.h>
 
 #include <gap/arm_state_t.hpp>
 #include <gap/estop_t.hpp>
 
 #include <functional>
+#include <memory>
 #include <string>
 #include <vector>
 
 #include "gap/common/channels.hpp"
+#include "gap/common/child_process.hpp"
 #include "gap/common/clock.hpp"
 #include "gap/common/lcm_node.hpp"
 
-extern char** environ;
-
 namespace {
 
-pid_t spawn(const std::vector<std::string>& argv) {
-  std::vector<char*> args;
-  for (const auto& a : argv) args.push_back(const_cast<char*>(a.c_str()));
-  args.push_back(nullptr);
-  pid_t pid = -1;
-  posix_spawn_file_actions_t fa;
-  posix_spawn_file_actions_init(&fa);
-  posix_spawn_file_actions_addopen(&fa, STDIN_FILENO, "/dev/null", O_RDONLY, 0);
-  const int rc = posix_spawn(&pid, args[0], &fa, nullptr, args.data(), environ);
-  posix_spawn_file_actions_destroy(&fa);
-  return rc == 0 ? pid : -1;
+// A binary with stdin from /dev/null, stopped (SIGINT, then SIGKILL) if a check fails first.
+std::unique_ptr<gap::ChildProcess> spawn(const std::vector<std::string>& argv) {
+  gap::ChildSpec spec;
+  spec.argv = argv;
+  spec.stdin_null = true;
+  return std::make_unique<gap::ChildProcess>(spec);
 }
 
-int stop(pid_t pid) {
-  ::kill(pid, SIGTERM);
-  int status = 0;
-  for (int i = 0; i < 200; ++i) {
-    if (::waitpid(pid, &status, WNOHANG) == pid) return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
-    ::usleep(50000);
-  }
-  ::kill(pid, SIGKILL);
-  ::waitpid(pid, &status, 0);
-  return -1;
-}
+// SIGTERM, then its exit code (SIGKILL after 10 s: 137).
+int stop(gap::ChildProcess& child) { return child.stop(SIGTERM, 10.0); }
 
 bool wait_for(gap::LcmNode& node, gap::LatestSubscription<gap::arm_state_t>& sub,
               const std::function<bool(const gap::arm_state_t&)>& pred, double seconds) {
@@ -70,10 +53,9 @@ void publish_estop(gap::LcmNode& node, bool engage) {
   node.lcm().publish(gap::channels::kEstop, &e);
 }
 
-void exercise(const std::string& url, pid_t driver) {
+void exercise(const std::string& url, gap::ChildProcess& driver) {
   gap::LcmNode node(url);
   gap::LatestSubscription<gap::arm_state_t> states(node, gap::channels::kArmState);
-  REQUIRE(driver > 0);
   CHECK(wait_for(node, states, [](const gap::arm_state_t& s) { return s.fault_flags == 0; }, 30.0));
   publish_estop(node, true);
   CHECK(wait_for(node, states, [](const gap::arm_state_t& s) {
@@ -106,27 +88,25 @@ const std::string kSrc = std::string(GAP_SOURCE_DIR) + "/";
 TEST_CASE("processes: gap-emu-can + gap-driver-can over udpm", "[processes]") {
   const std::string sock = "/tmp/gap-test-emu-can-" + std::to_string(::getpid()) + ".sock";
   const std::string url = unique_url();
-  const pid_t emu = spawn({kBin + "gap-emu-can", "--listen", sock, "--start", "0,0.5,-0.9,0,-0.6,0"});
-  REQUIRE(emu > 0);
+  const auto emu = spawn({kBin + "gap-emu-can", "--listen", sock, "--start", "0,0.5,-0.9,0,-0.6,0"});
   REQUIRE(wait_path(sock, 10.0));
-  const pid_t driver = spawn({kBin + "gap-driver-can", "--config", kSrc + "config/driver-can.toml", "--lcm-url", url,
+  const auto driver = spawn({kBin + "gap-driver-can", "--config", kSrc + "config/driver-can.toml", "--lcm-url", url,
                               "--set", "bus.transport=\"unix:" + sock + "\"", "--set", "safety.ramp_s=0.2",
                               "--set", "safety.stop_damping_s=0.1", "--set", "bus.reply_timeout_us=20000",
                               "--set", "safety.missing_limit=50", "--log-level", "warn"});
-  exercise(url, driver);
-  CHECK(stop(emu) == 0);
+  exercise(url, *driver);
+  CHECK(stop(*emu) == 0);
 }
 
 TEST_CASE("processes: gap-emu-dynamixel + gap-driver-serial over udpm", "[processes]") {
   const std::string link = "/tmp/gap-test-emu-dxl-" + std::to_string(::getpid());
   const std::string url = unique_url();
-  const pid_t emu = spawn({kBin + "gap-emu-dynamixel", "--link", link, "--start", "0,0.5,-0.9,0,-0.6,0,0"});
-  REQUIRE(emu > 0);
+  const auto emu = spawn({kBin + "gap-emu-dynamixel", "--link", link, "--start", "0,0.5,-0.9,0,-0.6,0,0"});
   REQUIRE(wait_path(link, 10.0));
-  const pid_t driver = spawn({kBin + "gap-driver-serial", "--config", kSrc + "config/driver-serial.toml", "--lcm-url",
+  const auto driver = spawn({kBin + "gap-driver-serial", "--config", kSrc + "config/driver-serial.toml", "--lcm-url",
                               url, "--set", "bus.port=\"" + link + "\"", "--set", "safety.ramp_s=0.2",
                               "--set", "safety.stop_damping_s=0.1", "--set", "bus.reply_timeout_us=20000",
                               "--set", "safety.missing_limit=50", "--log-level", "warn"});
-  exercise(url, driver);
-  CHECK(stop(emu) == 0);
+  exercise(url, *driver);
+  CHECK(stop(*emu) == 0);
 }

@@ -13,75 +13,89 @@
 #include <string>
 #include <vector>
 
+#include "gap/common/app.hpp"
 #include "mit_bus_emulator.hpp"
 
 namespace {
-volatile std::sig_atomic_t g_stop = 0;
-void on_signal(int) { g_stop = 1; }
-}  // namespace
 
-int main(int argc, char** argv) {
-  using namespace gap::drivers;
-  CLI::App app{"gap-emu-can: emulated MIT-mode actuators (CubeMars AK / Damiao DM-J) behind a "
-               "SOCK_SEQPACKET socket carrying struct can_frame; point gap-driver-can at "
-               "bus.transport = \"unix:PATH\".\n"
-               "stdin commands (actuator index from 0): drop I N | corrupt I N | errorframe | busoff | "
-               "busok | stuck I 0/1 | error I CODE | pos I RAD | show | quit  (N < 0: until cleared)",
-               "gap-emu-can"};
+using namespace gap::drivers;
+
+struct Options {
   std::string path = "/tmp/gap-emu-can.sock";
   std::vector<int> ids = {1, 2, 3, 4, 5, 6};
   std::vector<int> master_ids;
   std::string model = "AK80-9";
   std::vector<double> start;
   int gripper_id = 0;
-  app.add_option("--listen", path, "socket path")->capture_default_str();
-  app.add_option("--ids", ids, "CAN ids of the joints")->delimiter(',')->capture_default_str();
-  app.add_option("--master-ids", master_ids, "reply ids (Damiao master ids; default 0)")->delimiter(',');
-  app.add_option("--model", model, mit::model_names())->capture_default_str();
-  app.add_option("--start", start, "starting positions [rad]")->delimiter(',');
-  app.add_option("--gripper-id", gripper_id, "add a gripper actuator (AK60-6) with this id (0: none)");
-  CLI11_PARSE(app, argc, argv);
-  const mit::ActuatorModel* m = mit::find_model(model);
-  if (m == nullptr) {
-    std::fprintf(stderr, "gap-emu-can: unknown model %s (known: %s)\n", model.c_str(), mit::model_names());
-    return 2;
-  }
+};
+
+// One actuator per id (the model's ranges; reply id and start position where given), and an
+// AK60-6 gripper if asked for.
+std::vector<emu::EmuActuator> actuators(const Options& o, const mit::ActuatorModel& m) {
   std::vector<emu::EmuActuator> acts;
-  for (size_t i = 0; i < ids.size(); ++i) {
+  for (size_t i = 0; i < o.ids.size(); ++i) {
     emu::EmuActuator a;
-    a.can_id = static_cast<uint32_t>(ids[i]);
-    a.master_id = i < master_ids.size() ? static_cast<uint32_t>(master_ids[i]) : 0u;
-    a.model = *m;
-    a.q0 = i < start.size() ? start[i] : 0.0;
+    a.can_id = static_cast<uint32_t>(o.ids[i]);
+    a.master_id = i < o.master_ids.size() ? static_cast<uint32_t>(o.master_ids[i]) : 0u;
+    a.model = m;
+    a.q0 = i < o.start.size() ? o.start[i] : 0.0;
     acts.push_back(a);
   }
-  if (gripper_id > 0) {
+  if (o.gripper_id > 0) {
     emu::EmuActuator g;
-    g.can_id = static_cast<uint32_t>(gripper_id);
+    g.can_id = static_cast<uint32_t>(o.gripper_id);
     g.model = *mit::find_model("AK60-6");
     acts.push_back(g);
   }
-  std::signal(SIGINT, on_signal);
-  std::signal(SIGTERM, on_signal);
-  std::signal(SIGPIPE, SIG_IGN);
-  int lfd = -1;
+  return acts;
+}
+
+// One stdin line: a fault to inject or clear, or "show". @return false for "quit".
+bool handle_command(emu::MitBusEmulator& bus, const std::vector<emu::EmuActuator>& acts, const std::string& line) {
+  std::istringstream in(line);
+  std::string cmd;
+  int i = 0;
+  int n = 0;
+  double q = 0.0;
+  in >> cmd;
   try {
-    lfd = emu::listen_seqpacket(path);
+    if (cmd == "drop" && in >> i >> n) bus.drop_replies(i, n);
+    else if (cmd == "corrupt" && in >> i >> n) bus.corrupt_replies(i, n);
+    else if (cmd == "errorframe") bus.send_error_frame();
+    else if (cmd == "busoff") bus.bus_off();
+    else if (cmd == "busok") bus.clear_bus_off();
+    else if (cmd == "stuck" && in >> i >> n) bus.set_stuck(i, n != 0);
+    else if (cmd == "error" && in >> i >> n) bus.set_motor_error(i, n);
+    else if (cmd == "pos" && in >> i >> q) bus.set_position(i, q);
+    else if (cmd == "quit") return false;
+    else if (cmd == "show" || cmd.empty()) {
+      for (int k = 0; k < bus.size(); ++k) {
+        const auto v = bus.view(k);
+        std::fprintf(stderr, "  [%d] id %u %s q %+.4f dq %+.4f tau %+.3f cmds %lld\n", k, acts[static_cast<size_t>(k)].can_id,
+                     v.enabled ? "on " : "off", v.q, v.dq, v.tau, static_cast<long long>(v.commands));
+      }
+    } else {
+      std::fprintf(stderr, "gap-emu-can: unknown command '%s'\n", line.c_str());
+    }
   } catch (const std::exception& e) {
     std::fprintf(stderr, "gap-emu-can: %s\n", e.what());
-    return 1;
   }
-  emu::MitBusEmulator bus(acts);
-  std::fprintf(stderr, "gap-emu-can: %zu actuators (%s) listening on %s\n", acts.size(), model.c_str(), path.c_str());
+  return true;
+}
+
+// Accept one driver at a time on the listening socket, answer its frames, and read fault
+// commands from stdin, until SIGINT / SIGTERM or "quit".
+void serve(int lfd, emu::MitBusEmulator& bus, const std::vector<emu::EmuActuator>& acts) {
   bool connected = false;
   bool stdin_open = true;
-  while (!g_stop) {
+  while (!gap::stop_requested()) {
     pollfd p[2] = {{lfd, POLLIN, 0}, {stdin_open ? STDIN_FILENO : -1, POLLIN, 0}};
     if (!connected) {
       if (::poll(p, 2, 100) <= 0) continue;
     } else {
       const int r = bus.poll(1000);
       if (r < 0) {
+        if (gap::stop_requested()) break;  // the signal interrupted the poll
         std::fprintf(stderr, "gap-emu-can: driver disconnected\n");
         connected = false;
       }
@@ -101,37 +115,50 @@ int main(int argc, char** argv) {
         stdin_open = false;  // /dev/null under gap-launch: faults only by hand
         continue;
       }
-      std::istringstream in(line);
-      std::string cmd;
-      int i = 0;
-      int n = 0;
-      double q = 0.0;
-      in >> cmd;
-      try {
-        if (cmd == "drop" && in >> i >> n) bus.drop_replies(i, n);
-        else if (cmd == "corrupt" && in >> i >> n) bus.corrupt_replies(i, n);
-        else if (cmd == "errorframe") bus.send_error_frame();
-        else if (cmd == "busoff") bus.bus_off();
-        else if (cmd == "busok") bus.clear_bus_off();
-        else if (cmd == "stuck" && in >> i >> n) bus.set_stuck(i, n != 0);
-        else if (cmd == "error" && in >> i >> n) bus.set_motor_error(i, n);
-        else if (cmd == "pos" && in >> i >> q) bus.set_position(i, q);
-        else if (cmd == "quit") break;
-        else if (cmd == "show" || cmd.empty()) {
-          for (int k = 0; k < bus.size(); ++k) {
-            const auto v = bus.view(k);
-            std::fprintf(stderr, "  [%d] id %u %s q %+.4f dq %+.4f tau %+.3f cmds %lld\n", k, acts[static_cast<size_t>(k)].can_id,
-                         v.enabled ? "on " : "off", v.q, v.dq, v.tau, static_cast<long long>(v.commands));
-          }
-        } else {
-          std::fprintf(stderr, "gap-emu-can: unknown command '%s'\n", line.c_str());
-        }
-      } catch (const std::exception& e) {
-        std::fprintf(stderr, "gap-emu-can: %s\n", e.what());
-      }
+      if (!handle_command(bus, acts, line)) break;
     }
   }
+}
+
+int run(const Options& o) {
+  const mit::ActuatorModel* m = mit::find_model(o.model);
+  if (m == nullptr) {
+    std::fprintf(stderr, "gap-emu-can: unknown model %s (known: %s)\n", o.model.c_str(), mit::model_names());
+    return 2;
+  }
+  const std::vector<emu::EmuActuator> acts = actuators(o, *m);
+  gap::install_stop_signal_handlers();
+  std::signal(SIGPIPE, SIG_IGN);
+  int lfd = -1;
+  try {
+    lfd = emu::listen_seqpacket(o.path);
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "gap-emu-can: %s\n", e.what());
+    return 1;
+  }
+  emu::MitBusEmulator bus(acts);
+  std::fprintf(stderr, "gap-emu-can: %zu actuators (%s) listening on %s\n", acts.size(), o.model.c_str(), o.path.c_str());
+  serve(lfd, bus, acts);
   ::close(lfd);
-  ::unlink(path.c_str());
+  ::unlink(o.path.c_str());
   return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"gap-emu-can: emulated MIT-mode actuators (CubeMars AK / Damiao DM-J) behind a "
+               "SOCK_SEQPACKET socket carrying struct can_frame; point gap-driver-can at "
+               "bus.transport = \"unix:PATH\".\n"
+               "stdin commands (actuator index from 0): drop I N | corrupt I N | errorframe | busoff | "
+               "busok | stuck I 0/1 | error I CODE | pos I RAD | show | quit  (N < 0: until cleared)",
+               "gap-emu-can"};
+  Options o;
+  app.add_option("--listen", o.path, "socket path")->capture_default_str();
+  app.add_option("--ids", o.ids, "CAN ids of the joints")->delimiter(',')->capture_default_str();
+  app.add_option("--master-ids", o.master_ids, "reply ids (Damiao master ids; default 0)")->delimiter(',');
+  app.add_option("--model", o.model, gap::drivers::mit::model_names())->capture_default_str();
+  app.add_option("--start", o.start, "starting positions [rad]")->delimiter(',');
+  app.add_option("--gripper-id", o.gripper_id, "add a gripper actuator (AK60-6) with this id (0: none)");
+  return gap::run_main(app, argc, argv, [&] { return run(o); });
 }
