@@ -103,6 +103,56 @@ struct MethodCell {
 
 using Key = std::tuple<std::string, std::string, std::string>;  // task, setting, method
 
+/// A number at `path` (keys; "#kind=value" picks the array element whose "kind" is value)
+/// in `j`, NaN where it is missing or not a number: a format change shows as "-", not a crash.
+double number_at(const json& j, const std::vector<std::string>& path) {
+  const json* at = &j;
+  for (const auto& key : path) {
+    if (!key.empty() && key[0] == '#') {
+      const size_t eq = key.find('=');
+      const std::string field = key.substr(1, eq - 1), value = key.substr(eq + 1);
+      if (!at->is_array()) return NAN;
+      const json* found = nullptr;
+      for (const auto& el : *at)
+        if (el.is_object() && el.contains(field) && el[field].is_string() && el[field].get<std::string>() == value) found = &el;
+      if (found == nullptr) return NAN;
+      at = found;
+    } else {
+      if (!at->is_object() || !at->contains(key)) return NAN;
+      at = &(*at)[key];
+    }
+  }
+  return at->is_number() ? at->get<double>() : NAN;
+}
+
+/// The mechanism measurements of one analysis cell: name -> value (docs/study.md).
+std::map<std::string, double> analysis_values(const std::string& kind, const json& j) {
+  std::map<std::string, double> v;
+  if (kind == "reliance") {
+    // "follows image" in the policy's action frame (docs/inference.md), median over samples.
+    v["follows_image_all"] = number_at(j, {"groups", "#key=all", "metrics", "swap_last_follows_image_frame", "median"});
+    v["follows_image_transition"] = number_at(j, {"groups", "#key=transition", "metrics", "swap_last_follows_image_frame", "median"});
+    v["follows_image_steady"] = number_at(j, {"groups", "#key=steady", "metrics", "swap_last_follows_image_frame", "median"});
+    v["tool_down_ratio"] = number_at(j, {"groups", "#key=all", "metrics", "tool_down_ratio", "median"});
+  } else {
+    v["probe_zv_val_mse"] = number_at(j, {"probes", "#features=vision", "val_mse", "all"});
+    v["probe_zs_val_mse"] = number_at(j, {"probes", "#features=proprio", "val_mse", "all"});
+    v["mean_baseline_val_mse"] = number_at(j, {"baseline_val_mse", "all"});
+    v["policy_val_mse"] = number_at(j, {"policy_val_mse", "all"});
+  }
+  return v;
+}
+
+std::string mean_std_text(const std::vector<double>& values, int digits) {
+  std::vector<double> finite;
+  for (double x : values)
+    if (std::isfinite(x)) finite.push_back(x);
+  if (finite.empty()) return "-";
+  std::string t = fixed(mean(finite), digits);
+  if (finite.size() > 1) t += " +- " + fixed(sample_std(finite), digits);
+  return t;
+}
+
 void draw_plot(const Grid& g, const std::map<Key, MethodCell>& table, const std::string& path) {
   std::vector<std::pair<std::string, std::string>> columns;  // (task, setting)
   for (const auto& t : g.tasks)
@@ -170,6 +220,7 @@ GatherSummary gather(const std::string& out_dir_in) {
 
   json jcells = json::array();
   std::map<Key, MethodCell> table;
+  std::map<std::pair<std::string, std::string>, std::map<std::string, std::vector<double>>> mechanism;  // (task, method)
   struct StageCost {
     size_t cells = 0;
     double wall = 0, cpu = 0, overhead = 0, max_fraction = 0;
@@ -179,6 +230,7 @@ GatherSummary gather(const std::string& out_dir_in) {
     json jc = {{"index", c.index}, {"id", c.id}, {"stage", stage_name(c.stage)}, {"task", c.task}};
     if (c.stage != Stage::kData) jc["method"] = c.method, jc["train_seed"] = c.train_seed;
     if (c.stage == Stage::kEval) jc["setting"] = c.setting;
+    if (c.stage == Stage::kAnalysis) jc["analysis"] = c.analysis;
     const bool done = cell_done(out_dir, c);
     jc["done"] = done;
     if (done) {
@@ -207,6 +259,15 @@ GatherSummary gather(const std::string& out_dir_in) {
         jc["success_percent"] = n ? 100.0 * static_cast<double>(s) / static_cast<double>(n) : 0.0;
         jc["wilson95_percent"] = {100 * w.low, 100 * w.high};
         table[Key{c.task, c.setting, c.method}].by_seed[c.train_seed] = rollouts;
+      }
+      if (c.stage == Stage::kAnalysis) {
+        const auto values = analysis_values(c.analysis, read_json_file(cell_dir(out_dir, c) + "/" + cell_product(c)));
+        json jv = json::object();
+        for (const auto& [k, x] : values) {
+          jv[k] = std::isfinite(x) ? json(x) : json(nullptr);
+          mechanism[{c.task, c.method}][k].push_back(x);
+        }
+        jc["values"] = jv;
       }
     }
     jcells.push_back(jc);
@@ -298,10 +359,44 @@ GatherSummary gather(const std::string& out_dir_in) {
            << (needed < 0 ? std::string("- (no difference)") : std::to_string(needed)) << " |\n";
       }
 
+  json jmech = json::array();
+  if (!mechanism.empty()) {
+    md << "\n## Mechanism (offline on the task's dataset; mean +- std over training seeds)\n\n"
+       << "Follows image: the median over (episode pair, t) of how far the chunk's last step follows the swapped-in camera "
+          "stream's episode rather than the state's (1 = the image, 0 = the state; action frame; gap-eval reliance), overall, "
+          "at transitions (rho > 0.5) and in steady phases. Tool-down: the chunk's move when theta is set to tool-down, over "
+          "its natural error. Probe: validation MSE of a linear head on the frozen z_v / z_s, next to predicting the mean "
+          "and the policy itself (gap-eval probe).\n\n"
+       << "| task | method | follows image: all | transition | steady | tool-down (x error) | probe z_v | probe z_s | mean | policy |\n"
+       << "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n";
+    for (const auto& t : g.tasks)
+      for (const auto& m : g.methods) {
+        auto it = mechanism.find({t, m.name});
+        if (it == mechanism.end()) continue;
+        auto& v = it->second;
+        md << "| " << t << " | " << m.name;
+        for (const char* k : {"follows_image_all", "follows_image_transition", "follows_image_steady", "tool_down_ratio"})
+          md << " | " << mean_std_text(v[k], 2);
+        for (const char* k : {"probe_zv_val_mse", "probe_zs_val_mse", "mean_baseline_val_mse", "policy_val_mse"})
+          md << " | " << mean_std_text(v[k], 4);
+        md << " |\n";
+        json row = {{"task", t}, {"method", m.name}};
+        for (const auto& [k, xs] : v) {
+          std::vector<double> finite;
+          for (double x : xs)
+            if (std::isfinite(x)) finite.push_back(x);
+          row[k] = {{"per_seed", finite}, {"mean", finite.empty() ? json(nullptr) : json(mean(finite))},
+                    {"std", finite.empty() ? json(nullptr) : json(sample_std(finite))}};
+        }
+        jmech.push_back(row);
+      }
+  }
+
   json jcost = json::object();
   md << "\n## Compute\n\n| stage | cells finished | wall s | children CPU-s | runner overhead s | overhead, worst cell |\n"
      << "| --- | --- | --- | --- | --- | --- |\n";
-  for (const char* st : {"data", "train", "eval"}) {
+  for (const char* st : {"data", "train", "eval", "analysis"}) {
+    if (std::string(st) == "analysis" && cost.count(st) == 0) continue;
     const StageCost& sc = cost[st];
     jcost[st] = {{"cells", sc.cells}, {"wall_s", sc.wall}, {"children_cpu_s", sc.cpu}, {"runner_overhead_s", sc.overhead},
                  {"runner_overhead_max_fraction", sc.max_fraction}};
@@ -336,7 +431,7 @@ GatherSummary gather(const std::string& out_dir_in) {
   sum.plot_png = out_dir + "/study.png";
   const json study = {{"name", g.name}, {"grid", out_dir + "/grid.toml"}, {"cells_total", sum.cells},
                       {"cells_done", sum.cells_done}, {"cells", jcells}, {"table", jtable}, {"comparisons", jcmp},
-                      {"compute", jcost}};
+                      {"mechanism", jmech}, {"compute", jcost}};
   write_text(sum.study_json, study.dump(2) + "\n");
   sum.markdown = md.str();
   write_text(sum.table_md, sum.markdown);

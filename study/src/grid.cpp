@@ -82,6 +82,14 @@ class Reader {
     *out = *v;
   }
 
+  void boolean(const toml::table& t, const std::string& key, const std::string& prefix, bool* out) const {
+    const toml::node* n = t.get(key);
+    if (n == nullptr) return;
+    auto v = n->value_exact<bool>();
+    if (!v) fail(prefix + key, "wrong type: expected true or false");
+    *out = *v;
+  }
+
   void strings(const toml::table& t, const std::string& key, const std::string& prefix,
                std::vector<std::string>* out) const {
     const toml::node* n = t.get(key);
@@ -161,7 +169,7 @@ Grid read(const toml::table& root, const std::string& source) {
   Reader r(source);
   Grid g;
   g.source = source;
-  r.only_keys(root, "", {"study", "setting", "collect", "dataset", "phases", "train", "eval", "stats"});
+  r.only_keys(root, "", {"study", "setting", "collect", "dataset", "phases", "train", "eval", "analysis", "stats"});
   const toml::table* study = r.table(root, "study", "");
   if (study == nullptr) r.fail("study", "missing table [study] (tasks, methods, train_seeds)");
   r.only_keys(*study, "study.", {"name", "tasks", "methods", "train_seeds", "bin_dir"});
@@ -220,6 +228,13 @@ Grid read(const toml::table& root, const std::string& source) {
     r.integer(*t, "seeds", "eval.", &g.eval.seeds, 1, 1000);
     r.integer(*t, "seed_base", "eval.", &g.eval.seed_base, 0, 4611686018427387903LL);
     r.strings(*t, "args", "eval.", &g.eval.args);
+  }
+  if (const toml::table* t = r.table(root, "analysis", "")) {
+    r.only_keys(*t, "analysis.", {"reliance", "reliance_args", "probe", "probe_args"});
+    r.boolean(*t, "reliance", "analysis.", &g.analysis.reliance);
+    r.strings(*t, "reliance_args", "analysis.", &g.analysis.reliance_args);
+    r.boolean(*t, "probe", "analysis.", &g.analysis.probe);
+    r.strings(*t, "probe_args", "analysis.", &g.analysis.probe_args);
   }
   // gap-eval's placement seed is seed_base + 1000 * eval seed + episode (evaluator.cpp), the
   // demonstrations' collect.seed + episode: keep the rollouts distinct from each other and

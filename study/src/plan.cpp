@@ -11,6 +11,7 @@ const char* stage_name(Stage s) noexcept {
     case Stage::kData: return "data";
     case Stage::kTrain: return "train";
     case Stage::kEval: return "eval";
+    case Stage::kAnalysis: return "analysis";
   }
   return "?";
 }
@@ -57,6 +58,25 @@ std::vector<Cell> plan_cells(const Grid& grid) {
           c.deps = {train_of[train_id]};
           cells.push_back(c);
         }
+  std::vector<std::string> kinds;
+  if (grid.analysis.reliance) kinds.push_back("reliance");
+  if (grid.analysis.probe) kinds.push_back("probe");
+  for (const auto& task : grid.tasks)
+    for (const auto& m : grid.methods)
+      for (int64_t seed : grid.train_seeds)
+        for (const auto& kind : kinds) {
+          Cell c;
+          c.index = cells.size();
+          c.stage = Stage::kAnalysis;
+          c.task = task;
+          c.method = m.name;
+          c.train_seed = seed;
+          c.analysis = kind;
+          const std::string train_id = "train/" + task + "/" + m.name + "/seed" + std::to_string(seed);
+          c.id = "analysis/" + task + "/" + m.name + "/seed" + std::to_string(seed) + "/" + kind;
+          c.deps = {train_of[train_id]};  // the dataset too, through the train cell's own dependency
+          cells.push_back(c);
+        }
   return cells;
 }
 
@@ -67,6 +87,7 @@ std::string cell_product(const Cell& cell) {
     case Stage::kData: return "dataset/phase_model.bin";
     case Stage::kTrain: return "policy.ckpt";
     case Stage::kEval: return "results.json";
+    case Stage::kAnalysis: return cell.analysis + ".json";
   }
   return "";
 }
@@ -133,6 +154,14 @@ std::vector<Command> cell_commands(const Grid& g, const Cell& c, const std::stri
       if (!s.perturbation.empty()) append(&eval.argv, {"--perturb", s.perturbation});
       append(&eval.argv, g.eval.args);
       cmds = {eval};
+      break;
+    }
+    case Stage::kAnalysis: {
+      const std::string policy =
+          out + "/train/" + c.task + "/" + c.method + "/seed" + std::to_string(c.train_seed) + "/policy.ckpt";
+      Command a{c.analysis, {bin + "/gap-eval", c.analysis, "--policy", policy, "--data", data + "/dataset", "--out", dir}};
+      append(&a.argv, c.analysis == "reliance" ? g.analysis.reliance_args : g.analysis.probe_args);
+      cmds = {a};
       break;
     }
   }

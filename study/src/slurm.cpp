@@ -49,13 +49,16 @@ SbatchFiles write_sbatch(const Grid& g, const std::vector<Cell>& cells, const Ru
   fs::create_directories(dir + "/logs");
   SbatchFiles files;
   const std::string grid_copy = run.out_dir + "/grid.toml";
-  for (Stage stage : {Stage::kData, Stage::kTrain, Stage::kEval}) {
+  bool with_analysis = false;
+  for (Stage stage : {Stage::kData, Stage::kTrain, Stage::kEval, Stage::kAnalysis}) {
     size_t first = cells.size(), count = 0;
     for (const auto& c : cells)
       if (c.stage == stage) {
         first = std::min(first, c.index);
         ++count;
       }
+    if (count == 0) continue;  // only the analysis stage can be empty
+    with_analysis = with_analysis || stage == Stage::kAnalysis;
     const std::string name = stage_name(stage);
     std::ostringstream s;
     s << header(g, name, run, o) << "#SBATCH --array=0-" << (count - 1);
@@ -84,16 +87,21 @@ SbatchFiles write_sbatch(const Grid& g, const std::vector<Cell>& cells, const Ru
   std::ostringstream s;
   s << "#!/bin/bash\n"
     << "# Submits the study's arrays, each stage after the previous one succeeded (afterok on an\n"
-    << "# array waits for all its tasks). Prints the four job ids. Resubmitting continues a study:\n"
+    << "# array waits for all its tasks). Prints the job ids. Resubmitting continues a study:\n"
     << "# finished cells exit 0 at once.\n"
     << "set -euo pipefail\n"
     << "cd " << shell_quote(dir) << "\n"
     << "SBATCH=${SBATCH:-sbatch}\n"
     << "data=$($SBATCH --parsable data.sbatch); data=${data%%;*}\n"
     << "train=$($SBATCH --parsable --dependency=afterok:$data train.sbatch); train=${train%%;*}\n"
-    << "eval=$($SBATCH --parsable --dependency=afterok:$train eval.sbatch); eval=${eval%%;*}\n"
-    << "gather=$($SBATCH --parsable --dependency=afterok:$eval gather.sbatch); gather=${gather%%;*}\n"
-    << "echo \"$data $train $eval $gather\"\n";
+    << "eval=$($SBATCH --parsable --dependency=afterok:$train eval.sbatch); eval=${eval%%;*}\n";
+  if (with_analysis)
+    s << "analysis=$($SBATCH --parsable --dependency=afterok:$train analysis.sbatch); analysis=${analysis%%;*}\n"
+      << "gather=$($SBATCH --parsable --dependency=afterok:$eval:$analysis gather.sbatch); gather=${gather%%;*}\n"
+      << "echo \"$data $train $eval $analysis $gather\"\n";
+  else
+    s << "gather=$($SBATCH --parsable --dependency=afterok:$eval gather.sbatch); gather=${gather%%;*}\n"
+      << "echo \"$data $train $eval $gather\"\n";
   files.submit = dir + "/submit.sh";
   write_script(files.submit, s.str());
   return files;

@@ -1,11 +1,17 @@
 // Grid files: what a good one gives (cells, command lines, defaults) and what a bad one says.
 #include <catch2/catch.hpp>
 
+#include <unistd.h>
+
 #include <algorithm>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
 
 #include "gap/common/config.hpp"
 #include "gap/study/grid.hpp"
 #include "gap/study/plan.hpp"
+#include "gap/study/slurm.hpp"
 
 using namespace gap::study;
 
@@ -89,8 +95,57 @@ TEST_CASE("grid: a good grid, its defaults and its cells") {
   CHECK(cell_signature(data, "/s", "/b")[0][0] == "$BIN/gap-collect");
 }
 
+TEST_CASE("grid: analysis cells, and the Slurm scripts with and without them") {
+  const std::string base = "[study]\nname = \"a\"\ntasks = [\"pick_place\"]\nmethods = [\"concat\", \"gap\"]\ntrain_seeds = [0, 1]\n";
+  const Grid g = parse_grid(base + "[analysis]\nreliance = true\nprobe = true\nprobe_args = [\"--epochs\", \"5\"]\n", "grid.toml");
+  const auto cells = plan_cells(g);
+  REQUIRE(cells.size() == 1 + 4 + 8 + 8);
+  const long probe = find_cell(cells, "analysis/pick_place/gap/seed1/probe");
+  REQUIRE(probe >= 0);
+  const Cell& c = cells[static_cast<size_t>(probe)];
+  CHECK(c.stage == Stage::kAnalysis);
+  CHECK(cells[c.deps[0]].id == "train/pick_place/gap/seed1");
+  CHECK(cell_product(c) == "probe.json");
+  const auto cmd = cell_commands(g, c, "/s", "/b");
+  CHECK(cmd[0].argv == std::vector<std::string>{"/b/gap-eval", "probe", "--policy", "/s/train/pick_place/gap/seed1/policy.ckpt",
+                                                "--data", "/s/data/pick_place/dataset", "--out",
+                                                "/s/analysis/pick_place/gap/seed1/probe", "--epochs", "5"});
+  CHECK_THAT(error_of(base + "[analysis]\nreliance = 1"), Catch::Matchers::Contains("analysis.reliance"));
+
+  namespace fs = std::filesystem;
+  const fs::path dir = fs::temp_directory_path() / ("gap-test-study-sbatch-" + std::to_string(getpid()));
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  for (bool with : {true, false}) {
+    std::ofstream(dir / "grid.toml") << base << (with ? "[analysis]\nreliance = true\n" : "");
+    const Grid gg = load_grid((dir / "grid.toml").string());
+    RunOptions o;
+    o.out_dir = (dir / (with ? "with" : "without")).string();
+    o.bin_dir = "/b";
+    SbatchOptions so;
+    so.gap_study = "/b/gap-study";
+    const SbatchFiles f = write_sbatch(gg, plan_cells(gg), o, so);
+    CHECK(f.scripts.size() == (with ? 5u : 4u));
+    std::ifstream in(f.submit);
+    std::stringstream text;
+    text << in.rdbuf();
+    INFO(text.str());
+    CHECK((text.str().find("--dependency=afterok:$train analysis.sbatch") != std::string::npos) == with);
+    CHECK((text.str().find("--dependency=afterok:$eval:$analysis gather.sbatch") != std::string::npos) == with);
+    CHECK((text.str().find("--dependency=afterok:$eval gather.sbatch") != std::string::npos) == !with);
+    if (with) {
+      std::ifstream a(o.out_dir + "/slurm/analysis.sbatch");
+      std::stringstream at;
+      at << a.rdbuf();
+      CHECK(at.str().find("--index $((13 + SLURM_ARRAY_TASK_ID))") != std::string::npos);  // 1 data + 4 train + 8 eval
+      CHECK(at.str().find("#SBATCH --array=0-3\n") != std::string::npos);
+    }
+  }
+  fs::remove_all(dir);
+}
+
 TEST_CASE("grid: the example grids parse") {
-  for (const char* f : {"/config/study.toml", "/tests/study/study-ci.toml"}) {
+  for (const char* f : {"/config/study.toml", "/tests/study/study-ci.toml", "/tests/study/study-ci-analysis.toml"}) {
     INFO(f);
     const Grid g = load_grid(std::string(GAP_SOURCE_DIR) + f);
     CHECK(!plan_cells(g).empty());

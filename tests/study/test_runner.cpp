@@ -179,6 +179,35 @@ TEST_CASE("runner: one eval cell run twice gives the same results.json (cell --i
   fs::remove_all(out);
 }
 
+TEST_CASE("runner: the mechanism cells (reliance, probe) of a policy, and gather on a study in progress") {
+  require_executables();
+  const fs::path out = fresh_dir("analysis");
+  const fs::path study = out / "study";
+  const std::string grid = std::string(GAP_SOURCE_DIR) + "/tests/study/study-ci-analysis.toml";
+  for (const char* id : {"data/pick_place", "train/pick_place/gap/seed0", "analysis/pick_place/gap/seed0/reliance",
+                         "analysis/pick_place/gap/seed0/probe"}) {
+    INFO(id << ": " << slurp(out / "cell.log"));
+    REQUIRE(run({kStudy, "cell", grid, "--out", study.string(), "--id", id}, out / "cell.log") == 0);
+  }
+  CHECK(fs::exists(study / "analysis/pick_place/gap/seed0/reliance/reliance.json"));
+  CHECK(fs::exists(study / "analysis/pick_place/gap/seed0/probe/probe.json"));
+  REQUIRE(run({kStudy, "plan", grid, "--out", study.string()}, out / "plan.log") == 0);  // gather reads DIR/grid.toml
+  REQUIRE(run({kStudy, "gather", study.string()}, out / "gather.log") == 0);
+  const json s = json::parse(slurp(study / "study.json"));
+  CHECK(s["cells_total"] == 1 + 2 + 4 + 4);
+  CHECK(s["cells_done"] == 4);
+  REQUIRE(s["mechanism"].size() == 1);
+  const json& m = s["mechanism"][0];
+  CHECK(m["method"] == "gap");
+  for (const char* k : {"follows_image_all", "probe_zv_val_mse", "probe_zs_val_mse", "mean_baseline_val_mse", "policy_val_mse"}) {
+    INFO(k << ": " << m.dump());
+    REQUIRE(m.contains(k));
+    CHECK(m[k]["mean"].is_number());
+  }
+  CHECK(slurp(study / "study.md").find("## Mechanism") != std::string::npos);
+  fs::remove_all(out);
+}
+
 TEST_CASE("runner: the Slurm scripts are valid bash and their array tasks run the study") {
   require_executables();
   const fs::path out = fresh_dir("slurm");

@@ -2,7 +2,8 @@
 /// @file gather.hpp
 /// A study's results from its directory: study.json (every cell), study.md (success mean +-
 /// std over training seeds, pooled Wilson intervals, the paired differences with bootstrap
-/// intervals and the rollouts needed to detect them, the compute) and study.png (success per
+/// intervals and the rollouts needed to detect them, the mechanism cells' reliance and probe
+/// values, the compute) and study.png (success per
 /// method and setting with error bars). Reads only files: runs anywhere the directory is.
 
 #include <string>

@@ -46,6 +46,15 @@ struct EvalOptions {
   std::vector<std::string> args;
 };
 
+/// Optional per-policy measurements of the mechanism (docs/RESULTS.md, "Modality reliance";
+/// the paper's linear probing), offline on the task's dataset: one cell each per train cell.
+struct AnalysisOptions {
+  bool reliance = false;                ///< gap-eval reliance (camera swap, state perturbation)
+  std::vector<std::string> reliance_args;
+  bool probe = false;                   ///< gap-eval probe (linear probe of z_v and z_s)
+  std::vector<std::string> probe_args;
+};
+
 struct StatsOptions {
   std::vector<std::pair<std::string, std::string>> comparisons;  ///< (a, b): a - b per task, setting
   int64_t bootstrap_samples = 10000;
@@ -64,6 +73,7 @@ struct Grid {
   std::vector<std::string> phases_args;   ///< extra gap-train phases flags
   TrainOptions train;
   EvalOptions eval;
+  AnalysisOptions analysis;
   StatsOptions stats;
   std::string bin_dir;  ///< where gap-collect, gap-train, gap-eval are; "": next to gap-study
 };

@@ -1,8 +1,8 @@
 #pragma once
 /// @file plan.hpp
 /// A grid as a list of independent cells with dependencies, and each cell's command lines.
-/// Order: every data cell, then every train cell, then every eval cell, so that one stage is
-/// one contiguous index range (one Slurm array per stage).
+/// Order: every data cell, then every train cell, then every eval cell, then every analysis
+/// cell, so that one stage is one contiguous index range (one Slurm array per stage).
 
 #include <cstddef>
 #include <cstdint>
@@ -13,7 +13,7 @@
 
 namespace gap::study {
 
-enum class Stage { kData, kTrain, kEval };
+enum class Stage { kData, kTrain, kEval, kAnalysis };
 const char* stage_name(Stage s) noexcept;
 
 struct Cell {
@@ -24,6 +24,7 @@ struct Cell {
   std::string method;          ///< MethodSpec::name (train, eval)
   int64_t train_seed = -1;     ///< train, eval
   std::string setting;         ///< EvalSetting::name (eval)
+  std::string analysis;        ///< "reliance" | "probe" (analysis: analysis/T/M/seedS/KIND)
   std::vector<size_t> deps;    ///< indices of the cells whose outputs it reads
 };
 
@@ -49,7 +50,8 @@ std::vector<std::vector<std::string>> cell_signature(const std::vector<Command>&
 /// Where the cell's outputs go: out_dir/cell.id.
 std::string cell_dir(const std::string& out_dir, const Cell& cell);
 /// What the cell leaves behind besides its logs (checked after its commands succeeded):
-/// data: dataset/phase_model.bin, train: policy.ckpt, eval: results.json (relative to cell_dir).
+/// data: dataset/phase_model.bin, train: policy.ckpt, eval: results.json, analysis:
+/// reliance.json | probe.json (relative to cell_dir).
 std::string cell_product(const Cell& cell);
 
 /// The first cell with this id; -1 if none.

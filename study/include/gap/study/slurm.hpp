@@ -26,12 +26,13 @@ struct SbatchOptions {
 };
 
 struct SbatchFiles {
-  std::vector<std::string> scripts;  ///< data.sbatch, train.sbatch, eval.sbatch, gather.sbatch
+  std::vector<std::string> scripts;  ///< data, train, eval[, analysis], gather .sbatch
   std::string submit;                ///< submit.sh: sbatch of each with the dependencies
 };
 
-/// Writes out_dir/slurm/{data,train,eval,gather}.sbatch and submit.sh (and out_dir/grid.toml,
-/// plan.json through write_plan).
+/// Writes out_dir/slurm/{data,train,eval,gather}.sbatch (analysis.sbatch too when the grid has
+/// analysis cells: after train, beside eval) and submit.sh (and out_dir/grid.toml, plan.json
+/// through write_plan).
 SbatchFiles write_sbatch(const Grid& grid, const std::vector<Cell>& cells, const RunOptions& run,
                          const SbatchOptions& options);
 
