@@ -62,19 +62,25 @@ nlohmann::json stack_rtf(const gap::RobotModel& robot, const std::string& task, 
           {"rtf_cpu", sim_seconds / cpu}, {"frames", sim.counters().frames_published - frames0}};
 }
 
+/// A position command to a fixed pose of the 6 joints, gripper half open.
+gap::arm_command_t position_command() {
+  gap::arm_command_t c{};
+  c.mode = gap::arm_command_t::MODE_POSITION;
+  c.num_joints = 6;
+  c.q = {0.2, 0.3, 0.2, 0, 0.3, 0};
+  c.dq.assign(6, 0);
+  c.tau.assign(6, 0);
+  c.kp.assign(6, 0);
+  c.kd.assign(6, 0);
+  c.gripper = 0.5;
+  return c;
+}
+
 /// The sim alone in lockstep over memq: a minimal answerer returns one position command per
 /// state (what the sim itself costs, without the servo's IK and the expert).
 class Answerer {
  public:
   explicit Answerer(gap::LcmNode& node) : pub_(node, "ARM_COMMAND"), sub_(node, "ARM_STATE") {
-    cmd_.mode = gap::arm_command_t::MODE_POSITION;
-    cmd_.num_joints = 6;
-    cmd_.q = {0.2, 0.3, 0.2, 0, 0.3, 0};
-    cmd_.dq.assign(6, 0);
-    cmd_.tau.assign(6, 0);
-    cmd_.kp.assign(6, 0);
-    cmd_.kd.assign(6, 0);
-    cmd_.gripper = 0.5;
     sub_.on_message([this](const gap::arm_state_t& s) {
       cmd_.state_seq = s.seq;
       cmd_.utime = s.utime;
@@ -88,7 +94,7 @@ class Answerer {
  private:
   gap::Publisher<gap::arm_command_t> pub_;
   gap::LatestSubscription<gap::arm_state_t> sub_;
-  gap::arm_command_t cmd_{};
+  gap::arm_command_t cmd_ = position_command();
 };
 
 nlohmann::json sim_only_rtf(const gap::RobotModel& robot, const std::string& task, double sim_seconds) {
@@ -114,15 +120,7 @@ nlohmann::json physics_steps_per_s(const gap::RobotModel& robot) {
     gap::sim_bridge::ResetRequest r;
     r.task = t.name;
     world.reset(r);
-    gap::arm_command_t c{};
-    c.mode = gap::arm_command_t::MODE_POSITION;
-    c.num_joints = 6;
-    c.q = {0.2, 0.3, 0.2, 0, 0.3, 0};
-    c.dq.assign(6, 0);
-    c.tau.assign(6, 0);
-    c.kp.assign(6, 0);
-    c.kd.assign(6, 0);
-    c.gripper = 0.5;
+    const gap::arm_command_t c = position_command();
     gap::arm_state_t st{};
     const int n = 20000;
     const double c0 = cpu_s();
