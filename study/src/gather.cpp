@@ -143,6 +143,45 @@ std::map<std::string, double> analysis_values(const std::string& kind, const jso
   return v;
 }
 
+/// A train cell's diagnostics from its policy.ckpt.jsonl (docs/policy.md, "Diagnostics"): the
+/// last epoch's val loss; over the epochs with GAP on (the first gap.active_fraction of them,
+/// the same epochs for every method) the mean of adam_proprio_hi / _lo (the proprioception
+/// update due to transition / other samples) and of grad_proprio_hi / _lo; -1 fields skipped.
+std::map<std::string, double> train_values(const std::string& path) {
+  std::ifstream in(path);
+  std::map<std::string, double> v;
+  if (!in) return v;
+  std::vector<json> epochs;
+  double fraction = 0.5;
+  int64_t planned = 0;
+  std::string line;
+  while (std::getline(in, line)) {
+    json j = json::parse(line, nullptr, /*allow_exceptions=*/false);
+    if (!j.is_object()) continue;
+    if (j.value("type", "") == "header") {
+      fraction = number_at(j, {"options", "gap", "active_fraction"});
+      planned = static_cast<int64_t>(number_at(j, {"options", "epochs"}));
+    } else if (j.contains("epoch")) {
+      epochs.push_back(j);
+    }
+  }
+  if (epochs.empty()) return v;
+  v["val_loss"] = number_at(epochs.back(), {"val_loss"});
+  if (!std::isfinite(fraction)) fraction = 0.5;
+  const int64_t on = std::max<int64_t>(1, static_cast<int64_t>(std::lround(fraction * static_cast<double>(std::max<int64_t>(planned, 1)))));
+  for (const char* k : {"adam_proprio_hi", "adam_proprio_lo", "grad_proprio_hi", "grad_proprio_lo"}) {
+    double sum = 0;
+    int n = 0;
+    for (const auto& e : epochs) {
+      const double x = number_at(e, {k});
+      if (number_at(e, {"epoch"}) < static_cast<double>(on) && std::isfinite(x) && x >= 0) sum += x, ++n;
+    }
+    v[k] = n ? sum / n : NAN;
+  }
+  v["adam_proprio_hi_over_lo"] = v["adam_proprio_hi"] / v["adam_proprio_lo"];
+  return v;
+}
+
 std::string mean_std_text(const std::vector<double>& values, int digits) {
   std::vector<double> finite;
   for (double x : values)
@@ -220,7 +259,7 @@ GatherSummary gather(const std::string& out_dir_in) {
 
   json jcells = json::array();
   std::map<Key, MethodCell> table;
-  std::map<std::pair<std::string, std::string>, std::map<std::string, std::vector<double>>> mechanism;  // (task, method)
+  std::map<std::pair<std::string, std::string>, std::map<std::string, std::vector<double>>> mechanism, training;  // (task, method)
   struct StageCost {
     size_t cells = 0;
     double wall = 0, cpu = 0, overhead = 0, max_fraction = 0;
@@ -259,6 +298,16 @@ GatherSummary gather(const std::string& out_dir_in) {
         jc["success_percent"] = n ? 100.0 * static_cast<double>(s) / static_cast<double>(n) : 0.0;
         jc["wilson95_percent"] = {100 * w.low, 100 * w.high};
         table[Key{c.task, c.setting, c.method}].by_seed[c.train_seed] = rollouts;
+      }
+      if (c.stage == Stage::kTrain) {
+        const auto values = train_values(cell_dir(out_dir, c) + "/policy.ckpt.jsonl");
+        json jv = json::object();
+        for (const auto& [k, x] : values) {
+          jv[k] = std::isfinite(x) ? json(x) : json(nullptr);
+          training[{c.task, c.method}][k].push_back(x);
+        }
+        training[{c.task, c.method}]["wall_s"].push_back(d.value("wall_s", NAN));
+        jc["values"] = jv;
       }
       if (c.stage == Stage::kAnalysis) {
         const auto values = analysis_values(c.analysis, read_json_file(cell_dir(out_dir, c) + "/" + cell_product(c)));
@@ -359,6 +408,36 @@ GatherSummary gather(const std::string& out_dir_in) {
            << (needed < 0 ? std::string("- (no difference)") : std::to_string(needed)) << " |\n";
       }
 
+  json jtrain = json::array();
+  if (!training.empty()) {
+    md << "\n## Training (mean +- std over training seeds)\n\n"
+       << "From each policy's policy.ckpt.jsonl (docs/policy.md, \"Diagnostics\"), over the epochs with GAP on (the "
+          "first gap.active_fraction of training, the same epochs for every method): adam proprio hi / lo = the part of "
+          "the proprioception chunk's Adam step due to the transition samples (reference rho > 0.5) / the others, and "
+          "their ratio; grad proprio = the unadjusted BC gradient norms. Val loss: the last epoch's.\n\n"
+       << "| task | method | val loss | adam proprio hi / lo | hi / lo | grad proprio hi | grad proprio lo | training s |\n"
+       << "| --- | --- | --- | --- | --- | --- | --- | --- |\n";
+    for (const auto& t : g.tasks)
+      for (const auto& m : g.methods) {
+        auto it = training.find({t, m.name});
+        if (it == training.end()) continue;
+        auto& v = it->second;
+        md << "| " << t << " | " << m.name << " | " << mean_std_text(v["val_loss"], 4) << " | "
+           << mean_std_text(v["adam_proprio_hi"], 4) << " / " << mean_std_text(v["adam_proprio_lo"], 4) << " | "
+           << mean_std_text(v["adam_proprio_hi_over_lo"], 2) << " | " << mean_std_text(v["grad_proprio_hi"], 3) << " | "
+           << mean_std_text(v["grad_proprio_lo"], 3) << " | " << mean_std_text(v["wall_s"], 0) << " |\n";
+        json row = {{"task", t}, {"method", m.name}};
+        for (const auto& [k, xs] : v) {
+          std::vector<double> finite;
+          for (double x : xs)
+            if (std::isfinite(x)) finite.push_back(x);
+          row[k] = {{"per_seed", finite}, {"mean", finite.empty() ? json(nullptr) : json(mean(finite))},
+                    {"std", finite.empty() ? json(nullptr) : json(sample_std(finite))}};
+        }
+        jtrain.push_back(row);
+      }
+  }
+
   json jmech = json::array();
   if (!mechanism.empty()) {
     md << "\n## Mechanism (offline on the task's dataset; mean +- std over training seeds)\n\n"
@@ -431,7 +510,7 @@ GatherSummary gather(const std::string& out_dir_in) {
   sum.plot_png = out_dir + "/study.png";
   const json study = {{"name", g.name}, {"grid", out_dir + "/grid.toml"}, {"cells_total", sum.cells},
                       {"cells_done", sum.cells_done}, {"cells", jcells}, {"table", jtable}, {"comparisons", jcmp},
-                      {"mechanism", jmech}, {"compute", jcost}};
+                      {"training", jtrain}, {"mechanism", jmech}, {"compute", jcost}};
   write_text(sum.study_json, study.dump(2) + "\n");
   sum.markdown = md.str();
   write_text(sum.table_md, sum.markdown);

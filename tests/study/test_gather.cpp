@@ -61,6 +61,16 @@ TEST_CASE("gather: known successes give the table, the pairs, the intervals and 
   for (const auto& c : plan_cells(g)) {
     const fs::path dir = cell_dir(out.string(), c);
     write_done(dir, 10.0, 0.01);
+    if (c.stage == Stage::kTrain) {
+      // 4 epochs, GAP on for the first half: only epochs 0 and 1 count; -1 is "no value".
+      std::ofstream j(dir / "policy.ckpt.jsonl");
+      j << json({{"type", "header"}, {"options", {{"epochs", 4}, {"gap", {{"active_fraction", 0.5}}}}}}).dump() << "\n";
+      const double hi[] = {0.02, 0.04, 9.0, 9.0}, lo[] = {0.01, 0.01, 9.0, -1};
+      for (int e = 0; e < 4; ++e)
+        j << json({{"epoch", e}, {"val_loss", 0.5 - 0.1 * e}, {"adam_proprio_hi", hi[e]}, {"adam_proprio_lo", lo[e]},
+                   {"grad_proprio_hi", -1.0}, {"grad_proprio_lo", 0.2}}).dump() << "\n";
+      j << "{cut short by a kill\n";
+    }
     if (c.stage != Stage::kEval) continue;
     // concat: seed 0 succeeds on episodes 0-4, seed 1 on 0-5; gap: 0-7 and 0-8.
     const int n = (c.method == "concat" ? 5 : 8) + static_cast<int>(c.train_seed);
@@ -95,6 +105,15 @@ TEST_CASE("gather: known successes give the table, the pairs, the intervals and 
   CHECK(cmp["ci95_points"][1].get<double>() >= 30.0);
   CHECK(cmp["ci95_points"][0].get<double>() > 0.0);  // every pair has gap >= concat
   CHECK(cmp["rollouts_needed_per_method"] == rollouts_to_detect(0.85, 0.55));
+  REQUIRE(j["training"].size() == 2);
+  const json& tr = j["training"][1];
+  CHECK(tr["method"] == "gap");
+  CHECK(tr["val_loss"]["mean"].get<double>() == Approx(0.2));
+  CHECK(tr["adam_proprio_hi"]["mean"].get<double>() == Approx(0.03));
+  CHECK(tr["adam_proprio_lo"]["mean"].get<double>() == Approx(0.01));
+  CHECK(tr["adam_proprio_hi_over_lo"]["mean"].get<double>() == Approx(3.0));
+  CHECK(tr["grad_proprio_hi"]["per_seed"].empty());  // -1 everywhere: no value, not -1
+  CHECK(tr["wall_s"]["mean"].get<double>() == Approx(10.0));
   CHECK(j["compute"]["eval"]["cells"] == 4);
   CHECK(j["compute"]["eval"]["runner_overhead_max_fraction"].get<double>() == Approx(0.001));
   CHECK(sum.markdown.find("| gap | 85.0 +- 7.1 (n=2)") != std::string::npos);
