@@ -149,11 +149,13 @@ json score(const Target& t, const std::vector<float>& xf, const std::vector<floa
 
 std::string run_probe(const ProbeOptions& o) {
   if (o.threads > 0) set_compute_threads(o.threads);
+  if (!fs::is_regular_file(o.policy)) throw std::runtime_error("cannot load policy " + o.policy + ": no such file");
   torch::serialize::InputArchive ar;
   try {
     ar.load_from(o.policy);
-  } catch (const std::exception& e) {
-    throw std::runtime_error("cannot load policy " + o.policy + ": " + e.what());
+  } catch (const std::exception& e) {  // libtorch's message, without its stack trace
+    const std::string what = e.what();
+    throw std::runtime_error("cannot load policy " + o.policy + ": " + what.substr(0, what.find('\n')));
   }
   if (read_string(ar, "format") != "gap-policy") throw std::runtime_error(o.policy + ": not a gap-policy checkpoint");
   const ModelConfig cfg = model_config_from_json(read_string(ar, "config"));
