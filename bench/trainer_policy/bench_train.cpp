@@ -7,9 +7,13 @@
 //            vs a DataLoader with worker processes): kernels + data pipeline + per-step overhead;
 // for each thread count and preset; and the time to train cpu-small GAP on 50 demonstrations.
 // Prints one JSON object (gap-bench adds the environment: load, CPU time, BLAS).
+#include <fcntl.h>
+#include <unistd.h>
+
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
+#include <cerrno>
 #include <chrono>
 #include <cstdio>
 #include <algorithm>
@@ -21,6 +25,7 @@
 #include <vector>
 
 #include "gap/common/app.hpp"
+#include "gap/common/child_process.hpp"
 #include "gap/common/clock.hpp"
 #include "gap/trainer_policy/train.hpp"
 #include "synthetic.hpp"
@@ -80,14 +85,41 @@ json bench_cpp(const std::string& preset, int batch, int steps, int warmup, cons
           {"samples_per_cpu_s", static_cast<double>(B * steps) / cpu}, {"params", params}};
 }
 
-json run_python(const std::string& python, const std::string& args) {
-  const std::string script = std::string(GAP_SOURCE_DIR) + "/bench/trainer_policy/reference_train.py";
-  const std::string cmd = python + " " + script + " " + args + " 2>&1";
-  std::unique_ptr<FILE, int (*)(FILE*)> p(popen(cmd.c_str(), "r"), pclose);
-  if (!p) return {{"error", "cannot run " + python}};
-  std::string out;
-  char buf[4096];
-  while (size_t n = std::fread(buf, 1, sizeof buf, p.get())) out.append(buf, n);
+// Runs `argv` (gap::spawn_child) with stdout and stderr into one pipe: its exit code and
+// everything it wrote (a command that cannot start writes why and exits 127).
+struct Captured {
+  int rc = -1;
+  std::string output;
+};
+Captured run_captured(const std::vector<std::string>& argv) {
+  int fds[2];
+  if (pipe2(fds, O_CLOEXEC) != 0) return {-1, "pipe failed"};
+  gap::ChildSpec spec;
+  spec.argv = argv;
+  spec.output_fd = fds[1];
+  Captured c;
+  try {
+    gap::ChildProcess child(spec);
+    close(fds[1]);
+    char buf[4096];
+    for (ssize_t n; (n = read(fds[0], buf, sizeof buf)) != 0;) {
+      if (n < 0 && errno == EINTR) continue;
+      if (n < 0) break;
+      c.output.append(buf, static_cast<size_t>(n));
+    }
+    c.rc = child.wait();
+  } catch (const std::exception& e) {
+    close(fds[1]);
+    c.output = e.what();
+  }
+  close(fds[0]);
+  return c;
+}
+
+json run_python(const std::string& python, const std::vector<std::string>& args) {
+  std::vector<std::string> argv = {python, std::string(GAP_SOURCE_DIR) + "/bench/trainer_policy/reference_train.py"};
+  argv.insert(argv.end(), args.begin(), args.end());
+  const std::string out = run_captured(argv).output;
   // The result is the last line (one JSON object); anything before it is the script's log.
   const size_t end = out.find_last_not_of("\n");
   const size_t line = end == std::string::npos ? std::string::npos : out.rfind('\n', end);
@@ -103,10 +135,11 @@ json run_python(const std::string& python, const std::string& args) {
 
 json bench_python(const std::string& python, const std::string& preset, int batch, int steps, int warmup,
                   int threads, const std::string& dense, const std::string& profile = {}) {
-  return run_python(python, "--preset " + preset + " --batch " + std::to_string(batch) + " --steps " +
-                                std::to_string(steps) + " --warmup " + std::to_string(warmup) + " --threads " +
-                                std::to_string(threads) + " --dense " + dense +
-                                (profile.empty() ? std::string() : " --profile " + profile));
+  std::vector<std::string> args = {"--preset", preset, "--batch", std::to_string(batch), "--steps",
+                                   std::to_string(steps), "--warmup", std::to_string(warmup), "--threads",
+                                   std::to_string(threads), "--dense", dense};
+  if (!profile.empty()) args.insert(args.end(), {"--profile", profile});
+  return run_python(python, args);
 }
 
 // Whole epochs with gap-train-policy itself, a fresh process like the Python side's (in this
@@ -117,16 +150,10 @@ json epochs_cpp(const std::string& data, const std::string& preset, int batch, i
   const std::string exe = (std::filesystem::canonical("/proc/self/exe").parent_path() / "gap-train-policy").string();
   const std::string ckpt = scratch + "/epochs-" + preset + ".pt";
   std::filesystem::remove(ckpt);
-  const std::string cmd = exe + " --data " + data + " --out " + ckpt + " --preset " + preset +
-                          " --method gap --fusion concat --batch " + std::to_string(batch) + " --epochs " +
-                          std::to_string(epochs) + " --threads " + std::to_string(threads) + " --no-progress 2>&1";
   const auto t0 = std::chrono::steady_clock::now();
-  std::unique_ptr<FILE, int (*)(FILE*)> p(popen(cmd.c_str(), "r"), pclose);
-  if (!p) return {{"error", "cannot run " + exe}};
-  std::string log;
-  char buf[4096];
-  while (size_t n = std::fread(buf, 1, sizeof buf, p.get())) log.append(buf, n);
-  const int rc = pclose(p.release());
+  const Captured run = run_captured({exe, "--data", data, "--out", ckpt, "--preset", preset, "--method", "gap",
+                                     "--fusion", "concat", "--batch", std::to_string(batch), "--epochs",
+                                     std::to_string(epochs), "--threads", std::to_string(threads), "--no-progress"});
   json ep = json::array();
   std::ifstream f(ckpt + ".jsonl");
   for (std::string line; std::getline(f, line);) {
@@ -136,17 +163,17 @@ json epochs_cpp(const std::string& data, const std::string& preset, int batch, i
     ep.push_back({{"seconds", sec}, {"cpu_seconds", r.value("cpu_seconds", 0.0)}, {"samples", sps * sec},
                   {"samples_per_s", sps}, {"loss_last", r.value("train_loss", 0.0)}});
   }
-  if (rc != 0 || ep.empty()) return {{"error", log.substr(0, 2000)}};
+  if (run.rc != 0 || ep.empty()) return {{"error", run.output.substr(0, 2000)}};
   return {{"epochs", ep}, {"run_s", seconds_since(t0)}};
 }
 
 json epochs_python(const std::string& python, const std::string& data, const std::string& preset, int batch,
                    int epochs, int threads, int workers, const std::string& resize, const std::string& scratch) {
   // A checkpoint per epoch like train_policy's (its page-cache writeback overlaps the next epoch on both sides).
-  return run_python(python, "--data " + data + " --preset " + preset + " --batch " + std::to_string(batch) +
-                                " --epochs " + std::to_string(epochs) + " --threads " + std::to_string(threads) +
-                                " --workers " + std::to_string(workers) + " --resize " + resize + " --save " +
-                                scratch + "/epochs-" + preset + "-python.pt");
+  return run_python(python, {"--data", data, "--preset", preset, "--batch", std::to_string(batch), "--epochs",
+                             std::to_string(epochs), "--threads", std::to_string(threads), "--workers",
+                             std::to_string(workers), "--resize", resize, "--save",
+                             scratch + "/epochs-" + preset + "-python.pt"});
 }
 
 // dense()'s two kernels, torch::linear (the BLAS) and the 1x1 oneDNN convolution, forward +
