@@ -9,9 +9,9 @@ gap_add_executable(gap-emu-dynamixel SOURCES emu/gap_emu_dynamixel.cpp LIBS gap_
 
 gap_add_test(test_drivers_protocol SOURCES test_mit_protocol.cpp test_dynamixel_protocol.cpp
   LIBS gap::drivers LABELS drivers TIMEOUT 60)
-gap_add_test(test_drivers_can SOURCES test_can_driver.cpp LIBS gap_drivers_emu LABELS drivers TIMEOUT 120)
+gap_add_test(test_drivers_can SOURCES test_can_driver.cpp LIBS gap_drivers_emu gap_test_support LABELS drivers TIMEOUT 120)
 add_dependencies(test_drivers_can gap-driver-can)
-gap_add_test(test_drivers_serial SOURCES test_serial_driver.cpp LIBS gap_drivers_emu LABELS drivers TIMEOUT 120)
+gap_add_test(test_drivers_serial SOURCES test_serial_driver.cpp LIBS gap_drivers_emu gap_test_support LABELS drivers TIMEOUT 120)
 add_dependencies(test_drivers_serial gap-driver-serial)
 gap_add_test(test_drivers_alloc SOURCES test_alloc.cpp LIBS gap_drivers_emu gap_alloc_counter LABELS drivers TIMEOUT 120)
 gap_add_test(test_drivers_node SOURCES test_driver_node.cpp LIBS gap_drivers_emu gap::controller LABELS drivers TIMEOUT 120)

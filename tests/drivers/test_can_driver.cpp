@@ -6,10 +6,10 @@
 #include <unistd.h>
 
 #include <cmath>
-#include <cstdlib>
 #include <fstream>
 
 #include "driver_fixtures.hpp"
+#include "run_process.hpp"
 
 using namespace gap;
 using namespace gap::drivers;
@@ -384,23 +384,20 @@ TEST_CASE("can: config errors name the key", "[can][config]") {
 }
 
 TEST_CASE("can: gap-driver-can --help exits 0, bad config exits 2 naming the key", "[can][app]") {
+  using gap::testing::run_process;
   const std::string bin = std::string(GAP_BINARY_DIR) + "/bin/gap-driver-can";
-  CHECK(std::system((bin + " --help > /dev/null").c_str()) == 0);
+  CHECK(run_process(bin + " --help").code == 0);
   const std::string cfg = "/tmp/gap-test-driver-can-" + std::to_string(::getpid()) + ".toml";
   {
     std::ofstream f(cfg);
     f << "[safety]\nrate_hz = -5\n";
   }
-  const std::string out = cfg + ".out";
-  const int rc = std::system((bin + " --config " + cfg + " 2> " + out).c_str());
-  CHECK(WEXITSTATUS(rc) == 2);
-  std::ifstream in(out);
-  const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-  CHECK(text.find("safety.rate_hz") != std::string::npos);
+  const auto bad = run_process(bin + " --config " + cfg);
+  CHECK(bad.code == 2);
+  CHECK_THAT(bad.output, Catch::Contains("safety.rate_hz"));
   // The shipped config file is valid (checked with --print-config, no bus needed).
-  CHECK(std::system((bin + " --config " + std::string(GAP_SOURCE_DIR) + "/config/driver-can.toml --print-config > /dev/null").c_str()) == 0);
+  CHECK(run_process(bin + " --config " + std::string(GAP_SOURCE_DIR) + "/config/driver-can.toml --print-config").code == 0);
   ::unlink(cfg.c_str());
-  ::unlink(out.c_str());
 }
 
 TEST_CASE("can: joints split over two buses, a bus-off on one is a fault", "[can]") {

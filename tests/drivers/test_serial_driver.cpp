@@ -5,10 +5,9 @@
 #include <unistd.h>
 
 #include <cmath>
-#include <cstdlib>
-#include <fstream>
 
 #include "driver_fixtures.hpp"
+#include "run_process.hpp"
 
 using namespace gap;
 using namespace gap::drivers;
@@ -191,15 +190,11 @@ TEST_CASE("serial: the backend pings servos and knows its wire bytes", "[serial]
 }
 
 TEST_CASE("serial: gap-driver-serial --help exits 0, bad config exits 2 naming the key", "[serial][app]") {
+  using gap::testing::run_process;
   const std::string bin = std::string(GAP_BINARY_DIR) + "/bin/gap-driver-serial";
-  CHECK(std::system((bin + " --help > /dev/null").c_str()) == 0);
-  const std::string out = "/tmp/gap-test-driver-serial-" + std::to_string(::getpid()) + ".out";
-  const int rc = std::system((bin + " --set servo.control=\\\"torque\\\" 2> " + out).c_str());
-  CHECK(WEXITSTATUS(rc) == 2);
-  std::ifstream in(out);
-  const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-  CHECK(text.find("servo.control") != std::string::npos);
-  CHECK(std::system((bin + " --config " + std::string(GAP_SOURCE_DIR) +
-                     "/config/driver-serial.toml --print-config > /dev/null").c_str()) == 0);
-  ::unlink(out.c_str());
+  CHECK(run_process(bin + " --help").code == 0);
+  const auto bad = run_process(bin + " --set servo.control=\\\"torque\\\"");
+  CHECK(bad.code == 2);
+  CHECK_THAT(bad.output, Catch::Contains("servo.control"));
+  CHECK(run_process(bin + " --config " + std::string(GAP_SOURCE_DIR) + "/config/driver-serial.toml --print-config").code == 0);
 }
