@@ -18,14 +18,17 @@ int main(int argc, char** argv) {
   gap::add_standard_options(app, options);
   std::string camera;
   double duration_s = 0.0;
+  bool realtime = false;
   app.add_option("--camera", camera, "run only this camera (wrist | front): camera.names = [NAME]");
   app.add_option("--duration", duration_s, "stop after this many seconds (0: until SIGINT / SIGTERM)")
       ->check(CLI::Range(0.0, 1e9));
+  app.add_flag("--realtime", realtime, "SCHED_FIFO for the camera threads (camera.realtime = true)");
   gc::CameraProcessConfig config;
   gap::ConfigSchema schema;
   gc::bind_camera_config(schema, &config);
   app.footer("Configuration keys (--config FILE, --set key=value):\n" + schema.describe());
   return gap::run_main(app, argc, argv, [&]() {
+    if (realtime) options.overrides.push_back("camera.realtime=true");
     if (!camera.empty()) options.overrides.push_back("camera.names=[\"" + camera + "\"]");
     if (!gap::apply_standard_options(options, schema)) return 0;
     gc::validate_camera_config(config, options.config_file.empty() ? "defaults" : options.config_file);

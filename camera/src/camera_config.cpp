@@ -71,6 +71,9 @@ void bind_camera_config(ConfigSchema& s, CameraProcessConfig* c) {
   s.add("camera.names", &c->names, "cameras this process runs: wrist -> CAMERA_WRIST, front -> CAMERA_FRONT");
   s.add("camera.status_rate_hz", &c->status_rate_hz, 0.1, 100.0, "CAMERA_STATUS per camera");
   s.add("camera.opencv_threads", &c->opencv_threads, 0, 64, "cv::setNumThreads (0: serial)");
+  s.add("camera.realtime", &c->realtime, "SCHED_FIFO for the camera threads (--realtime)");
+  s.add("camera.realtime_priority", &c->realtime_priority, 1, 99,
+        "their SCHED_FIFO priority: below the arm driver's (80), so the bus cycle comes first");
   bind_one(s, "camera.wrist.", &c->wrist);
   bind_one(s, "camera.front.", &c->front);
 }

@@ -11,6 +11,7 @@
 
 #include "gap/common/channels.hpp"
 #include "gap/common/log.hpp"
+#include "gap/common/realtime.hpp"
 #include "area_resize.hpp"
 
 namespace gap::camera {
@@ -157,6 +158,7 @@ void CameraStream::read_one() noexcept {
   ++counters_.published;
   ++window_published_;
   age_us_.add(static_cast<double>(std::max<int64_t>(0, age_us)));
+  total_age_us_.add(static_cast<double>(std::max<int64_t>(0, age_us)));
 }
 
 bool CameraStream::convert(const cv::Mat& in) noexcept {
@@ -266,7 +268,20 @@ int run_cameras(const CameraProcessConfig& config, const gap::StandardOptions& o
   }
   std::atomic<bool> stop{false};
   std::vector<std::thread> threads;
-  for (auto& s : streams) threads.emplace_back([&s, &stop] { s->run(stop); });
+  for (size_t i = 0; i < streams.size(); ++i) {
+    threads.emplace_back([&config, &cameras, &streams, &stop, i] {
+      if (config.realtime) {
+        gap::RealtimeOptions ro;
+        ro.enable = true;
+        ro.priority = config.realtime_priority;
+        ro.lock_memory = false;
+        const gap::RealtimeResult r = gap::apply_realtime(ro);
+        if (!r.all_ok(ro))
+          GAP_LOG_WARN("camera %s: real-time set-up incomplete: %s", cameras[i].name.c_str(), r.message.c_str());
+      }
+      streams[i]->run(stop);
+    });
+  }
   const int64_t end_us = duration_s > 0 ? gap::monotonic_us() + std::llround(duration_s * 1e6) : 0;
   while (!gap::stop_requested() && (end_us == 0 || gap::monotonic_us() < end_us))
     std::this_thread::sleep_for(std::chrono::milliseconds(20));

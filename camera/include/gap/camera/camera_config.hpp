@@ -58,6 +58,8 @@ struct CameraProcessConfig {
   std::vector<std::string> names{"wrist"};
   double status_rate_hz = 1.0;
   int opencv_threads = 0;  ///< cv::setNumThreads: 0 = serial (small frames; keeps the path allocation-free)
+  bool realtime = false;   ///< SCHED_FIFO for the camera threads (no mlockall: file sources can be large)
+  int realtime_priority = 40;  ///< below the drivers' bus cycle (80): the arm comes first
   CameraConfig wrist;
   CameraConfig front;
 

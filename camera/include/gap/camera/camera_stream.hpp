@@ -53,6 +53,8 @@ class CameraStream {
   /// Current backoff before the next open attempt [us].
   int64_t backoff_us() const noexcept { return backoff_us_; }
   const std::string& last_error() const noexcept { return status_.last_error; }
+  /// Capture -> publication age [us] of every frame published since start.
+  const gap::DurationStats& total_ages() const noexcept { return total_age_us_; }
   /// The newest frame handed to LCM (valid after the first publication).
   const image_t& last_image() const noexcept { return image_; }
   /// Fill and return the status message as it would go out now.
@@ -94,7 +96,8 @@ class CameraStream {
   int64_t next_status_us_ = 0;
   int64_t window_start_us_ = 0;
   int64_t window_published_ = 0;
-  gap::DurationStats age_us_;
+  gap::DurationStats age_us_;        ///< this status window
+  gap::DurationStats total_age_us_;  ///< since start
 };
 
 /// gap-camera's body: the selected cameras, each in its own thread on CLOCK_MONOTONIC, until
