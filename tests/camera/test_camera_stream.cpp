@@ -385,3 +385,20 @@ TEST_CASE("the resize is an area average: within 1 of cv::resize INTER_AREA") {
   }
   fs::remove_all(dir);
 }
+
+TEST_CASE("a V4L2 source that is missing or not a camera is retried with backoff and reported") {
+  // No /dev/video* here: the open paths that do not need a device.
+  for (const std::string& source : {std::string("v4l2:/dev/v4l/by-id/usb-gap-missing-video-index0"), std::string("/dev/null")}) {
+    CameraConfig c;
+    c.source = source;
+    c.backoff_initial_ms = 100;
+    Rig rig(c);
+    rig.steps(20);  // 2 s of virtual time: attempts at 0, 100, 300, 700, 1500 ms
+    INFO(source);
+    CHECK_FALSE(rig.stream.streaming());
+    CHECK(rig.stream.counters().open_failures == 5);
+    CHECK(rig.stream.counters().published == 0);
+    CHECK_THAT(rig.stream.last_error(), Catch::Contains(source == "/dev/null" ? "cannot open /dev/null" : "no such device"));
+    CHECK(rig.stream.status_now().state == +gap::camera_status_t::STATE_BACKOFF);
+  }
+}
