@@ -63,7 +63,11 @@ TEST_CASE("gap-record records what is published into a standard LCM log", "[reco
   REQUIRE(log.good());
   int test_events = 0, other_events = 0;
   while (const lcm::LogEvent* ev = log.readNextEvent()) {
+    // liblcm's udpm provider publishes "lcm self test" on LCM_SELF_TEST when an LCM (this
+    // test's publisher) joins the group; the logger records it whenever it is already up.
+    if (ev->channel == "LCM_SELF_TEST") continue;
     gap::estop_t decoded{};
+    INFO("event on " << ev->channel << ", " << ev->datalen << " bytes");
     REQUIRE(decoded.decode(ev->data, 0, ev->datalen) == ev->datalen);
     if (ev->channel == "TEST_CHANNEL") ++test_events;
     if (ev->channel == "OTHER_CHANNEL") ++other_events;
