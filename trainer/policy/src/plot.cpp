@@ -19,6 +19,7 @@ void write_curves_png(const std::vector<EpochRecord>& records, const std::string
   plot::Series tl = series("train loss", {0, 80, 200}), vl = series("val loss", {255, 120, 0});
   plot::Series vh = series("vision rho>0.5", {0, 160, 0}), vlo = series("vision rho<=0.5", {120, 220, 120});
   plot::Series ph = series("proprio rho>0.5", {220, 0, 0}), plo = series("proprio rho<=0.5", {255, 140, 140});
+  plot::Series avh = vh, avlo = vlo, aph = ph, aplo = plo;  // the same four for the Adam update
   for (const auto& r : records) {
     tl.y.push_back(r.train_loss);
     vl.y.push_back(r.val_loss);
@@ -26,18 +27,25 @@ void write_curves_png(const std::vector<EpochRecord>& records, const std::string
     vlo.y.push_back(r.grad_vision_lo);
     ph.y.push_back(r.grad_proprio_hi);
     plo.y.push_back(r.grad_proprio_lo);
+    avh.y.push_back(r.adam_vision_hi);
+    avlo.y.push_back(r.adam_vision_lo);
+    aph.y.push_back(r.adam_proprio_hi);
+    aplo.y.push_back(r.adam_proprio_lo);
   }
   const std::string epochs = "epoch 1.." + std::to_string(records.size());
-  plot::Panel loss, grads;
+  plot::Panel loss, grads, updates;
   loss.title = "BC loss (log)";
   grads.title = "gradient norm per chunk and phase (log)";
-  loss.x_label = grads.x_label = epochs;
-  loss.log_y = grads.log_y = true;
+  updates.title = "part of the Adam step due to each group (log)";
+  loss.x_label = grads.x_label = updates.x_label = epochs;
+  loss.log_y = grads.log_y = updates.log_y = true;
   loss.series = {tl, vl};
   grads.series = {vh, vlo, ph, plo};
-  plot::Figure fig(960, 360);
+  updates.series = {avh, avlo, aph, aplo};
+  plot::Figure fig(1440, 360);
   fig.draw(loss, 60, 30, 400, 290);
   fig.draw(grads, 540, 30, 400, 290);
+  fig.draw(updates, 1020, 30, 400, 290);
   fig.save_png(path);
 }
 

@@ -67,7 +67,8 @@ TrainSummary train_policy(const TrainOptions& o);
 /// One record as a JSON object (text, one line).
 std::string to_json(const EpochRecord& r);
 
-/// Draws the loss curves (train, validation) and the per-phase gradient norms into one PNG.
+/// Draws the loss curves (train, validation), the per-phase gradient norms and the per-phase
+/// parts of the Adam step (EpochRecord::adam_*) into one PNG.
 /// @throws std::runtime_error if the file cannot be written.
 void write_curves_png(const std::vector<EpochRecord>& records, const std::string& path);
 
