@@ -143,6 +143,7 @@ class FileSource final : public PacedSource {
 
   bool open(std::string* error) noexcept override {
     frames_.clear();
+    error->clear();
     try {
       std::error_code ec;
       if (fs::is_directory(path_, ec)) {
