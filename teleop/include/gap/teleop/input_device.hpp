@@ -1,0 +1,91 @@
+#pragma once
+/// @file input_device.hpp
+/// What an operator's input device gives gap-teleop: a held command (velocities, gripper,
+/// deadman) and edge-triggered requests (episode marks, gripper open / close / toggle).
+/// Keyboard, evdev gamepad and SpaceMouse all implement InputDevice (docs/teleop.md).
+
+#include <Eigen/Core>
+
+#include <array>
+#include <cstdint>
+#include <limits>
+
+namespace gap::teleop {
+
+/// Episode marks from the operator (edges: one per button press).
+enum class EpisodeRequest : uint8_t {
+  kNone,
+  kStart,        ///< EVENT_START
+  kStopSuccess,  ///< EVENT_STOP, success = true
+  kStopFailure,  ///< EVENT_STOP, success = false
+  kDiscard,      ///< EVENT_STOP, success = false, steps = kDiscardedSteps
+  kToggle,       ///< start if no episode is open, else stop with success (two-button devices)
+};
+
+/// Gripper requests (edges); a continuous gripper axis goes through gripper_velocity instead.
+enum class GripperRequest : uint8_t { kNone, kOpen, kClose, kToggle };
+
+/// The operator's command as the device holds it now. The device keeps the held part
+/// (velocities, deadman) up to date and appends requests; the consumer clears the requests.
+struct OperatorCommand {
+  Eigen::Vector3d linear = Eigen::Vector3d::Zero();   ///< normalized [-1, 1] per axis
+  Eigen::Vector3d angular = Eigen::Vector3d::Zero();  ///< normalized [-1, 1] per axis
+  double gripper_velocity = 0.0;                      ///< [-1, 1], positive opens
+  /// The device's deadman condition: its deadman button held, or true for a device that has
+  /// none (keyboard, a SpaceMouse mapping without one): then only activity counts.
+  bool deadman = false;
+  /// `deadman` comes from a held button whose release the device reports (evdev), so a
+  /// still hand on a held button is input (teleop.held_button_is_input).
+  bool deadman_is_button = false;
+  /// Teleop-clock time [us] of the last accepted input event (mapped codes and known keys
+  /// only: garbage does not keep the deadman alive).
+  int64_t last_event_us = std::numeric_limits<int64_t>::min();
+  bool device_ok = true;  ///< false while the device is unplugged / unreadable
+  bool quit = false;      ///< the operator asked gap-teleop to end
+
+  static constexpr int kMaxRequests = 16;
+  std::array<EpisodeRequest, kMaxRequests> episode_requests{};
+  int num_episode_requests = 0;
+  GripperRequest gripper_request = GripperRequest::kNone;  ///< the newest since the last clear
+
+  void push_episode(EpisodeRequest r) noexcept {
+    if (num_episode_requests < kMaxRequests) episode_requests[static_cast<size_t>(num_episode_requests++)] = r;
+  }
+  void clear_requests() noexcept {
+    num_episode_requests = 0;
+    gripper_request = GripperRequest::kNone;
+  }
+  /// Everything held back to rest (velocities zero, deadman released); requests kept.
+  void release() noexcept {
+    linear.setZero();
+    angular.setZero();
+    gripper_velocity = 0.0;
+    deadman = false;
+  }
+};
+
+/// Counters of one device, totals since start.
+struct InputCounters {
+  uint64_t events = 0;        ///< records / keys read
+  uint64_t accepted = 0;      ///< of those, mapped ones that changed or refreshed the command
+  uint64_t ignored = 0;       ///< unknown types, unmapped codes, unknown keys
+  uint64_t truncated = 0;     ///< incomplete records (a stream or file ending mid-record)
+  uint64_t sync_dropped = 0;  ///< SYN_DROPPED: the kernel's queue overflowed, state released
+  uint64_t read_errors = 0;   ///< failed reads (an unplugged device)
+  uint64_t reopens = 0;       ///< successful reopen after a loss
+};
+
+/// One input device. poll() never blocks and allocates nothing.
+class InputDevice {
+ public:
+  virtual ~InputDevice() = default;
+  /// Reads everything pending at `now_us` (the teleop clock) and updates *cmd.
+  virtual void poll(int64_t now_us, OperatorCommand* cmd) noexcept = 0;
+  /// A replay reached its end or a stream was closed: nothing more will come.
+  virtual bool finished() const noexcept { return false; }
+  virtual const InputCounters& counters() const noexcept = 0;
+  /// "keyboard", "evdev", "evdev-replay".
+  virtual const char* kind() const noexcept = 0;
+};
+
+}  // namespace gap::teleop
