@@ -20,6 +20,35 @@ void AreaResizer::plan(int src_len, int dst_len, std::vector<int>* first, std::v
   (*first)[static_cast<size_t>(dst_len)] = static_cast<int>(taps->size());
 }
 
+namespace {
+
+// One output row from its source rows, for a channel count known at compile time (the
+// inner loops unroll; about twice as fast as a run-time count).
+template <int CH>
+void area_row(const cv::Mat& src, const int* y_first, const AreaResizer::Tap* y_taps, const int* x_first,
+              const AreaResizer::Tap* x_taps, int dst_w, float* row, float* acc, uint8_t* out) {
+  const int n = dst_w * CH;
+  std::fill(acc, acc + n, 0.0f);
+  for (int ty = y_first[0]; ty < y_first[1]; ++ty) {
+    const AreaResizer::Tap& vy = y_taps[ty];
+    const uint8_t* in = src.ptr<uint8_t>(vy.index);
+    for (int x = 0; x < dst_w; ++x) {
+      float sum[CH] = {};
+      for (int tx = x_first[x]; tx < x_first[x + 1]; ++tx) {
+        const uint8_t* p = in + static_cast<ptrdiff_t>(x_taps[tx].index) * CH;
+        const float w = x_taps[tx].weight;
+        for (int c = 0; c < CH; ++c) sum[c] += w * static_cast<float>(p[c]);
+      }
+      for (int c = 0; c < CH; ++c) row[x * CH + c] = sum[c];
+    }
+    const float w = vy.weight;
+    for (int i = 0; i < n; ++i) acc[i] += w * row[i];
+  }
+  for (int i = 0; i < n; ++i) out[i] = cv::saturate_cast<uint8_t>(acc[i]);
+}
+
+}  // namespace
+
 void AreaResizer::resize(const cv::Mat& src, cv::Mat& dst) {
   const int ch = src.channels();
   if (src.cols != src_w_ || src.rows != src_h_ || dst.cols != dst_w_ || dst.rows != dst_h_ || ch != channels_) {
@@ -33,26 +62,13 @@ void AreaResizer::resize(const cv::Mat& src, cv::Mat& dst) {
     row_.assign(static_cast<size_t>(dst_w_ * ch), 0.0f);
     acc_.assign(static_cast<size_t>(dst_w_ * ch), 0.0f);
   }
-  const size_t n = acc_.size();
   for (int y = 0; y < dst_h_; ++y) {
-    std::fill(acc_.begin(), acc_.end(), 0.0f);
-    for (int ty = y_first_[static_cast<size_t>(y)]; ty < y_first_[static_cast<size_t>(y) + 1]; ++ty) {
-      const Tap& vy = y_taps_[static_cast<size_t>(ty)];
-      const uint8_t* in = src.ptr<uint8_t>(vy.index);
-      // Horizontal pass of one source row into row_, then weighted into the accumulator.
-      for (int x = 0; x < dst_w_; ++x) {
-        float sum[3] = {0.0f, 0.0f, 0.0f};
-        for (int tx = x_first_[static_cast<size_t>(x)]; tx < x_first_[static_cast<size_t>(x) + 1]; ++tx) {
-          const Tap& vx = x_taps_[static_cast<size_t>(tx)];
-          const uint8_t* p = in + static_cast<ptrdiff_t>(vx.index) * ch;
-          for (int c = 0; c < ch; ++c) sum[c] += vx.weight * static_cast<float>(p[c]);
-        }
-        for (int c = 0; c < ch; ++c) row_[static_cast<size_t>(x * ch + c)] = sum[c];
-      }
-      for (size_t i = 0; i < n; ++i) acc_[i] += vy.weight * row_[i];
-    }
+    const int* yf = y_first_.data() + y;
     uint8_t* out = dst.ptr<uint8_t>(y);
-    for (size_t i = 0; i < n; ++i) out[i] = cv::saturate_cast<uint8_t>(acc_[i]);
+    if (ch == 3)
+      area_row<3>(src, yf, y_taps_.data(), x_first_.data(), x_taps_.data(), dst_w_, row_.data(), acc_.data(), out);
+    else
+      area_row<1>(src, yf, y_taps_.data(), x_first_.data(), x_taps_.data(), dst_w_, row_.data(), acc_.data(), out);
   }
 }
 

@@ -14,11 +14,12 @@ class AreaResizer {
   /// Allocates only when the source or output size changes.
   void resize(const cv::Mat& src, cv::Mat& dst);
 
- private:
   struct Tap {
-    int index;     // source pixel
-    float weight;  // its share of the output pixel
+    int index;     ///< source pixel
+    float weight;  ///< its share of the output pixel
   };
+
+ private:
   static void plan(int src_len, int dst_len, std::vector<int>* first, std::vector<Tap>* taps);
 
   int src_w_ = -1, src_h_ = -1, dst_w_ = -1, dst_h_ = -1, channels_ = -1;
