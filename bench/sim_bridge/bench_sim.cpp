@@ -163,7 +163,7 @@ nlohmann::json expert_success(const gap::RobotModel& robot, const std::string& t
   nlohmann::json failed = nlohmann::json::array();
   for (const auto& e : s.episodes) {
     mean_duration += e.duration_s / static_cast<double>(s.episodes.size());
-    if (!e.success) failed.push_back(e.seed);
+    if (!e.success) failed.push_back(e.placement_seed);
   }
   return {{"episodes", s.episodes.size()}, {"success_rate", s.success_rate},
           {"mean_duration_s", mean_duration}, {"failed_seeds", failed}, {"wall_s", s.wall_s}};
