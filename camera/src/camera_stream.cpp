@@ -97,7 +97,7 @@ void CameraStream::try_open(int64_t now) noexcept {
     frame_since_open_ = false;
     consecutive_empty_ = 0;
     state_ = camera_status_t::STATE_STREAMING;
-    gap::log(gap::LogLevel::kInfo, "camera %s: %s open", config_.name.c_str(), source_->description().c_str());
+    gap::rt_log(gap::LogLevel::kInfo, "camera %s: %s open", config_.name.c_str(), source_->description().c_str());
     return;
   }
   ++counters_.open_failures;
@@ -110,7 +110,8 @@ void CameraStream::fail(const std::string& why, int64_t now) noexcept {
   next_open_us_ = now + backoff_us_;
   status_.last_error.assign(why, 0, kErrorCapacity - 1);
   status_.last_error_utime = now;
-  gap::log(gap::LogLevel::kWarn, "camera %s: %s; re-opening in %.0f ms", config_.name.c_str(), why.c_str(),
+  // rt_log: never blocks the camera thread (which may run SCHED_FIFO) on stderr.
+  gap::rt_log(gap::LogLevel::kWarn, "camera %s: %s; re-opening in %.0f ms", config_.name.c_str(), why.c_str(),
            static_cast<double>(backoff_us_) / 1000.0);
   backoff_us_ = std::min<int64_t>(2 * backoff_us_, std::llround(config_.backoff_max_ms * 1000.0));
 }
@@ -257,6 +258,7 @@ int run_cameras(const CameraProcessConfig& config, const gap::StandardOptions& o
   setenv("OPENCV_VIDEOIO_V4L_SELECT_TIMEOUT", std::to_string(timeout_s).c_str(), 0);
 
   gap::LcmNode node(options.lcm_url);
+  gap::rt_log_start();
   gap::install_stop_signal_handlers();
   MonotonicTimebase timebase;
   std::vector<std::unique_ptr<CameraStream>> streams;
@@ -287,6 +289,7 @@ int run_cameras(const CameraProcessConfig& config, const gap::StandardOptions& o
     std::this_thread::sleep_for(std::chrono::milliseconds(20));
   stop = true;
   for (auto& t : threads) t.join();
+  gap::rt_log_flush();
   for (size_t i = 0; i < streams.size(); ++i) {
     const StreamCounters& n = streams[i]->counters();
     GAP_LOG_INFO("camera %s: %lld captured, %lld published, %lld stale, %lld empty reads, %lld re-opens, %lld failed opens",

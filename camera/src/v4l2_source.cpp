@@ -84,7 +84,7 @@ class V4l2Source final : public FrameSource {
       } else {
         if (use_driver_stamp_ && !warned_stamp_) {
           warned_stamp_ = true;
-          GAP_LOG_WARN("%s: the driver's buffer timestamp (%lld us) is not on CLOCK_MONOTONIC (now %lld us); "
+          gap::rt_log(gap::LogLevel::kWarn, "%s: the driver's buffer timestamp (%lld us) is not on CLOCK_MONOTONIC (now %lld us); "
                        "stamping with the read time",
                        device_.c_str(), static_cast<long long>(driver_us), static_cast<long long>(read_us));
         }
