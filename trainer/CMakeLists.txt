@@ -49,7 +49,7 @@ if(GAP_WITH_TORCH)
   gap_add_executable(gap-train SOURCES apps/gap_train.cpp
     LIBS gap::trainer_ml gap::trainer_data gap::common nlohmann_json::nlohmann_json)
 endif()
-# `gap-train policy` runs gap-train-policy: build it whenever gap-train is built.
+# `gap-train policy` / `probe` run gap-train-policy / gap-train-probe: build them with gap-train.
 if(TARGET gap-train-policy)
-  add_dependencies(gap-train gap-train-policy)
+  add_dependencies(gap-train gap-train-policy gap-train-probe)
 endif()

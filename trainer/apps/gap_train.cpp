@@ -2,6 +2,7 @@
 //   gap-train dataset --logs PATH... --out DS     logs -> dataset (docs/dataset-format.md)
 //   gap-train phases  --data DS [...]             CPD + transition probability rho
 //   gap-train policy  --data DS --out CKPT [...]  runs gap-train-policy (docs/policy.md), same options
+//   gap-train probe   --policy CKPT --data DS     runs gap-train-probe (linear probe of z_v)
 // Configuration: --config config/train.toml, --set key=value; flags override the file
 // (train_config.hpp). Exit codes: 0 ok, 1 failure, 2 usage / configuration error.
 #include <unistd.h>
@@ -206,11 +207,12 @@ int run_phases(const PhasesArgs& a) {
 }
 
 /// `gap-train policy ...` runs gap-train-policy (beside this binary) with the effective
-/// options as flags: policy training links libtorch's training code, which dataset and phases
-/// do not need. The options were checked here (exit 2 before anything runs).
-int exec_policy(const std::vector<std::string>& command) {
+/// options as flags, `gap-train probe ...` gap-train-probe with its arguments as given:
+/// both link libtorch's training code, which dataset and phases do not need. The policy
+/// options were checked here (exit 2 before anything runs).
+int exec_sibling(const char* name, const std::vector<std::string>& command) {
   const std::filesystem::path self = std::filesystem::canonical("/proc/self/exe");
-  const std::string target = (self.parent_path() / "gap-train-policy").string();
+  const std::string target = (self.parent_path() / name).string();
   std::vector<std::string> forward = command;
   std::vector<char*> args;
   args.push_back(const_cast<char*>(target.c_str()));
@@ -333,12 +335,16 @@ int main(int argc, char** argv) {
   add_dataset_command(app, cfg.dataset, ds);
   PhasesFlags phases;
   add_phases_command(app, cfg.phases, phases);
-  // gap-train-policy's options, bound as there (policy_options.hpp); run by exec_policy.
+  // gap-train-policy's options, bound as there (policy_options.hpp); run by exec_sibling.
   CLI::App* po = app.add_subcommand("policy", "Train a vision-proprioception policy with GAP or a baseline (runs gap-train-policy)");
   po->fallthrough();
   cfg.policy_options->add_flags(*po);
   SyntheticCommand synthetic;
   add_synthetic_command(app, synthetic);
+  CLI::App* probe = app.add_subcommand("probe", "Linear probe of a policy's frozen visual features z_v (runs gap-train-probe; "
+                                                 "`gap-train probe --help` lists its options)");
+  probe->prefix_command();
+  probe->set_help_flag();  // --help goes to gap-train-probe
   app.footer("Configuration keys (--config FILE, --set key=value; config/train.toml):\n" + schema.describe());
 
   return gap::run_main(app, argc, argv, [&]() {
@@ -351,7 +357,8 @@ int main(int argc, char** argv) {
       std::fputs(po->parsed() ? gap::trainer::app::policy_print_config(schema, cfg).c_str() : schema.to_toml().c_str(), stdout);
       return 0;
     }
-    if (po->parsed()) return exec_policy(cfg.policy_options->command());
+    if (po->parsed()) return exec_sibling("gap-train-policy", cfg.policy_options->command());
+    if (probe->parsed()) return exec_sibling("gap-train-probe", probe->remaining());
     gap::LogLevel level;
     if (gap::parse_log_level(log_level, &level)) gap::set_log_level(level);
     if (ds->parsed()) return run_dataset(cfg.dataset);
