@@ -65,17 +65,7 @@ class CheckpointPolicy final : public PolicyBackend {
   }
 
   void set_frame_cache(bool on) override { policy_.set_frame_cache(on); }
-  BackendStats stats() const override {
-    const auto s = policy_.frame_cache_stats();
-    BackendStats b;
-    b.acts = s.acts;
-    b.encoder_calls = s.encoder_calls;
-    b.frames_encoded = s.frames_encoded;
-    b.frames_reused = s.frames_reused;
-    b.id_conflicts = s.id_conflicts;
-    b.cached_frames = s.cached_frames;
-    return b;
-  }
+  BackendStats stats() const override { return policy_.frame_cache_stats(); }
 
  private:
   gap::trainer_policy::Policy policy_;

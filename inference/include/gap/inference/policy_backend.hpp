@@ -11,6 +11,7 @@
 #include <string>
 #include <vector>
 
+#include "gap/trainer/frame_cache_stats.hpp"
 #include "gap/trainer/proprio.hpp"
 
 namespace gap::inference {
@@ -38,15 +39,8 @@ struct Observation {
 };
 
 /// What act() spent on images, since the backend was made (backends without a frame cache
-/// report zeros). Read between act() calls.
-struct BackendStats {
-  int64_t acts = 0;
-  int64_t encoder_calls = 0;   ///< image-encoder invocations
-  int64_t frames_encoded = 0;  ///< frames resized and encoded
-  int64_t frames_reused = 0;   ///< frames whose token came from the cache
-  int64_t id_conflicts = 0;    ///< known ids whose frames differed from the cached ones
-  int64_t cached_frames = 0;   ///< tokens held now
-};
+/// report zeros): the policy's own frame-cache counters. Read between act() calls.
+using BackendStats = gap::trainer::FrameCacheStats;
 
 /// One step of a chunk: absolute TCP target in the base frame.
 struct ChunkStep {

@@ -10,6 +10,7 @@
 #include <string>
 #include <vector>
 
+#include "gap/trainer/frame_cache_stats.hpp"
 #include "gap/trainer/phase_model.hpp"
 #include "gap/trainer_policy/config.hpp"
 
@@ -53,14 +54,7 @@ struct Observation {
 };
 
 /// Counters of act()'s image encoding (Policy::frame_cache_stats), since load.
-struct FrameCacheStats {
-  int64_t acts = 0;
-  int64_t encoder_calls = 0;   ///< image-encoder invocations (a batch of C frames each with frame ids)
-  int64_t frames_encoded = 0;  ///< frames resized and encoded
-  int64_t frames_reused = 0;   ///< frames whose token came from the cache
-  int64_t id_conflicts = 0;    ///< cached ids whose frames differed from the new ones (encoded again)
-  int64_t cached_frames = 0;   ///< tokens held now (at most H x C)
-};
+using gap::trainer::FrameCacheStats;
 
 /// One action chunk: L rows of position(3), quaternion wxyz(4), gripper(1), absolute.
 struct ActionChunk {
