@@ -1,6 +1,7 @@
 #include "gap/teleop/keyboard_device.hpp"
 
 #include <fcntl.h>
+#include <poll.h>
 #include <unistd.h>
 
 #include <cerrno>
@@ -128,7 +129,14 @@ void KeyboardDevice::poll(int64_t now_us, OperatorCommand* cmd) noexcept {
         axis_value_.fill(0.0);
         cmd->device_ok = false;
       }
-      break;  // n == 0: nothing pending (VMIN = 0)
+      break;  // n == 0: nothing pending (VMIN = 0), or a hang-up: poll() tells
+    }
+    pollfd pfd{fd_, POLLIN, 0};
+    if (!finished_ && ::poll(&pfd, 1, 0) > 0 && (pfd.revents & (POLLHUP | POLLERR | POLLNVAL)) != 0) {
+      ++counters_.read_errors;  // the terminal hung up (ssh closed, pty master closed)
+      finished_ = true;
+      axis_value_.fill(0.0);
+      cmd->device_ok = false;
     }
   }
   for (size_t a = 0; a < 6; ++a)

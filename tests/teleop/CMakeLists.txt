@@ -3,3 +3,6 @@
 gap_add_test(test_teleop_node
   SOURCES test_teleop_node.cpp
   LIBS gap::teleop)
+gap_add_test(test_teleop_devices
+  SOURCES test_teleop_devices.cpp
+  LIBS gap::teleop)
