@@ -6,3 +6,11 @@ gap_add_test(test_teleop_node
 gap_add_test(test_teleop_devices
   SOURCES test_teleop_devices.cpp
   LIBS gap::teleop)
+gap_add_test(test_teleop_app
+  SOURCES test_teleop_app.cpp
+  LIBS gap_test_support)
+add_dependencies(test_teleop_app gap-teleop)
+# Own binary: it replaces the global allocation functions.
+gap_add_test(test_teleop_alloc
+  SOURCES test_teleop_alloc.cpp
+  LIBS gap::teleop gap_alloc_counter)
