@@ -67,139 +67,163 @@ struct Receiver {
   std::vector<int64_t> stamps;
 };
 
-}  // namespace
-
-int main(int argc, char** argv) {
-  CLI::App app{"gap-bench camera: gap-camera's stream at 30 Hz on a file source: rate, frame age, CPU, allocations",
-               "gap-bench camera"};
+/// The command line.
+struct BenchOptions {
   double seconds = 10.0;
   double rate_hz = 30.0;
   std::string source;
   bool realtime = false;
   int capture_w = 640, capture_h = 480, out_w = 128, out_h = 128;
-  app.add_option("--seconds", seconds, "measured run time (after a 1 s warm-up)")->capture_default_str();
-  app.add_option("--rate", rate_hz, "target frame rate [Hz]")->capture_default_str();
-  app.add_option("--source", source, "a gap-camera source (default: a generated 640x480 MJPG clip, file:)");
-  app.add_flag("--realtime", realtime, "SCHED_FIFO (priority 40) for the camera thread, as gap-camera --realtime");
-  app.add_option("--capture-width", capture_w)->capture_default_str();
-  app.add_option("--capture-height", capture_h)->capture_default_str();
-  app.add_option("--width", out_w, "output width")->capture_default_str();
-  app.add_option("--height", out_h, "output height")->capture_default_str();
+
+  void add(CLI::App& app) {
+    app.add_option("--seconds", seconds, "measured run time (after a 1 s warm-up)")->capture_default_str();
+    app.add_option("--rate", rate_hz, "target frame rate [Hz]")->capture_default_str();
+    app.add_option("--source", source, "a gap-camera source (default: a generated 640x480 MJPG clip, file:)");
+    app.add_flag("--realtime", realtime, "SCHED_FIFO (priority 40) for the camera thread, as gap-camera --realtime");
+    app.add_option("--capture-width", capture_w)->capture_default_str();
+    app.add_option("--capture-height", capture_h)->capture_default_str();
+    app.add_option("--width", out_w, "output width")->capture_default_str();
+    app.add_option("--height", out_h, "output height")->capture_default_str();
+  }
+};
+
+/// SCHED_FIFO 40 for the calling thread, as gap-camera --realtime; what happened.
+std::string make_realtime() {
+  gap::RealtimeOptions ro;
+  ro.enable = true;
+  ro.priority = 40;
+  ro.lock_memory = false;
+  const gap::RealtimeResult r = gap::apply_realtime(ro);
+  return r.all_ok(ro) ? "SCHED_FIFO 40" : "refused: " + r.message;
+}
+
+/// The camera thread's part: a 1 s warm-up, then `o.seconds` of stream.step() with `measuring`
+/// set; rate, drops, CPU and allocations of that window.
+json measure_stream(gap::camera::CameraStream& stream, const BenchOptions& o, std::atomic<bool>& measuring) {
+  const int64_t warm_end = gap::monotonic_us() + 1'000'000;
+  while (gap::monotonic_us() < warm_end) stream.step();  // opens, decodes the clip, first frames
+  const gap::camera::StreamCounters before = stream.counters();
+  measuring = true;
+  const double cpu0 = thread_cpu_s();
+  const int64_t t0 = gap::monotonic_us();
+  const int64_t end = t0 + static_cast<int64_t>(o.seconds * 1e6);
+  uint64_t allocations = 0;
+  {
+    gap::testing::AllocationCounter count;
+    while (gap::monotonic_us() < end) stream.step();
+    allocations = count.total();
+  }
+  const double wall = static_cast<double>(gap::monotonic_us() - t0) / 1e6;
+  const double cpu = thread_cpu_s() - cpu0;
+  measuring = false;
+  const gap::camera::StreamCounters& n = stream.counters();
+  const int64_t published = n.published - before.published;
+  const double hz = static_cast<double>(published) / wall;
+  const double frames = static_cast<double>(std::max<int64_t>(published, 1));
+  return {{"published", published},
+          {"published_hz", hz},
+          {"rate_error_pct", 100.0 * (hz - o.rate_hz) / o.rate_hz},
+          {"within_2pct", std::abs(hz - o.rate_hz) <= 0.02 * o.rate_hz},
+          {"dropped_stale", n.dropped_stale - before.dropped_stale},
+          {"read_failures", n.read_failures - before.read_failures},
+          {"reopen_count", n.reopen_count},
+          {"camera_thread_cpu_s", cpu},
+          {"camera_cpu_ms_per_frame", published > 0 ? 1000.0 * cpu / frames : 0.0},
+          {"camera_thread_cores_busy", cpu / wall},
+          {"allocations", allocations},
+          {"allocations_per_frame", published > 0 ? static_cast<double>(allocations) / frames : 0.0},
+          {"measured_s", wall}};
+}
+
+/// Frame ages at publication (the stream's histogram) and at receipt (exact).
+json age_json(const gap::DurationStats& ages, const Receiver& rx) {
+  double stamp_hz = 0.0;
+  if (rx.stamps.size() > 1)
+    stamp_hz = static_cast<double>(rx.stamps.size() - 1) / (static_cast<double>(rx.stamps.back() - rx.stamps.front()) / 1e6);
+  return {{"age_at_publish_ms",
+           {{"note", "since start, incl. warm-up; DurationStats buckets (1 ms above 1 ms: upper edge)"},
+            {"mean", ages.mean() / 1000.0},
+            {"p50", ages.percentile(0.5) / 1000.0},
+            {"p99", ages.percentile(0.99) / 1000.0},
+            {"max", ages.max() / 1000.0}}},
+          {"age_at_receipt_ms",
+           {{"received", rx.age_ms.size()},
+            {"stamp_hz", stamp_hz},
+            {"p50", quantile(rx.age_ms, 0.5)},
+            {"p99", quantile(rx.age_ms, 0.99)},
+            {"max", quantile(rx.age_ms, 1.0)}}}};
+}
+
+/// One run: the stream publishing over udpm, a receiver thread in this process.
+json run_bench(BenchOptions o) {
+  const fs::path dir = fs::temp_directory_path() / ("gap_bench_camera_" + std::to_string(getpid()));
+  if (o.source.empty()) o.source = "file:" + make_clip(dir, o.capture_w, o.capture_h);
+  cv::setNumThreads(0);
+  gap::camera::CameraConfig c;
+  c.source = o.source;
+  c.rate_hz = o.rate_hz;
+  c.capture_width = o.capture_w;
+  c.capture_height = o.capture_h;
+  c.width = o.out_w;
+  c.height = o.out_h;
+  const std::string url = "udpm://239.255.76.67:" + std::to_string(21000 + getpid() % 20000) +
+                          "?ttl=0&recv_buf_size=8388608";
+  gap::LcmNode pub_node(url), sub_node(url);
+  Receiver rx(sub_node, gap::camera::camera_channel(c.name));
+  gap::camera::MonotonicTimebase timebase;
+  gap::camera::CameraStream stream(pub_node, c, gap::camera::make_source(c, timebase), timebase, 1.0);
+
+  std::atomic<bool> stop{false}, measuring{false};
+  std::thread receiver([&] {
+    while (!stop.load()) {
+      sub_node.handle_for(50);
+      const int64_t now = gap::monotonic_us();
+      for (; !rx.sub.empty(); rx.sub.pop()) {
+        const gap::image_t& f = rx.sub.front();
+        if (!measuring.load()) continue;
+        rx.age_ms.push_back(static_cast<double>(now - f.utime) / 1000.0);
+        rx.stamps.push_back(f.utime);
+      }
+    }
+  });
+  const double cpu0_process = gap::process_cpu_seconds();
+  json cam;
+  std::string realtime_result = "off";
+  std::thread camera([&] {
+    if (o.realtime) realtime_result = make_realtime();
+    cam = measure_stream(stream, o, measuring);
+  });
+  camera.join();
+  std::this_thread::sleep_for(std::chrono::milliseconds(200));  // the last frames reach the receiver
+  stop = true;
+  receiver.join();
+
+  json out = {{"benchmark", "camera"},
+              {"source", o.source},
+              {"capture", std::to_string(o.capture_w) + "x" + std::to_string(o.capture_h)},
+              {"output", std::to_string(o.out_w) + "x" + std::to_string(o.out_h) + " rgb8"},
+              {"target_hz", o.rate_hz},
+              {"seconds", o.seconds},
+              {"lcm_url", url},
+              {"realtime", realtime_result},
+              {"stream", cam}};
+  out.update(age_json(stream.total_ages(), rx));
+  out["process_cpu_s"] = gap::process_cpu_seconds() - cpu0_process;
+  std::error_code ec;
+  fs::remove_all(dir, ec);
+  return out;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"gap-bench camera: gap-camera's stream at 30 Hz on a file source: rate, frame age, CPU, allocations",
+               "gap-bench camera"};
+  BenchOptions options;
+  options.add(app);
   return gap::run_main(app, argc, argv, [&] {
     gap::set_log_level(gap::LogLevel::kWarn);
-    const fs::path dir = fs::temp_directory_path() / ("gap_bench_camera_" + std::to_string(getpid()));
-    if (source.empty()) source = "file:" + make_clip(dir, capture_w, capture_h);
-    cv::setNumThreads(0);
-
-    gap::camera::CameraConfig c;
-    c.source = source;
-    c.rate_hz = rate_hz;
-    c.capture_width = capture_w;
-    c.capture_height = capture_h;
-    c.width = out_w;
-    c.height = out_h;
-    const std::string url = "udpm://239.255.76.67:" + std::to_string(21000 + getpid() % 20000) +
-                            "?ttl=0&recv_buf_size=8388608";
-    gap::LcmNode pub_node(url), sub_node(url);
-    Receiver rx(sub_node, gap::camera::camera_channel(c.name));
-    gap::camera::MonotonicTimebase timebase;
-    gap::camera::CameraStream stream(pub_node, c, gap::camera::make_source(c, timebase), timebase, 1.0);
-
-    std::atomic<bool> stop{false}, measuring{false};
-    std::thread receiver([&] {
-      while (!stop.load()) {
-        sub_node.handle_for(50);
-        const int64_t now = gap::monotonic_us();
-        while (!rx.sub.empty()) {
-          const gap::image_t& f = rx.sub.front();
-          if (measuring.load()) {
-            rx.age_ms.push_back(static_cast<double>(now - f.utime) / 1000.0);
-            rx.stamps.push_back(f.utime);
-          }
-          rx.sub.pop();
-        }
-      }
-    });
-
-    json cam;
-    const double cpu0_process = gap::process_cpu_seconds();
-    std::string realtime_result = realtime ? "" : "off";
-    std::thread camera([&] {
-      if (realtime) {
-        gap::RealtimeOptions ro;
-        ro.enable = true;
-        ro.priority = 40;
-        ro.lock_memory = false;
-        const gap::RealtimeResult r = gap::apply_realtime(ro);
-        realtime_result = r.all_ok(ro) ? "SCHED_FIFO 40" : "refused: " + r.message;
-      }
-      const int64_t warm_end = gap::monotonic_us() + 1'000'000;
-      while (gap::monotonic_us() < warm_end) stream.step();  // opens, decodes the clip, first frames
-      const gap::camera::StreamCounters before = stream.counters();
-      measuring = true;
-      const double cpu0 = thread_cpu_s();
-      const int64_t t0 = gap::monotonic_us();
-      const int64_t end = t0 + static_cast<int64_t>(seconds * 1e6);
-      uint64_t allocations = 0;
-      {
-        gap::testing::AllocationCounter count;
-        while (gap::monotonic_us() < end) stream.step();
-        allocations = count.total();
-      }
-      const double wall = static_cast<double>(gap::monotonic_us() - t0) / 1e6;
-      const double cpu = thread_cpu_s() - cpu0;
-      const gap::camera::StreamCounters& n = stream.counters();
-      const int64_t published = n.published - before.published;
-      const double hz = static_cast<double>(published) / wall;
-      cam = {{"published", published},
-             {"published_hz", hz},
-             {"rate_error_pct", 100.0 * (hz - rate_hz) / rate_hz},
-             {"within_2pct", std::abs(hz - rate_hz) <= 0.02 * rate_hz},
-             {"dropped_stale", n.dropped_stale - before.dropped_stale},
-             {"read_failures", n.read_failures - before.read_failures},
-             {"reopen_count", n.reopen_count},
-             {"camera_thread_cpu_s", cpu},
-             {"camera_cpu_ms_per_frame", published > 0 ? 1000.0 * cpu / static_cast<double>(published) : 0.0},
-             {"camera_thread_cores_busy", cpu / wall},
-             {"allocations", allocations},
-             {"allocations_per_frame", published > 0 ? static_cast<double>(allocations) / static_cast<double>(published) : 0.0},
-             {"measured_s", wall}};
-      measuring = false;
-    });
-    camera.join();
-    std::this_thread::sleep_for(std::chrono::milliseconds(200));  // the last frames reach the receiver
-    stop = true;
-    receiver.join();
-    const double process_cpu = gap::process_cpu_seconds() - cpu0_process;
-
-    const gap::DurationStats& ages = stream.total_ages();
-    double stamp_hz = 0.0;
-    if (rx.stamps.size() > 1)
-      stamp_hz = static_cast<double>(rx.stamps.size() - 1) / (static_cast<double>(rx.stamps.back() - rx.stamps.front()) / 1e6);
-    json out;
-    out["benchmark"] = "camera";
-    out["source"] = source;
-    out["capture"] = std::to_string(capture_w) + "x" + std::to_string(capture_h);
-    out["output"] = std::to_string(out_w) + "x" + std::to_string(out_h) + " rgb8";
-    out["target_hz"] = rate_hz;
-    out["seconds"] = seconds;
-    out["lcm_url"] = url;
-    out["realtime"] = realtime_result;
-    out["stream"] = cam;
-    out["age_at_publish_ms"] = {{"note", "since start, incl. warm-up; DurationStats buckets (1 ms above 1 ms: upper edge)"},
-                                {"mean", ages.mean() / 1000.0},
-                                {"p50", ages.percentile(0.5) / 1000.0},
-                                {"p99", ages.percentile(0.99) / 1000.0},
-                                {"max", ages.max() / 1000.0}};
-    out["age_at_receipt_ms"] = {{"received", rx.age_ms.size()},
-                                {"stamp_hz", stamp_hz},
-                                {"p50", quantile(rx.age_ms, 0.5)},
-                                {"p99", quantile(rx.age_ms, 0.99)},
-                                {"max", quantile(rx.age_ms, 1.0)}};
-    out["process_cpu_s"] = process_cpu;
-    std::error_code ec;
-    fs::remove_all(dir, ec);
-    std::printf("%s\n", out.dump(2).c_str());
+    std::printf("%s\n", run_bench(options).dump(2).c_str());
     return 0;
   });
 }
