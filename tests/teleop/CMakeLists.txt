@@ -14,3 +14,9 @@ add_dependencies(test_teleop_app gap-teleop)
 gap_add_test(test_teleop_alloc
   SOURCES test_teleop_alloc.cpp
   LIBS gap::teleop gap_alloc_counter)
+if(TARGET gap_sim_bridge)
+  gap_add_test(test_teleop_servo_sim
+    SOURCES test_teleop_servo_sim.cpp
+    LIBS gap::teleop gap::controller gap::sim_bridge
+    LABELS integration)
+endif()
