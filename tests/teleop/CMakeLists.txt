@@ -20,3 +20,10 @@ if(TARGET gap_sim_bridge)
     LIBS gap::teleop gap::controller gap::sim_bridge
     LABELS integration)
 endif()
+if(TARGET gap-sim)
+  gap_add_test(test_teleop_processes
+    SOURCES test_teleop_processes.cpp
+    LIBS gap::teleop
+    LABELS integration processes)
+  add_dependencies(test_teleop_processes gap-teleop gap-sim gap-servo)
+endif()
