@@ -24,6 +24,6 @@ if(TARGET gap-sim)
   gap_add_test(test_teleop_processes
     SOURCES test_teleop_processes.cpp
     LIBS gap::teleop
-    LABELS integration processes)
+    LABELS integration)
   add_dependencies(test_teleop_processes gap-teleop gap-sim gap-servo)
 endif()
