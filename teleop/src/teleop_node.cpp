@@ -42,6 +42,7 @@ TeleopNode::TeleopNode(gap::LcmNode& node, const TeleopConfig& config, InputDevi
       arm_state_clock_(config.clock == "arm_state"),
       state_sub_(node, gap::channels::kArmState, clock_),
       task_sub_(node, gap::channels::kSimTask),
+      estop_sub_(node, gap::channels::kEstop),
       chunk_pub_(node, gap::channels::kPolicyAction),
       episode_pub_(node, gap::channels::kEpisode) {
   dt_ = 1.0 / config_.rate_hz;
@@ -195,20 +196,26 @@ void TeleopNode::tick(int64_t now) noexcept {
   const bool fresh = finite_pose(state) &&
                      (arm_state_clock_ || static_cast<double>(clock_->now_us() - state_sub_.receive_time_us()) <=
                                               config_.state_timeout_ms * 1e3);
+  // An e-stopped or disabled arm: stop asking, and start again from the measured tool after
+  // the release (the servo accepts only chunks computed after it anyway).
+  const gap::estop_t* estop = estop_sub_.latest();
+  const bool arm_ready = (state.fault_flags & (gap::arm_state_t::FAULT_ESTOP | gap::arm_state_t::FAULT_DISABLED)) == 0 &&
+                         (estop == nullptr || !estop->engage);
   const int64_t timeout_us = static_cast<int64_t>(config_.deadman_timeout_s * 1e6);
   const bool recent = command_.last_event_us != std::numeric_limits<int64_t>::min() &&
                       now - command_.last_event_us <= timeout_us;
   const bool held = command_.deadman_is_button && config_.held_button_is_input;
   const bool deadman = command_.device_ok && command_.deadman && !command_.quit;
   const bool active = deadman && (held || recent);
-  if (!active || !fresh) {
+  if (!active || !fresh || !arm_ready) {
     pending_gripper_ = GripperRequest::kNone;
     if (active && !fresh) ++counters_.stale_state;
+    if (active && fresh && !arm_ready) ++counters_.arm_stopped;
     if (engaged_) {
       if (!deadman) ++counters_.deadman_releases;
       else if (!active) ++counters_.deadman_timeouts;
       engaged_ = false;
-      if (config_.stop_chunk && fresh) {
+      if (config_.stop_chunk && fresh && arm_ready) {
         advance_target(state);
         last_v_.setZero();
         last_w_.setZero();

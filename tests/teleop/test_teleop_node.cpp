@@ -3,6 +3,7 @@
 // stops them too. Time is a ManualClock advanced in 1 ms steps: no wall-clock dependence.
 #include <catch2/catch.hpp>
 
+#include <gap/estop_t.hpp>
 #include <gap/sim_task_t.hpp>
 
 #include <memory>
@@ -292,4 +293,29 @@ TEST_CASE("with clock = arm_state the teleop clock is ARM_STATE time") {
   for (const auto& c : chunks) CHECK(c.utime == c.obs_utime);
   CHECK(rig.seen(chunks.size() - 1) <= 1.101);
   CHECK(is_hold(chunks.back()));
+}
+
+TEST_CASE("an engaged ESTOP stops the chunks, and after the release teleop starts again from the measured tool") {
+  Script s;
+  s.key(0.1, BTN_TL, 1).abs(0.1, ABS_Y, -32767);
+  TeleopConfig config = base_config();
+  config.exit_at_end = false;
+  Rig rig(config, gamepad(s.write("estop")));
+  gap::Publisher<gap::estop_t> estop_pub(rig.node, gap::channels::kEstop);
+  rig.run_until(0.8);
+  gap::estop_t e{};
+  e.engage = true;
+  e.source = "test";
+  estop_pub.publish(&e);
+  const size_t before = rig.rec.chunk_list.size();
+  REQUIRE(before >= 6);
+  rig.run_until(1.5);
+  CHECK(rig.rec.chunk_list.size() <= before + 1);  // at most the tick that was already due
+  CHECK(rig.teleop->counters().arm_stopped > 0);
+  CHECK(!rig.teleop->engaged());
+  e.engage = false;
+  estop_pub.publish(&e);
+  rig.run_until(2.0);
+  CHECK(rig.rec.chunk_list.size() > before + 3);
+  CHECK(rig.teleop->counters().engagements == 2);
 }

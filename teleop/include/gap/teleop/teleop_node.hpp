@@ -18,6 +18,7 @@
 #include <gap/action_chunk_t.hpp>
 #include <gap/arm_state_t.hpp>
 #include <gap/episode_t.hpp>
+#include <gap/estop_t.hpp>
 #include <gap/sim_task_t.hpp>
 
 #include <Eigen/Geometry>
@@ -49,6 +50,7 @@ struct TeleopCounters {
   uint64_t deadman_releases = 0;    ///< engaged -> the device's deadman released / device lost
   uint64_t deadman_timeouts = 0;    ///< engaged -> no input for deadman_timeout_s
   uint64_t stale_state = 0;         ///< ticks without a fresh ARM_STATE while the operator held the deadman
+  uint64_t arm_stopped = 0;         ///< ticks with the arm e-stopped or disabled while the operator held the deadman
   uint64_t episodes_started = 0;
   uint64_t episodes_succeeded = 0;
   uint64_t episodes_failed = 0;
@@ -96,6 +98,7 @@ class TeleopNode {
   bool arm_state_clock_ = false;
   gap::LatestSubscription<gap::arm_state_t> state_sub_;
   gap::LatestSubscription<gap::sim_task_t> task_sub_;
+  gap::LatestSubscription<gap::estop_t> estop_sub_;  ///< engaged e-stop: no chunks (re-anchor after the release)
   gap::Publisher<gap::action_chunk_t> chunk_pub_;
   gap::Publisher<gap::episode_t> episode_pub_;
   gap::action_chunk_t chunk_{};
