@@ -8,10 +8,12 @@
 
 #include <algorithm>
 #include <cerrno>
+#include <cstdint>
 #include <cmath>
 #include <cstdlib>
 #include <cstring>
 #include <fstream>
+#include <sstream>
 #include <stdexcept>
 
 namespace gap::teleop {
@@ -46,6 +48,7 @@ constexpr NamedCode kCodes[] = {
     GAP_KEY(BTN_START), GAP_KEY(BTN_MODE), GAP_KEY(BTN_THUMBL), GAP_KEY(BTN_THUMBR),
     GAP_KEY(BTN_DPAD_UP), GAP_KEY(BTN_DPAD_DOWN), GAP_KEY(BTN_DPAD_LEFT), GAP_KEY(BTN_DPAD_RIGHT),
     GAP_KEY(KEY_SPACE), GAP_KEY(KEY_ENTER), GAP_KEY(KEY_ESC), GAP_KEY(KEY_BACKSPACE),
+    {"SYN_REPORT", EV_SYN, SYN_REPORT},  // scripts: a record that only marks time (the end)
 };
 #undef GAP_ABS
 #undef GAP_REL
@@ -65,8 +68,8 @@ double apply_deadzone(double v, double deadzone) {
 void EvdevConfig::bind(gap::ConfigSchema& s, const std::string& p) {
   s.add(p + "device", &device, {},
         "/dev/input/eventN (better /dev/input/by-id/...-event-joystick), a pty / FIFO, or a recorded input_event file");
-  s.add(p + "mode", &mode, {"auto", "live", "replay"},
-        "auto: a regular file is replayed at its records' pace, anything else read live");
+  s.add(p + "mode", &mode, {"auto", "live", "replay", "script"},
+        "auto: *.txt is a text script, another regular file a recording (both replayed at their pace), anything else live");
   s.add(p + "grab", &grab, "EVIOCGRAB: the desktop does not also act on the device");
   s.add(p + "reopen_s", &reopen_s, 0.05, 60.0, "retry period after the device is lost [s]");
   s.add(p + "abs_range", &abs_range, 2, 2, -1e9, 1e9,
@@ -142,6 +145,32 @@ input_event make_input_event(double t_s, uint16_t type, uint16_t code, int32_t v
   return ev;
 }
 
+std::vector<input_event> parse_input_script(const std::string& text, const std::string& source) {
+  std::vector<input_event> out{make_input_event(0.0, EV_SYN, SYN_REPORT, 0)};
+  std::istringstream in(text);
+  std::string line;
+  for (int number = 1; std::getline(in, line); ++number) {
+    const size_t hash = line.find('#');
+    if (hash != std::string::npos) line.erase(hash);
+    std::istringstream fields(line);
+    std::string code_text, rest;
+    double t = 0.0;
+    long long value = 0;
+    if (!(fields >> t)) {
+      if (line.find_first_not_of(" \t\r") == std::string::npos) continue;  // blank
+      throw gap::ConfigError(source, "line " + std::to_string(number), "expected TIME_S CODE VALUE: \"" + line + "\"");
+    }
+    if (!(fields >> code_text >> value) || (fields >> rest) || !std::isfinite(t) || t < 0.0 ||
+        value < INT32_MIN || value > INT32_MAX)
+      throw gap::ConfigError(source, "line " + std::to_string(number), "expected TIME_S CODE VALUE: \"" + line + "\"");
+    const EventCode c = parse_event_code(code_text, "line " + std::to_string(number), source);
+    if (c.invert) throw gap::ConfigError(source, "line " + std::to_string(number), "no '-' in a script: give the value's sign");
+    out.push_back(make_input_event(t, c.type, c.code, static_cast<int32_t>(value)));
+    out.push_back(make_input_event(t, EV_SYN, SYN_REPORT, 0));
+  }
+  return out;
+}
+
 bool write_input_events(const std::string& path, const std::vector<input_event>& events) {
   std::ofstream f(path, std::ios::binary | std::ios::trunc);
   if (!f) return false;
@@ -206,8 +235,16 @@ EvdevDevice::EvdevDevice(const EvdevConfig& config) : config_(config) {
   if (config_.device.empty()) throw gap::ConfigError("teleop.evdev", p + "device", "no evdev device given (--device or teleop.evdev.device)");
   struct stat st {};
   const bool regular = ::stat(config_.device.c_str(), &st) == 0 && S_ISREG(st.st_mode);
-  replay_ = config_.mode == "replay" || (config_.mode == "auto" && regular);
-  if (replay_) {
+  const bool txt = config_.device.size() > 4 && config_.device.compare(config_.device.size() - 4, 4, ".txt") == 0;
+  const bool script = config_.mode == "script" || (config_.mode == "auto" && regular && txt);
+  replay_ = script || config_.mode == "replay" || (config_.mode == "auto" && regular);
+  if (script) {
+    std::ifstream f(config_.device);
+    if (!f) throw std::runtime_error("cannot read input script " + config_.device);
+    const std::string text((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
+    replay_events_ = parse_input_script(text, config_.device);
+    name_ = "script " + config_.device;
+  } else if (replay_) {
     std::ifstream f(config_.device, std::ios::binary);
     if (!f) throw std::runtime_error("cannot read recorded input " + config_.device);
     const std::string bytes((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());

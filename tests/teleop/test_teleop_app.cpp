@@ -2,6 +2,7 @@
 // anything starts, a keyboard without a terminal exits 1.
 #include <catch2/catch.hpp>
 
+#include <cstdlib>
 #include <string>
 
 #include "run_process.hpp"
@@ -37,8 +38,13 @@ TEST_CASE("gap-teleop configuration errors exit 2") {
     CHECK(r.code == 2);
     CHECK(r.output.find("configuration error") != std::string::npos);
   }
-  const auto r = gap::testing::run_process(kTeleop + " --config /nonexistent/teleop.toml");
+  auto r = gap::testing::run_process(kTeleop + " --config /nonexistent/teleop.toml");
   CHECK(r.code == 2);
+  const std::string script = std::string(GAP_BINARY_DIR) + "/tests/bad_teleop_script.txt";
+  std::system(("printf '0.1 BTN_TL 1\\n0.2 ABS_WHAT 3\\n' > " + script).c_str());
+  r = gap::testing::run_process(kTeleop + kConfig + " --input evdev --device " + script + " --lcm-url memq://");
+  CHECK(r.code == 2);
+  CHECK(r.output.find("line 2") != std::string::npos);
 }
 
 TEST_CASE("gap-teleop with the keyboard and no terminal exits 1 with a reason") {

@@ -263,3 +263,37 @@ TEST_CASE("the keyboard's terminal hanging up releases the deadman") {
   CHECK(!cmd.deadman);
   CHECK(cmd.linear.norm() == 0.0);
 }
+
+TEST_CASE("text input scripts: parsed, replayed like recordings, errors name the line") {
+  const auto ev = parse_input_script("# a script\n0.3 BTN_TL 1\n\n0.4 ABS_Y -32767  # stick up\n1.0 KEY:304 1\n", "s.txt");
+  REQUIRE(ev.size() == 7);  // SYN at 0, then each record with its SYN_REPORT
+  CHECK((ev[1].type == EV_KEY && ev[1].code == BTN_TL && ev[1].value == 1));
+  CHECK(ev[1].input_event_sec == 0);
+  CHECK(ev[1].input_event_usec == 300000);
+  CHECK((ev[2].type == EV_SYN && ev[2].code == SYN_REPORT));
+  CHECK((ev[3].type == EV_ABS && ev[3].code == ABS_Y && ev[3].value == -32767));
+  CHECK((ev[5].type == EV_KEY && ev[5].code == BTN_SOUTH));
+  for (const char* bad : {"0.1 ABS_NOPE 1\n", "0.1 BTN_TL\n", "-1 BTN_TL 1\n", "0.1 -ABS_Y 5\n", "x BTN_TL 1\n",
+                          "0.1 BTN_TL 1 2\n", "0.1 ABS_Y 99999999999\n"}) {
+    INFO(bad);
+    CHECK_THROWS_AS(parse_input_script(bad, "s.txt"), gap::ConfigError);
+  }
+  const std::string path = scratch_path("script") + ".txt";
+  {
+    std::ofstream f(path);
+    f << "0.5 BTN_TL 1\n0.5 ABS_Y -32767\n";
+  }
+  EvdevConfig c;
+  c.device = path;
+  EvdevDevice dev(c);
+  CHECK(std::string(dev.kind()) == "evdev-replay");
+  OperatorCommand cmd;
+  dev.poll(0, &cmd);
+  CHECK(!cmd.deadman);
+  dev.poll(499'000, &cmd);
+  CHECK(!cmd.deadman);  // script times are from its start
+  dev.poll(500'000, &cmd);
+  CHECK(cmd.deadman);
+  CHECK(cmd.linear.x() == Approx(1.0).margin(1e-3));
+  CHECK(dev.finished());
+}

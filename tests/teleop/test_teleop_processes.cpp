@@ -10,6 +10,7 @@
 #include <gap/episode_t.hpp>
 
 #include <csignal>
+#include <fstream>
 #include <map>
 #include <string>
 
@@ -37,13 +38,18 @@ std::unique_ptr<gap::ChildProcess> spawn(std::vector<std::string> argv, const st
 
 TEST_CASE("processes: gap-sim + gap-servo + gap-teleop from a scripted input file over udpm", "[processes]") {
   const std::string url = "udpm://239.255.76.67:" + std::to_string(8100 + ::getpid() % 150) + "?ttl=0";
-  Script s;
-  s.tap(0.2, BTN_START);
-  s.key(0.3, BTN_TL, 1).abs(0.4, ABS_Y, -32767).abs(1.4, ABS_Y, 0);  // +x, 0.1 m/s for 1 s
-  s.key(2.0, BTN_TL, 0);
-  s.tap(2.5, BTN_NORTH);
-  s.add(3.0, EV_SYN, SYN_REPORT, 0);
-  const std::string script = s.write("processes");
+  // A text script (mode auto: *.txt), as a launch file would give gap-teleop.
+  const std::string script = scratch_path("processes") + ".txt";
+  {
+    std::ofstream f(script);
+    f << "# time_s code value\n"
+         "0.20 BTN_START 1\n0.25 BTN_START 0\n"  // begin an episode
+         "0.30 BTN_TL 1\n"                          // deadman
+         "0.40 ABS_Y -32767\n1.40 ABS_Y 0\n"       // +x at 0.1 m/s for 1 s
+         "2.00 BTN_TL 0\n"                          // release: the arm holds
+         "2.50 BTN_NORTH 1\n2.55 BTN_NORTH 0\n"    // success
+         "3.00 SYN_REPORT 0\n";                     // the end: gap-teleop exits
+  }
 
   gap::LcmNode node(url);
   std::map<int64_t, Eigen::Vector3d> tool;  // ARM_STATE utime -> tool position

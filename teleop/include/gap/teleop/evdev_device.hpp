@@ -22,7 +22,7 @@ namespace gap::teleop {
 /// "KEY:304"), or "" (unmapped); a leading '-' inverts an axis.
 struct EvdevConfig {
   std::string device;          ///< /dev/input/event*, /dev/input/by-id/..., a pty / FIFO, or a recorded file
-  std::string mode = "auto";   ///< auto (regular file: replay, else live) | live | replay
+  std::string mode = "auto";   ///< auto (*.txt: script, other regular file: replay, else live) | live | replay | script
   bool grab = true;            ///< EVIOCGRAB: the desktop does not also act on the device
   double reopen_s = 1.0;       ///< retry period after the device is lost [s]
   std::vector<double> abs_range = {-32768.0, 32767.0};  ///< ABS range where the device cannot be asked (files, ptys; hats are -1..1)
@@ -64,6 +64,11 @@ EventCode parse_event_code(const std::string& text, const std::string& key, cons
 bool write_input_events(const std::string& path, const std::vector<input_event>& events);
 /// One record at time t [s].
 input_event make_input_event(double t_s, uint16_t type, uint16_t code, int32_t value);
+/// Parses a text script, one event a line: `TIME_S CODE VALUE` ("0.3 BTN_TL 1",
+/// "0.4 ABS_Y -32767"; '#' starts a comment), each followed by a SYN_REPORT; the type comes
+/// from the code's name. Time 0 is the script's start (a SYN_REPORT at 0 comes first).
+/// @throws ConfigError naming `source` and the line.
+std::vector<input_event> parse_input_script(const std::string& text, const std::string& source);
 
 class EvdevDevice final : public InputDevice {
  public:
