@@ -10,6 +10,7 @@
 #include "gap/teleop/evdev_device.hpp"
 #include "gap/teleop/keyboard_device.hpp"
 #include "gap/teleop/teleop_node.hpp"
+#include "gap/teleop_leader/leader_arm_device.hpp"
 
 namespace {
 void on_hangup(int /*signal*/) { gap::request_stop(); }  // ssh closed: end cleanly, restore the terminal
@@ -22,8 +23,9 @@ int main(int argc, char** argv) {
   gap::StandardOptions options;
   gap::add_standard_options(app, options);
   std::string input, device;
-  app.add_option("--input", input, "keyboard | evdev (same as --set teleop.input=...)");
-  app.add_option("--device", device, "the device or recorded file (teleop.evdev.device / teleop.keyboard.device)");
+  app.add_option("--input", input, "keyboard | evdev | leader (same as --set teleop.input=...)");
+  app.add_option("--device", device,
+                 "the device, script or recorded file (teleop.evdev.device / keyboard.device / leader.port)");
   gap::teleop::TeleopConfig config;
   gap::ConfigSchema schema;
   config.bind(schema);
@@ -34,6 +36,7 @@ int main(int argc, char** argv) {
     if (!device.empty()) {
       options.overrides.push_back("teleop.evdev.device=\"" + device + "\"");
       options.overrides.push_back("teleop.keyboard.device=\"" + device + "\"");
+      options.overrides.push_back("teleop.leader.port=\"" + device + "\"");
     }
     if (!gap::apply_standard_options(options, schema)) return 0;
     if (config.input == "evdev") {  // a bad mapping is a configuration error, before anything starts
@@ -52,6 +55,9 @@ int main(int argc, char** argv) {
       auto e = std::make_unique<gap::teleop::EvdevDevice>(config.evdev);
       GAP_LOG_INFO("evdev input: %s (%s)", e->device_name().c_str(), e->kind());
       dev = std::move(e);
+    } else if (config.input == "leader") {
+      dev = std::make_unique<gap::teleop_leader::LeaderArmDevice>(config.leader);
+      GAP_LOG_INFO("leader arm on %s: move it to the follower's pose to engage", config.leader.port.c_str());
     } else {
       dev = std::make_unique<gap::teleop::KeyboardDevice>(config.keyboard);
       std::fputs(gap::teleop::keyboard_help(), stderr);

@@ -207,7 +207,23 @@ void TeleopNode::tick(int64_t now) noexcept {
   const bool held = command_.deadman_is_button && config_.held_button_is_input;
   const bool deadman = command_.device_ok && command_.deadman && !command_.quit;
   const bool active = deadman && (held || recent);
-  if (!active || !fresh || !arm_ready) {
+  // Joint targets (a leader arm): the follower's joint count, and at engagement every joint
+  // already close to its target (the servo would otherwise sweep the arm over at full speed).
+  const int n = command_.num_joints;
+  bool joints_ok = true;
+  if (n > 0 && active && fresh && arm_ready) {
+    if (state.num_joints != n || state.q.size() != static_cast<size_t>(n)) {
+      joints_ok = false;
+      ++counters_.joint_mismatch;
+    } else if (!engaged_) {
+      for (int j = 0; j < n; ++j)
+        if (!(std::fabs(command_.joint_q[static_cast<size_t>(j)] - state.q[static_cast<size_t>(j)]) <=
+              config_.joint_sync_tolerance_rad))
+          joints_ok = false;
+      if (!joints_ok) ++counters_.out_of_sync;
+    }
+  }
+  if (!active || !fresh || !arm_ready || !joints_ok) {
     pending_gripper_ = GripperRequest::kNone;
     if (active && !fresh) ++counters_.stale_state;
     if (active && fresh && !arm_ready) ++counters_.arm_stopped;
@@ -242,7 +258,19 @@ void TeleopNode::tick(int64_t now) noexcept {
     advance_target(state);
   }
   apply_gripper_request();
-  velocities(&last_v_, &last_w_, &last_g_);
+  if (n > 0) {  // hold the leader's pose over the chunk
+    last_v_.setZero();
+    last_w_.setZero();
+    last_g_ = 0.0;
+    num_joint_targets_ = n;
+    for (int j = 0; j < n; ++j) joint_target_[static_cast<size_t>(j)] = command_.joint_q[static_cast<size_t>(j)];
+    if (command_.gripper_opening >= 0.0) gripper_target_ = std::clamp(command_.gripper_opening, 0.0, 1.0);
+    target_p_ = Eigen::Vector3d(state.ee_position[0], state.ee_position[1], state.ee_position[2]);
+    target_q_ = gap::quat_from_wxyz(state.ee_orientation).normalized();
+  } else {
+    num_joint_targets_ = 0;
+    velocities(&last_v_, &last_w_, &last_g_);
+  }
   publish_chunk(state);
 }
 
@@ -264,6 +292,15 @@ void TeleopNode::publish_chunk(const gap::arm_state_t& state) noexcept {
     o[2] = q.y();
     o[3] = q.z();
     chunk_.gripper[i] = std::clamp(gripper_target_ + last_g_ * t, 0.0, 1.0);
+  }
+  // KIND_JOINT for joint targets (the tool pose above is then only a valid filler: the
+  // measured one); the vectors are sized once, at the first joint chunk.
+  const size_t nj = static_cast<size_t>(num_joint_targets_);
+  chunk_.kind = nj > 0 ? gap::action_chunk_t::KIND_JOINT : gap::action_chunk_t::KIND_EE_ABSOLUTE;
+  chunk_.num_joints = num_joint_targets_;
+  for (auto& row : chunk_.joint_q) {
+    row.resize(nj);
+    for (size_t j = 0; j < nj; ++j) row[j] = joint_target_[j];
   }
   chunk_pub_.publish(&chunk_);
   ++counters_.chunks;

@@ -27,3 +27,8 @@ if(TARGET gap-sim)
     LABELS integration)
   add_dependencies(test_teleop_processes gap-teleop gap-sim gap-servo)
 endif()
+if(TARGET gap_drivers_emu)
+  gap_add_test(test_teleop_leader
+    SOURCES test_teleop_leader.cpp
+    LIBS gap::teleop_leader gap_drivers_emu)
+endif()

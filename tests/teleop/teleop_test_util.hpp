@@ -90,6 +90,7 @@ class FakeArm {
     pub_.publish(&state_);
   }
   Eigen::Vector3d position() const { return position_; }
+  void set_q(size_t joint, double q) { state_.q[joint] = q; }
   bool follow = true;
 
  private:

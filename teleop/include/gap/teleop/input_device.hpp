@@ -41,6 +41,12 @@ struct OperatorCommand {
   /// only: garbage does not keep the deadman alive).
   int64_t last_event_us = std::numeric_limits<int64_t>::min();
   bool device_ok = true;  ///< false while the device is unplugged / unreadable
+  /// Absolute joint targets in the follower's joint order (a leader arm): num_joints > 0
+  /// makes the node publish KIND_JOINT chunks instead of integrating velocities.
+  static constexpr int kMaxJointTargets = 16;
+  int num_joints = 0;
+  std::array<double, kMaxJointTargets> joint_q{};  ///< [rad]
+  double gripper_opening = -1.0;  ///< absolute gripper target in [0, 1]; < 0: none
   bool quit = false;      ///< the operator asked gap-teleop to end
 
   static constexpr int kMaxRequests = 16;

@@ -11,8 +11,24 @@
 
 namespace gap::teleop {
 
+/// A leader arm: a second Dynamixel chain read with torque off (gap::teleop_leader's device).
+/// Follower joint i = direction[i] (leader angle - zero_offset[i]).
+struct LeaderArmConfig {
+  std::string port;                             ///< serial device (/dev/serial/by-id/..., a pty)
+  int baud = 1000000;
+  std::vector<double> ids = {1, 2, 3, 4, 5, 6};  ///< servo ids in the follower's joint order
+  int gripper_id = 0;                           ///< servo id of the leader's gripper / trigger (0: none)
+  std::vector<double> direction;                ///< +1 / -1 per joint (empty: all +1)
+  std::vector<double> zero_offset;              ///< [rad] per joint (empty: all 0)
+  double gripper_closed_rad = -0.5;             ///< leader gripper angle read as closed (0)
+  double gripper_open_rad = 0.5;                ///< and as open (1)
+  double read_period_ms = 5.0;                  ///< read the chain at most this often
+  double reply_timeout_ms = 3.0;
+  void bind(gap::ConfigSchema& schema, const std::string& prefix);
+};
+
 struct TeleopConfig {
-  std::string input = "keyboard";  ///< keyboard | evdev
+  std::string input = "keyboard";  ///< keyboard | evdev | leader
   std::string clock = "monotonic"; ///< monotonic | arm_state (lockstep: ARM_STATE utime is the clock)
   double rate_hz = 10.0;           ///< chunk rate; chunk dt = 1 / rate_hz
   int horizon = 9;                 ///< steps per chunk
@@ -29,6 +45,8 @@ struct TeleopConfig {
   double deadman_timeout_s = 0.6;   ///< no accepted input event this long: no more chunks
   bool held_button_is_input = true; ///< a held deadman button (evdev) counts as input
   bool stop_chunk = true;      ///< on disengaging, one chunk holding the current target
+  /// Joint targets (leader arm): engage only once every joint is within this of the follower's.
+  double joint_sync_tolerance_rad = 0.15;
   double state_timeout_ms = 200;   ///< (monotonic clock) no chunks from an ARM_STATE older than this
   bool exit_at_end = true;     ///< exit when a replay / input stream ends
   std::string source = "teleop";   ///< POLICY_ACTION.source
@@ -40,6 +58,7 @@ struct TeleopConfig {
 
   KeyboardConfig keyboard;
   EvdevConfig evdev;
+  LeaderArmConfig leader;
 
   void bind(gap::ConfigSchema& schema);
 };

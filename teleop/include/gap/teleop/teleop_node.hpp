@@ -23,6 +23,7 @@
 
 #include <Eigen/Geometry>
 
+#include <array>
 #include <cstdint>
 
 #include "gap/common/clock.hpp"
@@ -50,6 +51,8 @@ struct TeleopCounters {
   uint64_t deadman_releases = 0;    ///< engaged -> the device's deadman released / device lost
   uint64_t deadman_timeouts = 0;    ///< engaged -> no input for deadman_timeout_s
   uint64_t stale_state = 0;         ///< ticks without a fresh ARM_STATE while the operator held the deadman
+  uint64_t out_of_sync = 0;         ///< joint targets: ticks not engaged because a joint was beyond joint_sync_tolerance_rad
+  uint64_t joint_mismatch = 0;      ///< joint targets: ticks whose joint count differs from ARM_STATE's
   uint64_t arm_stopped = 0;         ///< ticks with the arm e-stopped or disabled while the operator held the deadman
   uint64_t episodes_started = 0;
   uint64_t episodes_succeeded = 0;
@@ -117,6 +120,8 @@ class TeleopNode {
   Eigen::Vector3d last_w_ = Eigen::Vector3d::Zero();
   double last_g_ = 0.0;
   GripperRequest pending_gripper_ = GripperRequest::kNone;  ///< applied at the next tick if engaged
+  std::array<double, OperatorCommand::kMaxJointTargets> joint_target_{};  ///< joint mode: held target
+  int num_joint_targets_ = 0;  ///< > 0: the chunks are KIND_JOINT
   // The open episode.
   bool episode_open_ = false;
   gap::EpisodeResult episode_{};
