@@ -50,7 +50,7 @@ int main(int argc, char** argv) {
     sa.sa_handler = on_hangup;
     sigaction(SIGHUP, &sa, nullptr);
     gap::LcmNode node(options.lcm_url);
-    std::unique_ptr<gap::teleop::InputDevice> dev;
+    std::unique_ptr<gap::teleop::InputDevice> dev, marks_keyboard, combined;
     if (config.input == "evdev") {
       auto e = std::make_unique<gap::teleop::EvdevDevice>(config.evdev);
       GAP_LOG_INFO("evdev input: %s (%s)", e->device_name().c_str(), e->kind());
@@ -58,11 +58,17 @@ int main(int argc, char** argv) {
     } else if (config.input == "leader") {
       dev = std::make_unique<gap::teleop_leader::LeaderArmDevice>(config.leader);
       GAP_LOG_INFO("leader arm on %s: move it to the follower's pose to engage", config.leader.port.c_str());
+      if (config.leader.keyboard_marks) {  // a leader has no buttons: episodes from the keyboard
+        marks_keyboard = std::make_unique<gap::teleop::KeyboardDevice>(config.keyboard);
+        std::fputs("episode marks: b begin, y success, n failure, u discard, q quit\n", stderr);
+        combined = std::make_unique<gap::teleop::MarksFrom>(*dev, *marks_keyboard);
+      }
     } else {
       dev = std::make_unique<gap::teleop::KeyboardDevice>(config.keyboard);
       std::fputs(gap::teleop::keyboard_help(), stderr);
     }
-    gap::teleop::TeleopNode teleop(node, config, *dev);
+    gap::teleop::InputDevice& input_device = combined ? *combined : *dev;
+    gap::teleop::TeleopNode teleop(node, config, input_device);
     GAP_LOG_INFO("teleop on %s, session %lld, %.0f Hz, horizon %d", node.url().c_str(),
                  static_cast<long long>(teleop.session()), config.rate_hz, config.horizon);
     bool was_engaged = false, was_open = false;

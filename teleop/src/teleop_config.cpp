@@ -47,6 +47,8 @@ void LeaderArmConfig::bind(gap::ConfigSchema& s, const std::string& p) {
   s.add(p + "gripper_open_rad", &gripper_open_rad, -7.0, 7.0, "leader gripper angle read as open [rad]");
   s.add(p + "read_period_ms", &read_period_ms, 1.0, 100.0, "read the chain at most this often [ms]");
   s.add(p + "reply_timeout_ms", &reply_timeout_ms, 0.5, 50.0, "wait this long for the servos' replies [ms]");
+  s.add(p + "keyboard_marks", &keyboard_marks,
+        "episode marks (b y n u q) from the terminal's keyboard beside the leader (teleop.keyboard.device)");
 }
 
 }  // namespace gap::teleop

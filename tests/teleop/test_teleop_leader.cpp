@@ -3,10 +3,14 @@
 // chunks only once the follower is in sync, and a chain that stops answering stops them.
 #include <catch2/catch.hpp>
 
+#include <fcntl.h>
+#include <unistd.h>
+
 #include <chrono>
 #include <thread>
 
 #include "dynamixel_bus_emulator.hpp"
+#include "gap/teleop/keyboard_device.hpp"
 #include "gap/teleop/teleop_node.hpp"
 #include "gap/teleop_leader/leader_arm_device.hpp"
 #include "teleop_test_util.hpp"
@@ -113,4 +117,32 @@ TEST_CASE("leader arm teleop: KIND_JOINT chunks once in sync, stopped when the c
   CHECK(rec.chunk_list.size() <= before + 8);  // 0.6 s of timeout at 10 Hz, + the stop chunk
   CHECK(rec.chunk_list.back().kind == +gap::action_chunk_t::KIND_JOINT);
   CHECK(dev.counters().ignored > 0);
+}
+
+TEST_CASE("MarksFrom: motion from the leader, episode marks from a keyboard") {
+  Bus bus;
+  gap::teleop_leader::LeaderArmDevice leader(leader_config(bus.path));
+  const int master = ::posix_openpt(O_RDWR | O_NOCTTY);
+  REQUIRE(master >= 0);
+  REQUIRE(::grantpt(master) == 0);
+  REQUIRE(::unlockpt(master) == 0);
+  KeyboardConfig kc;
+  kc.device = ::ptsname(master);
+  KeyboardDevice keyboard(kc);
+  MarksFrom both(leader, keyboard);
+  OperatorCommand cmd;
+  REQUIRE(::write(master, "bwy", 3) == 3);  // begin, a motion key (not taken), success
+  int64_t now = 0;
+  for (int i = 0; i < 500 && cmd.num_episode_requests < 2; ++i) {
+    now += 10'000;
+    both.poll(now, &cmd);
+    std::this_thread::sleep_for(std::chrono::milliseconds(2));
+  }
+  REQUIRE(cmd.num_episode_requests == 2);
+  CHECK(cmd.episode_requests[0] == EpisodeRequest::kStart);
+  CHECK(cmd.episode_requests[1] == EpisodeRequest::kStopSuccess);
+  CHECK(cmd.linear.norm() == 0.0);  // the keyboard's motion keys do not drive
+  CHECK(cmd.num_joints == 6);       // the leader's reading
+  CHECK(std::string(both.kind()) == "leader");
+  ::close(master);
 }

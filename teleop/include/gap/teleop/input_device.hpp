@@ -95,3 +95,31 @@ class InputDevice {
 };
 
 }  // namespace gap::teleop
+
+namespace gap::teleop {
+
+/// Two devices as one: the motion (held state) from `primary`, the episode marks, gripper
+/// requests and quit of both. For a device without buttons (a leader arm) beside a keyboard.
+class MarksFrom final : public InputDevice {
+ public:
+  MarksFrom(InputDevice& primary, InputDevice& marks) noexcept : primary_(primary), marks_(marks) {}
+  void poll(int64_t now_us, OperatorCommand* cmd) noexcept override {
+    primary_.poll(now_us, cmd);
+    marks_.poll(now_us, &scratch_);
+    for (int i = 0; i < scratch_.num_episode_requests; ++i)
+      cmd->push_episode(scratch_.episode_requests[static_cast<size_t>(i)]);
+    if (scratch_.gripper_request != GripperRequest::kNone) cmd->gripper_request = scratch_.gripper_request;
+    cmd->quit = cmd->quit || scratch_.quit;
+    scratch_.clear_requests();
+  }
+  bool finished() const noexcept override { return primary_.finished(); }
+  const InputCounters& counters() const noexcept override { return primary_.counters(); }
+  const char* kind() const noexcept override { return primary_.kind(); }
+
+ private:
+  InputDevice& primary_;
+  InputDevice& marks_;
+  OperatorCommand scratch_{};
+};
+
+}  // namespace gap::teleop

@@ -24,6 +24,7 @@ struct LeaderArmConfig {
   double gripper_open_rad = 0.5;                ///< and as open (1)
   double read_period_ms = 5.0;                  ///< read the chain at most this often
   double reply_timeout_ms = 3.0;
+  bool keyboard_marks = true;                   ///< episode marks from this terminal's keyboard beside the leader
   void bind(gap::ConfigSchema& schema, const std::string& prefix);
 };
 
