@@ -34,7 +34,7 @@ add_subdirectory(common)
 add_subdirectory(sim_bridge)
 add_subdirectory(controller)
 add_subdirectory(drivers)
-add_subdirectory(teleop)   # gap-teleop: keyboard / evdev teleoperation, gap::common only
+add_subdirectory(teleop)   # gap-teleop: keyboard / evdev / leader-arm teleoperation (gap::teleop: common only)
 add_subdirectory(camera)   # gap-camera: V4L2 / file / synthetic cameras, OpenCV only
 add_subdirectory(trainer)
 add_subdirectory(inference)
