@@ -159,6 +159,21 @@ TEST_CASE("hostile logs: every intact episode survives, skips are counted") {
     rep = build_dataset({(dir / "a.lcmlog").string()}, (dir / "ds_all").string(), all);
     CHECK(rep.episodes_kept == 4);
   }
+  SECTION("an episode the operator discarded is never data, not even with --all") {
+    const fs::path dir = scratch("discarded");
+    SyntheticLogSpec spec;
+    spec.episodes = 3;
+    spec.discarded = {1};
+    write_synthetic_log((dir / "a.lcmlog").string(), spec);
+    BuildOptions all = small_images();
+    all.keep_unsuccessful = true;
+    auto rep = build_dataset({(dir / "a.lcmlog").string()}, (dir / "ds").string(), all);
+    CHECK(rep.episodes_kept == 2);
+    CHECK(rep.skipped["discarded"] == 1);
+    const Dataset ds = Dataset::open((dir / "ds").string());
+    REQUIRE(ds.episodes().size() == 2);
+    CHECK(ds.episodes()[1].episode == 2);
+  }
   SECTION("truncated tail") {
     const fs::path dir = scratch("truncated");
     SyntheticLogSpec spec;

@@ -256,6 +256,9 @@ class Builder {
 
   void close_episode(const gap::episode_t& stop) {
     std::unique_ptr<OpenEpisode> ep = std::move(open_);
+    // A discarded episode (gap-teleop: EVENT_STOP, success false, steps -1; docs/teleop.md)
+    // never becomes data, whatever keep_unsuccessful says.
+    if (stop.steps < 0) return void(++report.skipped["discarded"]);
     if (!stop.success && !opt_.keep_unsuccessful) return void(++report.skipped["unsuccessful"]);
     // An episode collected with execution noise carries the clean expert's chunks on
     // EXPERT_ACTION: those are the labels (DART); the executed POLICY_ACTION chunks are not.

@@ -135,7 +135,7 @@ std::vector<SyntheticEpisode> write_synthetic_log(const std::string& path, const
     Trajectory tr;
     SyntheticEpisode te;
     te.episode = e;
-    te.success = spec.failed.count(e) == 0;
+    te.success = spec.failed.count(e) == 0 && spec.discarded.count(e) == 0;
     for (int k = 0; k < ticks;) {
       Segment s;
       s.start_tick = k;
@@ -251,7 +251,7 @@ std::vector<SyntheticEpisode> write_synthetic_log(const std::string& path, const
       stop.event = gap::episode_t::EVENT_STOP;
       stop.success = te.success;
       stop.duration_s = ticks * 0.1;
-      stop.steps = ticks;
+      stop.steps = spec.discarded.count(e) > 0 ? -1 : ticks;  // gap-teleop's discard
       ev.push_back(encode(stop.utime, gap::channels::kEpisode, stop));
     }
     truth.push_back(te);

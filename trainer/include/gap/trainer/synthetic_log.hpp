@@ -28,6 +28,7 @@ struct SyntheticLogSpec {
   int64_t start_utime = 1'000'000'000;
   double rotation_speed = 0.3;  ///< [rad/s] peak angular speed in rotating segments
   std::set<int> failed;         ///< episodes that stop with success = false
+  std::set<int> discarded;      ///< episodes discarded by the operator (success false, steps -1)
   std::set<int> no_stop;        ///< episodes whose EPISODE stop is not written
   std::set<int> no_frames;      ///< episodes without any camera frame
   std::set<int> garbage;        ///< episodes with one undecodable ARM_STATE and one bad image
