@@ -37,7 +37,10 @@ std::unique_ptr<gap::ChildProcess> spawn(std::vector<std::string> argv, const st
 }  // namespace
 
 TEST_CASE("processes: gap-sim + gap-servo + gap-teleop from a scripted input file over udpm", "[processes]") {
-  const std::string url = "udpm://239.255.76.67:" + std::to_string(8100 + ::getpid() % 150) + "?ttl=0";
+  // A large receive buffer: gap-sim runs lockstep at full speed, ARM_STATE at several kHz, and
+  // a dropped datagram (EPISODE among them) would fail the test, not the stack.
+  const std::string url =
+      "udpm://239.255.76.67:" + std::to_string(8100 + ::getpid() % 150) + "?ttl=0&recv_buf_size=8388608";
   // A text script (mode auto: *.txt), as a launch file would give gap-teleop.
   const std::string script = scratch_path("processes") + ".txt";
   {

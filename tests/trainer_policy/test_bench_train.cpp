@@ -44,7 +44,9 @@ TEST_CASE("gap-bench train: every side of kernels, epochs and dense reports, wit
     CHECK(e[side]["samples_per_cpu_s_best"].get<double>() > 0);
   }
   // Both sides train on the same split: the same samples per epoch.
-  CHECK(e["cpp"]["samples_per_epoch"].get<double>() == e["python"]["samples_per_epoch"].get<double>());
+  // (a mean over the steady epochs: compared to rounding, the printed values can look equal)
+  INFO("cpp " << e["cpp"]["samples_per_epoch"].dump() << ", python " << e["python"]["samples_per_epoch"].dump());
+  CHECK(e["cpp"]["samples_per_epoch"].get<double>() == Approx(e["python"]["samples_per_epoch"].get<double>()).epsilon(1e-9));
   REQUIRE(j["dense"].size() == 1);
   CHECK(j["dense"][0]["shapes"].size() == 15);
 }
