@@ -201,7 +201,7 @@ void draw_plot(const Grid& g, const std::map<Key, MethodCell>& table, const std:
   const std::vector<plot::Color> palette = {{31, 119, 180}, {255, 127, 14}, {44, 160, 44}, {214, 39, 40},
                                             {148, 103, 189}, {140, 86, 75}, {227, 119, 194}, {127, 127, 127}};
   plot::Panel p;
-  p.title = g.name + ": success rate in percent, mean +- std over training seeds";
+  p.title = g.name + ": success %, mean +- std over seeds";  // fits the 640 px figure
   p.x_min = -0.5;
   p.x_max = static_cast<double>(columns.size()) - 0.5;
   p.y_min = 0;
