@@ -1,6 +1,8 @@
 // Gathering a study (gather.hpp): study.json, study.md, study.png.
 #include "gap/study/gather.hpp"
 
+#include "json_file.hpp"
+
 #include <nlohmann/json.hpp>
 
 #include <algorithm>
@@ -48,16 +50,6 @@ std::vector<Rollout> read_rollouts(const std::string& path) {
     throw std::runtime_error(path + ": not gap-eval's results.json: " + e.what());
   }
   return out;
-}
-
-json read_json_file(const std::string& path) {
-  std::ifstream in(path);
-  if (!in) throw std::runtime_error("cannot read " + path);
-  try {
-    return json::parse(in);
-  } catch (const json::exception& e) {
-    throw std::runtime_error(path + ": not valid JSON: " + e.what());
-  }
 }
 
 std::string fixed(double v, int digits) {
@@ -274,7 +266,7 @@ GatherSummary gather(const std::string& out_dir_in) {
     jc["done"] = done;
     if (done) {
       ++sum.cells_done;
-      const json d = read_json_file(cell_dir(out_dir, c) + "/done.json");
+      const json d = detail::read_json_file(cell_dir(out_dir, c) + "/done.json");
       const double wall = d.value("wall_s", 0.0), overhead = d.value("runner_overhead_s", 0.0);
       jc["wall_s"] = wall;
       jc["children_cpu_s"] = d.value("children_cpu_s", 0.0);
@@ -310,7 +302,7 @@ GatherSummary gather(const std::string& out_dir_in) {
         jc["values"] = jv;
       }
       if (c.stage == Stage::kAnalysis) {
-        const auto values = analysis_values(c.analysis, read_json_file(cell_dir(out_dir, c) + "/" + cell_product(c)));
+        const auto values = analysis_values(c.analysis, detail::read_json_file(cell_dir(out_dir, c) + "/" + cell_product(c)));
         json jv = json::object();
         for (const auto& [k, x] : values) {
           jv[k] = std::isfinite(x) ? json(x) : json(nullptr);

@@ -1,6 +1,8 @@
 // Running cells (runner.hpp): child processes, done.json, locks, the local scheduler.
 #include "gap/study/runner.hpp"
 
+#include "json_file.hpp"
+
 #include <fcntl.h>
 #include <poll.h>
 #include <signal.h>
@@ -179,16 +181,6 @@ std::string tail_of(const std::string& path, size_t lines) {
   return out;
 }
 
-json read_json(const std::string& path) {
-  std::ifstream in(path);
-  if (!in) throw std::runtime_error("cannot read " + path);
-  try {
-    return json::parse(in);
-  } catch (const json::exception& e) {
-    throw std::runtime_error(path + ": not valid JSON: " + e.what());
-  }
-}
-
 /// An exclusive, non-blocking lock on out/.locks/<id>, released when destroyed (or when the
 /// process dies: flock locks go with the descriptor).
 class CellLock {
@@ -287,7 +279,7 @@ CellOutcome run_cell(const Grid& grid, const std::vector<Cell>& cells, size_t in
     return out;
   }
   if (cell_done(o.out_dir, cell)) {
-    const json done = read_json(done_path(o.out_dir, cell));
+    const json done = detail::read_json_file(done_path(o.out_dir, cell));
     if (done.value("signature", json()) != json(signature))
       throw ConfigError(done_path(o.out_dir, cell), "signature",
                         "this cell was finished with other commands than " + grid.source +
