@@ -14,11 +14,19 @@ foreach(f ${GAP_LCM_FILES})
 endforeach()
 set(GAP_LCM_TYPE_NAMES ${GAP_LCM_TYPE_NAMES} PARENT_SCOPE)
 
+# Generated into a staging folder and copied only where a header changed: lcm-gen rewrites
+# every header, and a new constant in one type must not rebuild everything that includes
+# another (Ninja's restat then skips the dependents of unchanged headers).
+set(GAP_LCM_STAGING_HEADERS "")
+foreach(n ${GAP_LCM_TYPE_NAMES})
+  list(APPEND GAP_LCM_STAGING_HEADERS ${GEN_DIR}/staging/gap/${n}.hpp)
+endforeach()
 add_custom_command(
   OUTPUT ${GAP_LCM_HEADERS}
-  COMMAND ${CMAKE_COMMAND} -E make_directory ${GEN_DIR}
-  COMMAND ${LCM_GEN} --cpp --cpp-hpath ${GEN_DIR} ${GAP_LCM_FILES}
-  COMMAND ${CMAKE_COMMAND} "-DHEADERS=${GAP_LCM_HEADERS}" -P ${CMAKE_SOURCE_DIR}/cmake/HardenLcmDecode.cmake
+  COMMAND ${CMAKE_COMMAND} -E make_directory ${GEN_DIR}/staging ${GEN_DIR}/gap
+  COMMAND ${LCM_GEN} --cpp --cpp-hpath ${GEN_DIR}/staging ${GAP_LCM_FILES}
+  COMMAND ${CMAKE_COMMAND} "-DHEADERS=${GAP_LCM_STAGING_HEADERS}" -P ${CMAKE_SOURCE_DIR}/cmake/HardenLcmDecode.cmake
+  COMMAND ${CMAKE_COMMAND} -E copy_if_different ${GAP_LCM_STAGING_HEADERS} ${GEN_DIR}/gap
   DEPENDS ${GAP_LCM_FILES} ${CMAKE_SOURCE_DIR}/cmake/HardenLcmDecode.cmake
   COMMENT "lcm-gen: C++ headers for ${CMAKE_CURRENT_SOURCE_DIR}"
   VERBATIM)
