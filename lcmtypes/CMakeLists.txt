@@ -1,6 +1,8 @@
 # The LCM message contract (package gap). Generated at build time, never committed:
 #   C++ headers -> build/lcmtypes/gap/*.hpp (target gap::lcmtypes)
 #   Java jar    -> build/lcmtypes/gap_lcmtypes.jar (target gap_lcmtypes_jar), for lcm-spy
+#   Python      -> build/python/gap/*.py (target gap_lcmtypes_python; docs/python.md), pure
+#                  Python (struct only, no lcm module: Debian 12 has no python3-lcm)
 file(GLOB GAP_LCM_FILES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.lcm)
 set(GEN_DIR ${CMAKE_BINARY_DIR}/lcmtypes)
 set(GAP_LCM_HEADERS "")
@@ -53,3 +55,20 @@ add_jar(gap_lcmtypes_jar
   OUTPUT_NAME gap_lcmtypes
   OUTPUT_DIR ${GEN_DIR})
 set(GAP_LCMTYPES_JAR ${GEN_DIR}/gap_lcmtypes.jar CACHE INTERNAL "lcm-spy type jar")
+
+# Python: lcm-gen -p, then the same bounds the C++ headers get (python/harden_lcm_python.cmake).
+set(GAP_PY_DIR ${CMAKE_BINARY_DIR}/python)
+set(GAP_LCM_PY ${GAP_PY_DIR}/gap/__init__.py)
+foreach(n ${GAP_LCM_TYPE_NAMES})
+  list(APPEND GAP_LCM_PY ${GAP_PY_DIR}/gap/${n}.py)
+endforeach()
+add_custom_command(
+  OUTPUT ${GAP_LCM_PY}
+  COMMAND ${CMAKE_COMMAND} -E make_directory ${GAP_PY_DIR}
+  COMMAND ${LCM_GEN} --python --ppath ${GAP_PY_DIR} ${GAP_LCM_FILES}
+  COMMAND ${CMAKE_COMMAND} "-DFILES=${GAP_LCM_PY}" -P ${CMAKE_SOURCE_DIR}/python/harden_lcm_python.cmake
+  DEPENDS ${GAP_LCM_FILES} ${CMAKE_SOURCE_DIR}/python/harden_lcm_python.cmake
+  COMMENT "lcm-gen: Python types"
+  VERBATIM)
+add_custom_target(gap_lcmtypes_python ALL DEPENDS ${GAP_LCM_PY})
+set(GAP_PYTHON_TYPES_DIR ${GAP_PY_DIR} CACHE INTERNAL "generated Python LCM types (package gap)")
