@@ -4,6 +4,7 @@
 #include <gap/action_chunk_t.hpp>
 #include <gap/arm_command_t.hpp>
 #include <gap/arm_state_t.hpp>
+#include <gap/auth_status_t.hpp>
 #include <gap/driver_status_t.hpp>
 #include <gap/episode_t.hpp>
 #include <gap/estop_t.hpp>
@@ -66,6 +67,12 @@ void fill(gap::infer_status_t& m) {
   m.utime = ri(); m.seq = ri(); m.model_id = rs(); m.device = "cpu"; m.ticks = ri(); m.published = ri();
   m.skipped_missing = ri(); m.skipped_stale = ri(); m.skipped_overrun = ri(); m.decode_failures = ri();
   m.latency_ms_mean = rd(); m.latency_ms_p99 = rd(); m.latency_ms_max = rd(); m.rho = 0.9;
+}
+void fill(gap::auth_status_t& m) {
+  m.utime = ri(); m.seq = ri(); m.sender = rs(); m.key_id = 7; m.key_reloads = ri(); m.key_reload_failures = ri();
+  m.messages_signed = ri(); m.messages_verified = ri(); m.fail_safe_accepted = ri(); m.rejected = ri();
+  m.rejected_unsigned = ri(); m.rejected_bad_mac = ri(); m.rejected_unknown_key = ri(); m.rejected_replay = ri();
+  m.rejected_stale = ri(); m.rejected_sender = ri();
 }
 void fill(gap::driver_status_t& m) {
   m.utime = ri(); m.seq = ri(); m.driver = "can"; m.bus = "can0"; m.state = gap::driver_status_t::STATE_ENABLED;
@@ -149,6 +156,7 @@ TEST_CASE("every LCM type round-trips and rejects garbage", "[lcmtypes]") {
   check_type<gap::sim_task_t>();
   check_type<gap::sim_control_t>();
   check_type<gap::estop_t>();
+  check_type<gap::auth_status_t>();
 }
 
 TEST_CASE("a message of one type does not decode as another", "[lcmtypes]") {

@@ -23,5 +23,6 @@ inline constexpr const char* kSimTask = "SIM_TASK";            ///< gap::sim_tas
 inline constexpr const char* kExpertPhase = "EXPERT_PHASE";    ///< gap::expert_phase_t, 10 Hz
 inline constexpr const char* kSimControl = "SIM_CONTROL";      ///< gap::sim_control_t, events
 inline constexpr const char* kEstop = "ESTOP";                 ///< gap::estop_t, events
+inline constexpr const char* kAuthStatus = "AUTH_STATUS";     ///< gap::auth_status_t, 1 Hz (docs/auth.md)
 
 }  // namespace gap::channels
