@@ -5,6 +5,7 @@ gap_add_library(common
     src/child_process.cpp
     src/clock.cpp
     src/config.cpp
+    src/dynamics.cpp
     src/episode.cpp
     src/kinematics.cpp
     src/lcm_node.cpp

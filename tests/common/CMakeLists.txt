@@ -10,3 +10,4 @@ gap_add_test(test_common_exit_codes SOURCES test_exit_codes.cpp LIBS gap::common
 add_dependencies(test_common_exit_codes gap-test-config-app)
 gap_add_test(test_common_plot SOURCES test_plot.cpp LIBS gap::plot)
 gap_add_test(test_common_child_process SOURCES test_child_process.cpp LIBS gap::common)
+gap_add_test(test_common_gravity SOURCES test_gravity.cpp LIBS gap::common mujoco::mujoco LABELS gravity)
