@@ -45,9 +45,15 @@ if(GAP_WITH_TORCH)
     PRIVATE_LIBS ${TORCH_LIBRARIES})
 endif()
 
+# `gap-train export` (npz, LeRobot-style; docs/python.md): apart for OpenCV's videoio (mp4).
+gap_add_library(trainer_export
+  SOURCES src/export.cpp
+  PUBLIC_LIBS gap::trainer_data
+  PRIVATE_LIBS opencv_imgproc opencv_videoio nlohmann_json::nlohmann_json)
+
 if(GAP_WITH_TORCH)
   gap_add_executable(gap-train SOURCES apps/gap_train.cpp
-    LIBS gap::trainer_ml gap::trainer_data gap::common nlohmann_json::nlohmann_json)
+    LIBS gap::trainer_ml gap::trainer_data gap::trainer_export gap::common nlohmann_json::nlohmann_json)
 endif()
 # `gap-train policy` / `probe` run gap-train-policy / gap-train-probe: build them with gap-train.
 if(TARGET gap-train-policy)
