@@ -1,12 +1,17 @@
 #include "gap/tools/recorder.hpp"
 
+#include <fcntl.h>
 #include <lcm/lcm.h>
 #include <poll.h>
 #include <signal.h>
+#include <sys/stat.h>
+#include <sys/statvfs.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
+#include <cmath>
 #include <cstring>
 #include <filesystem>
 #include <map>
@@ -38,6 +43,52 @@ std::vector<std::string> logger_command(const RecordOptions& o, const std::strin
   return cmd;
 }
 
+LogTail check_log_tail(const std::string& path, bool cut_partial_tail) {
+  LogTail t;
+  const int fd = ::open(path.c_str(), cut_partial_tail ? O_RDWR : O_RDONLY | O_CLOEXEC);
+  if (fd < 0) return t;
+  struct stat st {};
+  if (fstat(fd, &st) != 0) {
+    ::close(fd);
+    return t;
+  }
+  t.opened = true;
+  const uint64_t size = static_cast<uint64_t>(st.st_size);
+  // Walk the event headers (big-endian: sync u32, event number i64, timestamp i64, channel
+  // length i32, data length i32, channel, data) without reading the payloads.
+  auto be32 = [](const unsigned char* b) {
+    return (uint32_t{b[0]} << 24) | (uint32_t{b[1]} << 16) | (uint32_t{b[2]} << 8) | uint32_t{b[3]};
+  };
+  uint64_t pos = 0;
+  constexpr uint64_t kHeader = 28;
+  bool incomplete = false;
+  while (pos < size) {
+    unsigned char h[kHeader];
+    const uint64_t have = std::min<uint64_t>(kHeader, size - pos);
+    if (pread(fd, h, have, static_cast<off_t>(pos)) != static_cast<ssize_t>(have)) break;
+    if (have >= 4 && be32(h) != 0xEDA1DA01u) break;  // damage, not a partial tail: leave it
+    if (have < kHeader) {
+      incomplete = true;
+      break;
+    }
+    const uint32_t channel_len = be32(h + 20), data_len = be32(h + 24);
+    if (channel_len > 255 || data_len > (1u << 31)) break;
+    const uint64_t end = pos + kHeader + channel_len + data_len;
+    if (end > size) {
+      incomplete = true;
+      break;
+    }
+    ++t.events;
+    pos = end;
+  }
+  t.complete_bytes = pos;
+  t.tail_bytes = incomplete ? size - pos : 0;
+  t.damaged = !incomplete && pos < size;
+  if (incomplete && cut_partial_tail && ftruncate(fd, static_cast<off_t>(pos)) == 0) t.cut = true;
+  ::close(fd);
+  return t;
+}
+
 namespace {
 
 struct ChannelCount {
@@ -54,21 +105,40 @@ void count_message(const lcm_recv_buf_t* rbuf, const char* channel, void* user) 
   c.bytes += rbuf->data_size;
 }
 
-void print_summary(const std::map<std::string, ChannelCount>& counts, double window_s, const std::string& file) {
+// `final_table`: rates are each channel's total over the whole recording (a last window that
+// began just after a periodic report is a few ms long, and one message in it read as 2 kHz).
+void print_summary(const std::map<std::string, ChannelCount>& counts, double seconds, const std::string& file,
+                   bool final_table) {
   std::error_code ec;
   const auto size = std::filesystem::file_size(file, ec);
-  std::printf("gap-record: %s (%.1f MB)\n", file.c_str(), ec ? 0.0 : static_cast<double>(size) / 1e6);
-  for (const auto& [channel, c] : counts)
+  std::printf("gap-record: %s (%.1f MB)%s %.1f s\n", file.c_str(), ec ? 0.0 : static_cast<double>(size) / 1e6,
+              final_table ? " total, rates over" : ", rates over the last", seconds);
+  for (const auto& [channel, c] : counts) {
+    const uint64_t n = final_table ? c.total : c.window;
     std::printf("  %-16s %8.1f Hz  %10llu msgs  %9.1f MB\n", channel.c_str(),
-                window_s > 0 ? static_cast<double>(c.window) / window_s : 0.0,
-                static_cast<unsigned long long>(c.total), static_cast<double>(c.bytes) / 1e6);
+                seconds > 0 ? static_cast<double>(n) / seconds : 0.0, static_cast<unsigned long long>(c.total),
+                static_cast<double>(c.bytes) / 1e6);
+  }
   std::fflush(stdout);
+}
+
+uint64_t free_bytes(const std::string& dir) {
+  struct statvfs v {};
+  if (statvfs(dir.c_str(), &v) != 0) return UINT64_MAX;
+  return static_cast<uint64_t>(v.f_bavail) * v.f_frsize;
 }
 
 }  // namespace
 
 int run_recorder(const RecordOptions& o) {
-  std::filesystem::create_directories(o.dir);
+  // A directory we cannot write to is a usage error: one line, exit 2, before lcm-logger.
+  std::error_code ec;
+  std::filesystem::create_directories(o.dir, ec);
+  if (ec || access(o.dir.c_str(), W_OK) != 0) {
+    std::fprintf(stderr, "gap-record: cannot write to the log directory '%s': %s\n", o.dir.c_str(),
+                 ec ? ec.message().c_str() : std::strerror(errno));
+    return 2;
+  }
   const std::string file = record_file_name(o.dir, o.name, std::time(nullptr));
   const std::vector<std::string> cmd = logger_command(o, file);
   install_stop_signal_handlers();
@@ -101,16 +171,31 @@ int run_recorder(const RecordOptions& o) {
     }
     const int64_t t = monotonic_us();
     if (o.report_s > 0 && t - last_report > static_cast<int64_t>(o.report_s * 1e6)) {
-      print_summary(counts, static_cast<double>(t - last_report) / 1e6, file);
+      print_summary(counts, static_cast<double>(t - last_report) / 1e6, file, false);
       for (auto& [ch, c] : counts) c.window = 0;
       last_report = t;
     }
   }
+  const bool stop_asked = stop_requested() || (o.duration_s > 0 && monotonic_us() - start > static_cast<int64_t>(o.duration_s * 1e6));
   const int code = logger.wait();
   if (code == 127) std::fprintf(stderr, "gap-record: cannot execute lcm-logger (install liblcm-bin)\n");
   const int status = logger.wait_status();
-  print_summary(counts, static_cast<double>(monotonic_us() - last_report) / 1e6, file);
+  print_summary(counts, static_cast<double>(monotonic_us() - start) / 1e6, file, true);
   if (lcm != nullptr) lcm_destroy(lcm);
+  if (code != 0 && code != 127 && !stop_asked) {
+    // lcm-logger gave up by itself (it says why on stderr, e.g. "No space left on device").
+    // Cut a half-written last event so that every reader gets the log to its last complete
+    // event, and say in one line what happened and what is left.
+    const uint64_t free_now = free_bytes(o.dir);
+    const LogTail tail = check_log_tail(file, true);
+    const bool full = free_now < (1u << 20);
+    std::fprintf(stderr, "gap-record: error: lcm-logger stopped (exit code %d)%s; %s: %llu complete events%s\n", code,
+                 full ? (", the disk is full (" + std::to_string(free_now) + " bytes free in " + o.dir + ")").c_str() : "",
+                 file.c_str(), static_cast<unsigned long long>(tail.events),
+                 tail.cut ? (", a partial last event (" + std::to_string(tail.tail_bytes) + " bytes) cut off").c_str()
+                 : tail.damaged ? ", damaged after them" : "");
+    return 1;
+  }
   if (WIFEXITED(status)) return WEXITSTATUS(status);
   // lcm-logger ends on our SIGINT by exiting; a signal death after our request is a clean stop.
   return WIFSIGNALED(status) && WTERMSIG(status) == SIGINT ? 0 : 1;

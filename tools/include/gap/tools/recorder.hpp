@@ -3,6 +3,7 @@
 /// gap-record: lcm-logger with gap-stack's URL, receive buffer and file naming, plus a live
 /// per-channel summary of what is being recorded.
 
+#include <cstdint>
 #include <ctime>
 #include <string>
 #include <vector>
@@ -29,8 +30,24 @@ std::string record_file_name(const std::string& dir, const std::string& name, st
 /// files get numbered suffixes.
 std::vector<std::string> logger_command(const RecordOptions& options, const std::string& file);
 
+/// What a log file holds up to its end, from its event headers alone.
+struct LogTail {
+  bool opened = false;
+  uint64_t events = 0;          ///< complete events from the start
+  uint64_t complete_bytes = 0;  ///< where the last complete event ends
+  uint64_t tail_bytes = 0;      ///< bytes of a partial (half-written) last event after it
+  bool damaged = false;         ///< something other than a partial event follows (left alone)
+  bool cut = false;             ///< the partial tail was truncated away
+};
+
+/// Walks `path`'s event headers; with `cut_partial_tail`, truncates a half-written last event
+/// (a full disk, a killed logger) so that any LCM reader reads the log to its last complete event.
+LogTail check_log_tail(const std::string& path, bool cut_partial_tail);
+
 /// Run lcm-logger until SIGINT/SIGTERM (or duration_s), printing a summary every report_s.
-/// @return lcm-logger's exit status (0 on a clean stop).
+/// If lcm-logger stops by itself (a full disk), cuts the partial last event (check_log_tail)
+/// and prints one line saying why and what the log holds.
+/// @return lcm-logger's exit status (0 on a clean stop); 2 if `dir` cannot be written to.
 int run_recorder(const RecordOptions& options);
 
 }  // namespace gap::tools
