@@ -30,6 +30,7 @@ include(GapDependencies)
 enable_testing()
 
 add_subdirectory(lcmtypes)
+add_subdirectory(auth)     # gap::auth: MACs of authenticated LCM channels (libsodium), below common; gap-keygen
 add_subdirectory(common)
 add_subdirectory(sim_bridge)
 add_subdirectory(controller)
@@ -38,6 +39,7 @@ add_subdirectory(teleop)   # gap-teleop: keyboard / evdev / leader-arm teleopera
 add_subdirectory(camera)   # gap-camera: V4L2 / file / synthetic cameras, OpenCV only
 add_subdirectory(trainer)
 add_subdirectory(inference)
+add_subdirectory(monitor)  # gap-top, gap-echo, gap-hz: health at a glance (gap::monitor: common + lcmtypes)
 add_subdirectory(tools)
 add_subdirectory(study)   # the study runner: drives the executables above, no torch
 add_subdirectory(tests/support)  # allocation counting, shared by tests and benches
