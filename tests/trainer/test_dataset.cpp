@@ -159,20 +159,67 @@ TEST_CASE("hostile logs: every intact episode survives, skips are counted") {
     rep = build_dataset({(dir / "a.lcmlog").string()}, (dir / "ds_all").string(), all);
     CHECK(rep.episodes_kept == 4);
   }
-  SECTION("an episode the operator discarded is never data, not even with --all") {
+  SECTION("a discarded episode is never data, not even with --all: EVENT_DISCARD, the old encoding, after the stop") {
     const fs::path dir = scratch("discarded");
     SyntheticLogSpec spec;
-    spec.episodes = 3;
+    spec.episodes = 5;
     spec.discarded = {1};
+    spec.legacy_discarded = {2};  // EVENT_STOP, success false, steps -1: logs from before EVENT_DISCARD
+    spec.discarded_after_stop = {3};
     write_synthetic_log((dir / "a.lcmlog").string(), spec);
     BuildOptions all = small_images();
     all.keep_unsuccessful = true;
     auto rep = build_dataset({(dir / "a.lcmlog").string()}, (dir / "ds").string(), all);
     CHECK(rep.episodes_kept == 2);
-    CHECK(rep.skipped["discarded"] == 1);
+    CHECK(rep.skipped["discarded"] == 3);
+    CHECK(rep.dropped.empty());
     const Dataset ds = Dataset::open((dir / "ds").string());
     REQUIRE(ds.episodes().size() == 2);
-    CHECK(ds.episodes()[1].episode == 2);
+    CHECK(ds.episodes()[0].episode == 0);
+    CHECK(ds.episodes()[1].episode == 4);
+  }
+  SECTION("a relabel after the stop is the label the dataset keeps") {
+    const fs::path dir = scratch("relabel");
+    SyntheticLogSpec spec;
+    spec.episodes = 3;
+    spec.failed = {1};
+    spec.relabelled = {{1, true}, {2, false}};
+    write_synthetic_log((dir / "a.lcmlog").string(), spec);
+    auto rep = build_dataset({(dir / "a.lcmlog").string()}, (dir / "ds").string(), small_images());
+    CHECK(rep.episodes_kept == 2);
+    CHECK(rep.episodes_relabelled == 2);
+    CHECK(rep.skipped["unsuccessful"] == 1);
+    const Dataset ds = Dataset::open((dir / "ds").string());
+    REQUIRE(ds.episodes().size() == 2);
+    CHECK(ds.episodes()[1].episode == 1);
+    CHECK(ds.episodes()[1].success);
+    BuildOptions all = small_images();
+    all.keep_unsuccessful = true;
+    rep = build_dataset({(dir / "a.lcmlog").string()}, (dir / "ds_all").string(), all);
+    REQUIRE(rep.episodes_kept == 3);
+    const Dataset ds_all = Dataset::open((dir / "ds_all").string());
+    CHECK(ds_all.episodes()[0].success);
+    CHECK(ds_all.episodes()[1].success);
+    CHECK_FALSE(ds_all.episodes()[2].success);  // stopped as a success, relabelled a failure
+    CHECK(ds_all.manifest_text().find("\"episodes_relabelled\": 2") != std::string::npos);
+  }
+  SECTION("duplicate and foreign markers are counted drops and every episode survives") {
+    const fs::path dir = scratch("duplicates");
+    SyntheticLogSpec spec;
+    spec.episodes = 3;
+    spec.duplicate_markers = {0, 2};
+    spec.foreign_stop = {1};  // another marker's stop inside episode 1
+    const auto truth = write_synthetic_log((dir / "a.lcmlog").string(), spec);
+    const auto rep = build_dataset({(dir / "a.lcmlog").string()}, (dir / "ds").string(), small_images());
+    CHECK(rep.episodes_seen == 3);
+    CHECK(rep.episodes_kept == 3);
+    CHECK(rep.skipped.empty());
+    CHECK(rep.dropped.at("episode_duplicate_start") == 2);
+    CHECK(rep.dropped.at("episode_duplicate_stop") == 2);
+    CHECK(rep.dropped.at("episode_stop_mismatch") == 1);
+    const Dataset ds = Dataset::open((dir / "ds").string());
+    REQUIRE(ds.episodes().size() == 3);
+    for (size_t e = 0; e < 3; ++e) CHECK(ds.episodes()[e].length == static_cast<int64_t>(truth[e].obs_utime.size()));
   }
   SECTION("truncated tail") {
     const fs::path dir = scratch("truncated");
@@ -238,14 +285,65 @@ TEST_CASE("hostile logs: every intact episode survives, skips are counted") {
     CHECK(rep.files_not_lcm == 1);
     CHECK(rep.episodes_kept == 2);
   }
-  SECTION("no episode at all still gives a valid, empty dataset") {
+  SECTION("no episode at all: NoEpisodeError and no directory") {
     const fs::path dir = scratch("empty");
     { std::ofstream(dir / "x.lcmlog") << "garbage"; }
-    const auto rep = build_dataset({(dir / "x.lcmlog").string()}, (dir / "ds").string(), small_images());
-    CHECK(rep.episodes_kept == 0);
-    const Dataset ds = Dataset::open((dir / "ds").string());
-    CHECK(ds.num_samples() == 0);
+    CHECK_THROWS_AS(build_dataset({(dir / "x.lcmlog").string()}, (dir / "ds").string(), small_images()), NoEpisodeError);
+    CHECK_FALSE(fs::exists(dir / "ds"));
   }
+}
+
+TEST_CASE("a recording without EPISODE markers fails naming what is missing and writes nothing") {
+  const fs::path dir = scratch("no_markers");
+  SyntheticLogSpec spec;
+  spec.episodes = 2;
+  spec.no_episode_events = true;
+  write_synthetic_log((dir / "a.lcmlog").string(), spec);
+  try {
+    build_dataset({(dir / "a.lcmlog").string()}, (dir / "ds").string(), small_images());
+    FAIL("no error");
+  } catch (const NoEpisodeError& e) {
+    const std::string m = e.what();
+    INFO(m);
+    CHECK(m.find("no EPISODE events") != std::string::npos);
+    CHECK(m.find(std::to_string(e.report.arm_states) + " ARM_STATE") != std::string::npos);
+    CHECK(e.report.arm_states > 100);
+    CHECK(e.report.frames > 10);
+    CHECK(e.report.policy_actions > 100);
+    CHECK(m.find("gap-teleop") != std::string::npos);
+    CHECK(m.find("sim.auto_reset") != std::string::npos);
+    CHECK(e.report.dropped.at("outside_episode") == e.report.policy_actions);
+  }
+  // Nothing under the output's parent but the log: no dataset, no temporary left behind.
+  std::vector<std::string> left;
+  for (const auto& f : fs::directory_iterator(dir)) left.push_back(f.path().filename().string());
+  CHECK(left == std::vector<std::string>{"a.lcmlog"});
+}
+
+TEST_CASE("the output directory: a dataset is replaced whole and anything else is refused") {
+  const fs::path dir = scratch("replace");
+  SyntheticLogSpec spec;
+  spec.episodes = 2;
+  write_synthetic_log((dir / "a.lcmlog").string(), spec);
+  REQUIRE(build_dataset({(dir / "a.lcmlog").string()}, (dir / "ds").string(), small_images()).episodes_kept == 2);
+  { std::ofstream(dir / "ds" / "phase_model.bin") << "stale"; }  // gap-train phases' output beside it
+  spec.episodes = 1;
+  spec.seed = 2;
+  write_synthetic_log((dir / "b.lcmlog").string(), spec);
+  REQUIRE(build_dataset({(dir / "b.lcmlog").string()}, (dir / "ds").string(), small_images()).episodes_kept == 1);
+  CHECK(Dataset::open((dir / "ds").string()).episodes().size() == 1);
+  CHECK_FALSE(fs::exists(dir / "ds" / "phase_model.bin"));
+  // A failed build leaves the dataset that was there.
+  spec.no_episode_events = true;
+  write_synthetic_log((dir / "c.lcmlog").string(), spec);
+  CHECK_THROWS_AS(build_dataset({(dir / "c.lcmlog").string()}, (dir / "ds").string(), small_images()), NoEpisodeError);
+  CHECK(Dataset::open((dir / "ds").string()).episodes().size() == 1);
+  // Not a dataset: never replaced.
+  fs::create_directories(dir / "notes");
+  { std::ofstream(dir / "notes" / "README.txt") << "mine"; }
+  CHECK_THROWS_WITH(build_dataset({(dir / "a.lcmlog").string()}, (dir / "notes").string(), small_images()),
+                    Catch::Contains("is not a dataset"));
+  CHECK(fs::exists(dir / "notes" / "README.txt"));
 }
 
 TEST_CASE("dataset format round trip, split, statistics, phase labels, damage detection") {

@@ -80,7 +80,15 @@ int run_dataset(const DatasetArgs& a) {
   if (files.empty()) throw gap::ConfigError("--logs", "logs", "no log files found");
   Progress progress(!a.no_progress);
   const auto t0 = std::chrono::steady_clock::now();
-  const BuildReport r = build_dataset(files, a.out, o, [&](uint64_t d, uint64_t t, uint64_t e) { progress(d, t, e); });
+  BuildReport r;
+  try {
+    r = build_dataset(files, a.out, o, [&](uint64_t d, uint64_t t, uint64_t e) { progress(d, t, e); });
+  } catch (const NoEpisodeError& e) {  // the report, then one line saying what is missing
+    progress.done();
+    std::cerr << e.report.to_text();
+    std::fprintf(stderr, "gap-train dataset: %s; nothing written to %s\n", e.what(), a.out.c_str());
+    return 1;
+  }
   progress.done();
   const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   std::cerr << r.to_text();
@@ -89,7 +97,7 @@ int run_dataset(const DatasetArgs& a) {
   j["out"] = a.out;
   j["seconds"] = s;
   std::cout << j.dump() << std::endl;
-  return r.episodes_kept > 0 ? 0 : 1;
+  return 0;
 }
 
 DetectOptions detect_options(const PhasesArgs& a) {

@@ -15,6 +15,8 @@
 #include <sstream>
 #include <stdexcept>
 
+#include <unistd.h>
+
 #include "gap/common/channels.hpp"
 #include "gap/trainer/lcm_log.hpp"
 #include "gap/trainer/messages.hpp"
@@ -52,6 +54,7 @@ struct PhaseRec {
 
 struct OpenEpisode {
   gap::episode_t start;
+  gap::episode_t stop;  // once closed: its EVENT_STOP (success relabelled in place)
   std::vector<StateRec> states;
   std::vector<std::vector<Frame>> frames;  // per configured camera
   std::vector<ActionRec> actions;  // POLICY_ACTION: what drove the arm
@@ -138,6 +141,9 @@ class Builder {
         progress(done_before + reader->position(), total, report.events);
       }
     }
+    // A relabel or discard after the stop can only come before the next start, within
+    // this file: the stopped episode's frames point into its mapping.
+    finish_stopped();
     if (open_) skip_open("missing_stop");
     before_frame_.assign(specs_.size(), Frame{0, nullptr, 0, 0});  // they point into this file
     before_state_.reset();
@@ -156,9 +162,12 @@ class Builder {
 
   void set_source(const std::string& s) { source_ = s; }
 
-  void finish() {
-    if (!writer_) make_writer(horizon_ > 0 ? horizon_ : 1);
+  /// Writes the manifest; false (nothing written) when no episode was kept.
+  bool finish() {
+    if (!writer_) return false;
     writer_->finish(report.to_json());
+    writer_.reset();
+    return true;
   }
 
   BuildReport report;
@@ -171,36 +180,82 @@ class Builder {
     open_.reset();
   }
 
+  // EPISODE events (docs/dataset-format.md, "Episodes"): START opens; STOP closes the open
+  // episode and holds it back until the next START or the end of the file, so that a
+  // RELABEL or DISCARD after its stop (gap-teleop) still counts; DISCARD (or, in logs from
+  // before EVENT_DISCARD, STOP with success false and steps < 0) ends it as no data.
+  // Duplicates and markers for another episode (two markers on one bus) are counted drops.
+  void on_episode(const gap::episode_t& e) {
+    const bool legacy_discard = e.event == gap::episode_t::EVENT_STOP && !e.success && e.steps < 0;
+    if (e.event == gap::episode_t::EVENT_START) {
+      if (open_ && same_episode(open_->start, e)) return drop("episode_duplicate_start");
+      finish_stopped();
+      if (open_) skip_open("missing_stop");
+      open(e);
+    } else if (e.event == gap::episode_t::EVENT_STOP || e.event == gap::episode_t::EVENT_DISCARD) {
+      const bool discard = legacy_discard || e.event == gap::episode_t::EVENT_DISCARD;
+      if (open_ && e.episode == open_->start.episode) {
+        finish_stopped();
+        std::unique_ptr<OpenEpisode> ep = std::move(open_);
+        last_stopped_ = e.episode;
+        if (discard) return void(++report.skipped["discarded"]);
+        ep->stop = e;
+        stopped_ = std::move(ep);
+      } else if (open_) {
+        drop("episode_stop_mismatch");  // not the open episode's: another marker's
+      } else if (discard && stopped_ && e.episode == stopped_->start.episode) {
+        stopped_.reset();  // thrown away after its stop
+        ++report.skipped["discarded"];
+      } else if (last_stopped_ && e.episode == *last_stopped_) {
+        drop("episode_duplicate_stop");
+      } else {
+        drop("stop_without_start");
+      }
+    } else if (e.event == gap::episode_t::EVENT_RELABEL) {
+      if (!stopped_ || e.episode != stopped_->start.episode) return drop("relabel_unmatched");
+      if (stopped_->stop.success != e.success) ++report.episodes_relabelled;
+      stopped_->stop.success = e.success;
+    } else {
+      drop("episode_bad_event");
+    }
+  }
+
+  static bool same_episode(const gap::episode_t& a, const gap::episode_t& b) {
+    return a.episode == b.episode && a.task == b.task && a.seed == b.seed && a.placement == b.placement;
+  }
+
+  void finish_stopped() {
+    if (!stopped_) return;
+    std::unique_ptr<OpenEpisode> ep = std::move(stopped_);
+    close_episode(std::move(ep));
+  }
+
+  void open(const gap::episode_t& e) {
+    ++report.episodes_seen;
+    open_ = std::make_unique<OpenEpisode>();
+    open_->start = e;
+    open_->frames.resize(specs_.size());
+    // The newest frame / state from just before the start (at most 1 s old) belong to
+    // the first tick; they are used up here so that no later episode sees them.
+    constexpr int64_t kMaxAgeUs = 1'000'000;
+    for (size_t c = 0; c < specs_.size(); ++c)
+      if (before_frame_[c].data != nullptr && before_frame_[c].utime >= e.utime - kMaxAgeUs)
+        open_->frames[c].push_back(before_frame_[c]);
+    if (before_state_ && before_state_->utime >= e.utime - kMaxAgeUs) open_->states.push_back(*before_state_);
+    before_frame_.assign(specs_.size(), Frame{0, nullptr, 0, 0});
+    before_state_.reset();
+  }
+
   void handle(const LogEvent& ev) {
     const std::string_view ch = ev.channel;
     if (ch == gap::channels::kEpisode) {
+      ++report.episode_events;
       gap::episode_t e;
       if (!decode_message(ev.data, ev.size, &e)) return drop("undecodable:EPISODE");
-      if (e.event == gap::episode_t::EVENT_START) {
-        if (open_) skip_open("missing_stop");
-        ++report.episodes_seen;
-        open_ = std::make_unique<OpenEpisode>();
-        open_->start = e;
-        open_->frames.resize(specs_.size());
-        // The newest frame / state from just before the start (at most 1 s old) belong to
-        // the first tick; they are used up here so that no later episode sees them.
-        constexpr int64_t kMaxAgeUs = 1'000'000;
-        for (size_t c = 0; c < specs_.size(); ++c)
-          if (before_frame_[c].data != nullptr && before_frame_[c].utime >= e.utime - kMaxAgeUs)
-            open_->frames[c].push_back(before_frame_[c]);
-        if (before_state_ && before_state_->utime >= e.utime - kMaxAgeUs) open_->states.push_back(*before_state_);
-        before_frame_.assign(specs_.size(), Frame{0, nullptr, 0, 0});
-        before_state_.reset();
-      } else if (e.event == gap::episode_t::EVENT_STOP) {
-        if (!open_) return drop("stop_without_start");
-        if (e.episode != open_->start.episode) return skip_open("missing_stop");
-        close_episode(e);
-      } else {
-        drop("episode_bad_event");
-      }
-      return;
+      return on_episode(e);
     }
     if (ch == gap::channels::kArmState) {
+      ++report.arm_states;
       gap::arm_state_t s;
       if (!decode_message(ev.data, ev.size, &s)) return drop("undecodable:ARM_STATE");
       if (!ProprioTracker::valid_pose(s.ee_position, s.ee_orientation, s.gripper)) return drop("arm_state_invalid");
@@ -213,6 +268,7 @@ class Builder {
     }
     const int cam = camera_index(ch);
     if (cam >= 0) {
+      ++report.frames;
       int64_t utime = 0;
       if (!peek_image_utime(ev.data, ev.size, &utime)) return drop("undecodable:image");
       const Frame f{utime, ev.data, ev.size, report.events};
@@ -220,6 +276,7 @@ class Builder {
       else before_frame_[static_cast<size_t>(cam)] = f;
       return;
     }
+    if (ch == gap::channels::kPolicyAction) ++report.policy_actions;
     if (!open_) {
       if (ch == gap::channels::kPolicyAction) drop("outside_episode");
       return;
@@ -254,11 +311,9 @@ class Builder {
     writer_ = std::make_unique<DatasetWriter>(out_, specs_, horizon, opt_.val_fraction, opt_.split_seed);
   }
 
-  void close_episode(const gap::episode_t& stop) {
-    std::unique_ptr<OpenEpisode> ep = std::move(open_);
-    // A discarded episode (gap-teleop: EVENT_STOP, success false, steps -1; docs/teleop.md)
-    // never becomes data, whatever keep_unsuccessful says.
-    if (stop.steps < 0) return void(++report.skipped["discarded"]);
+  // A stopped episode, its label final: checked, aligned and written (or skipped, counted).
+  void close_episode(std::unique_ptr<OpenEpisode> ep) {
+    const gap::episode_t& stop = ep->stop;
     if (!stop.success && !opt_.keep_unsuccessful) return void(++report.skipped["unsuccessful"]);
     // An episode collected with execution noise carries the clean expert's chunks on
     // EXPERT_ACTION: those are the labels (DART); the executed POLICY_ACTION chunks are not.
@@ -411,6 +466,8 @@ class Builder {
   int horizon_ = 0;
   std::unique_ptr<DatasetWriter> writer_;
   std::unique_ptr<OpenEpisode> open_;
+  std::unique_ptr<OpenEpisode> stopped_;  // stopped, not yet written: a relabel / discard may follow
+  std::optional<int64_t> last_stopped_;   // episode number of the last STOP / DISCARD that closed one
   std::vector<Frame> before_frame_;       // newest frame per camera outside any episode
   std::optional<StateRec> before_state_;  // newest state outside any episode
   std::string source_;
@@ -427,7 +484,12 @@ std::string BuildReport::to_json() const {
                       {"corrupt_regions", corrupt_regions},
                       {"bytes_skipped", bytes_skipped},
                       {"truncated_files", truncated_files},
+                      {"episode_events", episode_events},
+                      {"arm_states", arm_states},
+                      {"frames", frames},
+                      {"policy_actions", policy_actions},
                       {"episodes_seen", episodes_seen},
+                      {"episodes_relabelled", episodes_relabelled},
                       {"episodes_kept", episodes_kept},
                       {"episodes_with_expert_labels", episodes_with_expert_labels},
                       {"samples", samples},
@@ -443,8 +505,11 @@ std::string BuildReport::to_text() const {
   o << "files: " << files << " (" << files_unreadable << " unreadable, " << files_not_lcm << " not LCM logs, "
     << truncated_files << " with a truncated tail), " << bytes / 1e6 << " MB, " << events << " events, "
     << corrupt_regions << " corrupt regions (" << bytes_skipped << " bytes skipped)\n";
+  o << "events: " << episode_events << " EPISODE, " << arm_states << " ARM_STATE, " << frames << " camera frames, "
+    << policy_actions << " POLICY_ACTION\n";
   o << "episodes: " << episodes_seen << " seen, " << episodes_kept << " kept";
   for (const auto& [k, v] : skipped) o << ", " << v << " skipped (" << k << ")";
+  if (episodes_relabelled > 0) o << ", " << episodes_relabelled << " relabelled";
   o << "\nsamples: " << samples << ", duration " << duration_s << " s, cameras:";
   for (const auto& c : cameras) o << " " << c;
   if (!dropped.empty()) {
@@ -473,24 +538,84 @@ std::vector<std::string> expand_log_paths(const std::vector<std::string>& paths)
   return out;
 }
 
+namespace {
+
+// Whether `dir` may be replaced by a new dataset: a dataset (gap-train adds files such as
+// phase_model.bin beside the manifest), an empty directory, or an unfinished build (array
+// files only, no manifest).
+bool replaceable(const fs::path& dir) {
+  std::error_code ec;
+  if (!fs::exists(dir, ec)) return true;
+  if (!fs::is_directory(dir, ec)) return false;
+  if (fs::exists(dir / "manifest.json", ec)) return true;
+  for (const auto& e : fs::directory_iterator(dir, ec)) {
+    const std::string x = e.path().extension().string();
+    if (!e.is_regular_file(ec) || (x != ".i64" && x != ".f32" && x != ".i32" && x != ".u8" && x != ".tmp")) return false;
+  }
+  return !ec;
+}
+
+std::string no_episode_message(const BuildReport& r, const BuildOptions& o) {
+  std::ostringstream m;
+  if (r.episode_events == 0) {
+    m << "no EPISODE events in the logs (they hold " << r.arm_states << " ARM_STATE, " << r.frames
+      << " camera frames, " << r.policy_actions << " POLICY_ACTION), so nothing says where an episode starts "
+      << "and stops. Record the markers with the data: gap-teleop marks episodes (b begins, y / n stop, u "
+      << "discards), gap-sim marks each auto-reset episode (sim.auto_reset and sim.episode_events, as "
+      << "launch/sim.toml runs it), gap-collect writes them; docs/RECORDING.md";
+  } else {
+    m << "no episode survived: " << r.episodes_seen << " seen";
+    for (const auto& [k, v] : r.skipped) m << ", " << v << " " << k;
+    if (r.skipped.count("unsuccessful") != 0 && !o.keep_unsuccessful) m << " (--all keeps unsuccessful ones)";
+    if (!r.dropped.empty()) {
+      m << "; dropped:";
+      for (const auto& [k, v] : r.dropped) m << " " << k << "=" << v;
+    }
+  }
+  return m.str();
+}
+
+}  // namespace
+
 BuildReport build_dataset(const std::vector<std::string>& files, const std::string& out_dir,
                           const BuildOptions& options, const ProgressFn& progress) {
-  Builder b(out_dir, options);
-  uint64_t total = 0;
-  for (const auto& f : files) {
-    std::error_code ec;
-    const auto s = fs::file_size(f, ec);
-    if (!ec) total += s;
+  const fs::path out = fs::path(out_dir).lexically_normal();
+  if (out.empty() || !out.has_filename()) throw std::runtime_error("dataset: bad output directory '" + out_dir + "'");
+  if (!replaceable(out))
+    throw std::runtime_error("dataset: " + out_dir + " exists and is not a dataset (no manifest.json); not replacing it");
+  // Beside the result, so that the final rename stays on one file system.
+  const std::string tag = "." + out.filename().string() + ".partial-" + std::to_string(::getpid());
+  const fs::path tmp = out.parent_path() / tag;
+  std::error_code ec;
+  fs::remove_all(tmp, ec);
+  Builder b(tmp.string(), options);
+  try {
+    uint64_t total = 0;
+    for (const auto& f : files) {
+      const auto s = fs::file_size(f, ec);
+      if (!ec) total += s;
+    }
+    uint64_t done = 0;
+    for (const auto& f : files) {
+      b.set_source(f);
+      b.file(f, done, total, progress);
+      const auto s = fs::file_size(f, ec);
+      if (!ec) done += s;
+    }
+    if (!b.finish()) throw NoEpisodeError(no_episode_message(b.report, options), b.report);
+    if (fs::exists(out)) {
+      const fs::path old = out.parent_path() / ("." + out.filename().string() + ".old-" + std::to_string(::getpid()));
+      fs::remove_all(old, ec);
+      fs::rename(out, old);
+      fs::rename(tmp, out);
+      fs::remove_all(old, ec);
+    } else {
+      fs::rename(tmp, out);
+    }
+  } catch (...) {
+    fs::remove_all(tmp, ec);
+    throw;
   }
-  uint64_t done = 0;
-  for (const auto& f : files) {
-    b.set_source(f);
-    b.file(f, done, total, progress);
-    std::error_code ec;
-    const auto s = fs::file_size(f, ec);
-    if (!ec) done += s;
-  }
-  b.finish();
   return b.report;
 }
 

@@ -135,7 +135,9 @@ std::vector<SyntheticEpisode> write_synthetic_log(const std::string& path, const
     Trajectory tr;
     SyntheticEpisode te;
     te.episode = e;
-    te.success = spec.failed.count(e) == 0 && spec.discarded.count(e) == 0;
+    const bool discard = spec.discarded.count(e) + spec.legacy_discarded.count(e) + spec.discarded_after_stop.count(e) > 0;
+    const bool stopped_success = spec.failed.count(e) == 0 && spec.discarded.count(e) + spec.legacy_discarded.count(e) == 0;
+    te.success = spec.relabelled.count(e) != 0 ? spec.relabelled.at(e) : stopped_success && !discard;
     for (int k = 0; k < ticks;) {
       Segment s;
       s.start_tick = k;
@@ -162,7 +164,10 @@ std::vector<SyntheticEpisode> write_synthetic_log(const std::string& path, const
     start.task = "synthetic";
     start.seed = 100 + e;
     start.placement = "id";
-    ev.push_back(encode(start.utime, gap::channels::kEpisode, start));
+    const bool markers = !spec.no_episode_events;
+    const bool twice = spec.duplicate_markers.count(e) != 0;
+    if (markers) ev.push_back(encode(start.utime, gap::channels::kEpisode, start));
+    if (markers && twice) ev.push_back(encode(start.utime + 1, gap::channels::kEpisode, start));
 
     for (int64_t u = t0 - 20 * state_period; u <= t_end + spec.horizon * 100000; u += state_period) {
       gap::arm_state_t s;
@@ -244,15 +249,40 @@ std::vector<SyntheticEpisode> write_synthetic_log(const std::string& path, const
       img.bytes.resize(img.bytes.size() / 2);
       ev.push_back(img);
     }
-    if (spec.no_stop.count(e) == 0) {
+    if (markers && spec.foreign_stop.count(e) != 0) {
+      gap::episode_t other = start;
+      other.utime = t0 + (t_end - t0) / 2;
+      other.seq = seq++;
+      other.event = gap::episode_t::EVENT_STOP;
+      other.episode = 1000 + e;
+      ev.push_back(encode(other.utime, gap::channels::kEpisode, other));
+    }
+    if (markers && spec.no_stop.count(e) == 0) {
       gap::episode_t stop = start;
       stop.utime = t_end + 50000;
       stop.seq = seq++;
-      stop.event = gap::episode_t::EVENT_STOP;
-      stop.success = te.success;
+      stop.event = spec.discarded.count(e) != 0 ? gap::episode_t::EVENT_DISCARD : gap::episode_t::EVENT_STOP;
+      stop.success = stopped_success;
       stop.duration_s = ticks * 0.1;
-      stop.steps = spec.discarded.count(e) > 0 ? -1 : ticks;  // gap-teleop's discard
+      stop.steps = spec.legacy_discarded.count(e) > 0 ? -1 : ticks;  // gap-teleop's discard before EVENT_DISCARD
       ev.push_back(encode(stop.utime, gap::channels::kEpisode, stop));
+      if (twice) ev.push_back(encode(stop.utime + 1, gap::channels::kEpisode, stop));
+      gap::episode_t after = stop;  // the operator's verdict after the stop
+      after.steps = 0;
+      after.duration_s = 0;
+      if (spec.discarded_after_stop.count(e) != 0) {
+        after.utime = stop.utime + 200000;
+        after.seq = seq++;
+        after.event = gap::episode_t::EVENT_DISCARD;
+        ev.push_back(encode(after.utime, gap::channels::kEpisode, after));
+      }
+      if (spec.relabelled.count(e) != 0) {
+        after.utime = stop.utime + 300000;
+        after.seq = seq++;
+        after.event = gap::episode_t::EVENT_RELABEL;
+        after.success = spec.relabelled.at(e);
+        ev.push_back(encode(after.utime, gap::channels::kEpisode, after));
+      }
     }
     truth.push_back(te);
     t = t_end + spec.horizon * 100000 + 1000000;

@@ -7,12 +7,17 @@
 /// utime equals the chunk's obs_utime (else the latest one before it, counted as inexact),
 /// and for each camera the newest frame with utime <= obs_utime received (in log order)
 /// before that ARM_STATE, as gap-infer forms its observation; EXPERT_PHASE: the latest one
-/// with utime <= obs_utime (-1 if none). Episodes come from
-/// EPISODE start/stop pairs; hostile input is skipped with a counted reason (BuildReport).
+/// with utime <= obs_utime (-1 if none). Episodes come from EPISODE events (start / stop,
+/// discard, a relabel after the stop; docs/dataset-format.md, "Episodes"); hostile input is
+/// skipped with a counted reason (BuildReport).
+///
+/// The dataset is built in a sibling temporary directory and renamed to its name at the end:
+/// a failed build leaves no directory, a successful one replaces an older dataset there.
 
 #include <cstdint>
 #include <functional>
 #include <map>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -40,7 +45,11 @@ struct BuildReport {
   uint64_t files = 0, files_unreadable = 0, files_not_lcm = 0;
   uint64_t bytes = 0, events = 0;
   uint64_t corrupt_regions = 0, bytes_skipped = 0, truncated_files = 0;
+  /// Events per kind (every file): what a recording without episodes did hold.
+  uint64_t episode_events = 0, arm_states = 0, frames = 0, policy_actions = 0;
   uint64_t episodes_seen = 0, episodes_kept = 0;
+  /// Stopped episodes whose success label an EVENT_RELABEL changed.
+  uint64_t episodes_relabelled = 0;
   /// Kept episodes labelled from EXPERT_ACTION (collected with execution noise) instead of
   /// POLICY_ACTION.
   uint64_t episodes_with_expert_labels = 0;
@@ -55,14 +64,24 @@ struct BuildReport {
   std::string to_text() const;
 };
 
+/// No episode survived the build (no EPISODE events at all, or every episode skipped): the
+/// message says which and how to record episode markers; nothing was written.
+class NoEpisodeError : public std::runtime_error {
+ public:
+  NoEpisodeError(const std::string& what, BuildReport r) : std::runtime_error(what), report(std::move(r)) {}
+  BuildReport report;
+};
+
 /// Progress callback: bytes done, bytes total, events so far.
 using ProgressFn = std::function<void(uint64_t done, uint64_t total, uint64_t events)>;
 
 /// Expands files and directories (recursively, sorted, regular files only).
 std::vector<std::string> expand_log_paths(const std::vector<std::string>& paths);
 
-/// Builds the dataset `out_dir` from `log_files` (in the given order).
-/// @throws std::runtime_error only for output errors or when no episode survives.
+/// Builds the dataset `out_dir` from `log_files` (in the given order). An existing `out_dir`
+/// is replaced if it is a dataset (it has a manifest.json), empty, or an unfinished build.
+/// @throws NoEpisodeError when no episode survives; std::runtime_error for output errors or
+/// an `out_dir` that is something else.
 BuildReport build_dataset(const std::vector<std::string>& log_files, const std::string& out_dir,
                           const BuildOptions& options, const ProgressFn& progress = {});
 

@@ -3,10 +3,12 @@
 /// Synthetic LCM logs with known ground truth, for tests, benchmarks and demos: episodes of
 /// piecewise-straight end-effector motion (known switch ticks, one expert phase per
 /// segment), ARM_STATE at a chosen rate, cameras whose pixels encode the frame number,
-/// POLICY_ACTION at 10 Hz stamped with an ARM_STATE utime, EPISODE start/stop, EXPERT_PHASE.
+/// POLICY_ACTION at 10 Hz stamped with an ARM_STATE utime, EPISODE start/stop (discard,
+/// relabel), EXPERT_PHASE.
 
 #include <array>
 #include <cstdint>
+#include <map>
 #include <set>
 #include <string>
 #include <vector>
@@ -28,7 +30,13 @@ struct SyntheticLogSpec {
   int64_t start_utime = 1'000'000'000;
   double rotation_speed = 0.3;  ///< [rad/s] peak angular speed in rotating segments
   std::set<int> failed;         ///< episodes that stop with success = false
-  std::set<int> discarded;      ///< episodes discarded by the operator (success false, steps -1)
+  std::set<int> discarded;      ///< episodes the operator discarded (EVENT_DISCARD in place of the stop)
+  std::set<int> legacy_discarded;  ///< discarded as before EVENT_DISCARD: EVENT_STOP, success false, steps -1
+  std::set<int> discarded_after_stop;  ///< a successful stop, then EVENT_DISCARD for it
+  std::map<int, bool> relabelled;  ///< after the stop, EVENT_RELABEL with this success label
+  std::set<int> duplicate_markers;  ///< START and STOP each written twice (two markers on one bus)
+  std::set<int> foreign_stop;   ///< a STOP for another episode number (another marker's) inside the episode
+  bool no_episode_events = false;  ///< no EPISODE event at all (a recording without markers)
   std::set<int> no_stop;        ///< episodes whose EPISODE stop is not written
   std::set<int> no_frames;      ///< episodes without any camera frame
   std::set<int> garbage;        ///< episodes with one undecodable ARM_STATE and one bad image
@@ -37,7 +45,7 @@ struct SyntheticLogSpec {
 /// Ground truth of one written episode.
 struct SyntheticEpisode {
   int64_t episode = 0;
-  bool success = true;
+  bool success = true;             ///< the final label (after a relabel)
   std::vector<int64_t> obs_utime;  ///< per tick
   std::vector<int> switches;       ///< tick indices where a new segment starts
   /// Per tick, the frame number (pixel value base) of the latest frame at or before
