@@ -1,4 +1,7 @@
 // gap-infer: the 10 Hz policy process (docs/inference.md).
+#include <filesystem>
+#include <system_error>
+
 #include "gap/common/app.hpp"
 #include "gap/common/clock.hpp"
 #include "gap/common/lcm_node.hpp"
@@ -21,9 +24,17 @@ int main(int argc, char** argv) {
     gap::ConfigSchema schema;
     config.bind(schema);
     if (!gap::apply_standard_options(options, schema)) return 0;
-    if (!checkpoint.empty()) config.checkpoint = checkpoint;
+    // A path from the command line is relative to the working directory (a launch file's
+    // "--checkpoint out/x.ckpt" from the repository root); one from the file to the file.
+    if (!checkpoint.empty())
+      config.checkpoint = checkpoint;
+    else if (!config.checkpoint.empty())
+      config.checkpoint = gap::resolve_path(schema.base_dir(), config.checkpoint);
     if (config.checkpoint.empty()) throw gap::ConfigError("--checkpoint", "infer.checkpoint", "no checkpoint given");
-    config.checkpoint = gap::resolve_path(schema.base_dir(), config.checkpoint);
+    // Checked here: libtorch's own error for a missing file is a page of stack trace.
+    if (std::error_code ec; !std::filesystem::is_regular_file(config.checkpoint, ec))
+      throw gap::ConfigError(checkpoint.empty() ? "infer.checkpoint" : "--checkpoint", "infer.checkpoint",
+                             "no such file: " + config.checkpoint);
     gap::install_stop_signal_handlers();
     auto backends = gap::inference::load_checkpoint(config.checkpoint, config.device, config.threads);
     GAP_LOG_INFO("loaded %s: H = %d, L = %d, %zu camera(s), phase model %s, device %s, frame cache %s",
