@@ -40,6 +40,8 @@ void SimConfig::bind(gap::ConfigSchema& s) {
         "the sim clock jumps this far at each reset (gap-servo re-initialises on a utime gap)");
   s.add("sim.auto_reset", &auto_reset, "reset to the next seed after success or the time limit (live demos)");
   s.add("sim.auto_reset_delay_s", &auto_reset_delay_s, 0.0, 60.0, "auto_reset: wait this long (sim time) first");
+  s.add("sim.episode_events", &episode_events,
+        "auto_reset: mark each episode on EPISODE (false when another process, e.g. gap-teleop, marks them)");
   s.add("drive.kp", &kp, 6, 6, 0.0, 5000.0, "MODE_POSITION / hold stiffness per joint [N m/rad]");
   s.add("drive.kd", &kd, 6, 6, 0.0, 500.0, "MODE_POSITION / hold damping per joint [N m s/rad]");
   s.add("drive.gravity_compensation", &gravity_compensation, "add gravity + Coriolis torques in every mode");
@@ -146,8 +148,11 @@ SimNode::SimNode(gap::LcmNode& node, const gap::RobotModel& robot, const SimConf
       task_pub_(node, gap::channels::kSimTask),
       command_sub_(node, gap::channels::kArmCommand),
       estop_sub_(node, gap::channels::kEstop),
-      control_sub_(node, gap::channels::kSimControl, 16) {
+      control_sub_(node, gap::channels::kSimControl, 16),
+      episode_pub_(node, gap::channels::kEpisode) {
   realtime_ = config.clock == "realtime";
+  mark_episodes_ = config.auto_reset && config.episode_events;
+  episode_.policy = "";  // gap-sim cannot tell who acts
   task_period_us_ = std::max<int64_t>(1000, std::llround(1e6 / config.sim_task_rate_hz));
   frame_period_us_ = std::max<int64_t>(1000, std::llround(1e6 / config.camera.rate_hz));
   if (config.camera.enabled && gl) {
@@ -186,10 +191,32 @@ SimNode::~SimNode() {
   }
 }
 
+void SimNode::end_episode_mark() noexcept {
+  if (!episode_open_) return;
+  episode_open_ = false;
+  // Ended (success or the time limit, the delay since run out): its label. Cut short by a
+  // SIM_CONTROL reset: no data.
+  const bool ended = episode_end_us_ >= 0;
+  episode_.success = ended && episode_success_;
+  episode_.duration_s = static_cast<double>((ended ? episode_end_us_ : world_->time_us()) - episode_start_us_) * 1e-6;
+  episode_.steps = 0;  // the policy's chunks are not the sim's to count
+  episode_msg_ = gap::episode_event(episode_, ended ? gap::episode_t::EVENT_STOP : gap::episode_t::EVENT_DISCARD,
+                                    world_->time_us());
+  if (!ended) {
+    episode_msg_.duration_s = episode_.duration_s;
+    ++counters_.episodes_discarded;
+  } else {
+    ++counters_.episodes_stopped;
+  }
+  episode_pub_.publish(&episode_msg_);
+}
+
 void SimNode::reset(const ResetRequest& request) {
+  if (mark_episodes_) end_episode_mark();
   if (!first_reset_) world_->skip_time_us(std::llround(config_.reset_time_gap_ms * 1e3));
   first_reset_ = false;
   episode_end_us_ = -1;
+  episode_success_ = false;
   if (render_thread_) {
     // The render thread reads the model (colours, fixture poses) while it renders.
     std::lock_guard<std::mutex> lock(render_thread_->mutex);
@@ -202,6 +229,7 @@ void SimNode::reset(const ResetRequest& request) {
   // Publish SIM_TASK and a frame with the first state after a reset.
   next_task_us_ = world_->time_us();
   next_frame_us_ = world_->time_us();
+  episode_start_due_ = mark_episodes_;
 }
 
 void SimNode::on_command(const gap::arm_command_t& c) noexcept {
@@ -232,6 +260,18 @@ void SimNode::publish() noexcept {
     world_->note_rejected();
   }
   const int64_t now = world_->time_us();
+  if (episode_start_due_) {  // before the episode's first frame and state, as LockstepRunner does
+    episode_start_due_ = false;
+    episode_open_ = true;
+    episode_start_us_ = now;
+    episode_.episode = static_cast<int64_t>(counters_.episodes_started++);
+    episode_.task = world_->task().name;  // short names: no allocation (small-string buffer)
+    episode_.placement = placement_name(world_->placement());
+    episode_.perturbation = perturbation_name(world_->perturbation());
+    episode_.placement_seed = static_cast<int64_t>(world_->seed());
+    episode_msg_ = gap::episode_event(episode_, gap::episode_t::EVENT_START, now);
+    episode_pub_.publish(&episode_msg_);
+  }
   // Lockstep: the frames due at this tick go out BEFORE its ARM_STATE, so that a node that
   // forms its observation when ARM_STATE arrives (gap-infer) has already received the frame
   // of the same tick, and a log records them in that order: the observation at tick t is
@@ -335,6 +375,7 @@ void SimNode::advance() noexcept {
     const int64_t now = world_->time_us();
     if (episode_end_us_ < 0 && (world_->success() || world_->elapsed_s() >= world_->task().time_limit_s)) {
       episode_end_us_ = now;
+      episode_success_ = world_->success();
     }
     if (episode_end_us_ >= 0 && static_cast<double>(now - episode_end_us_) * 1e-6 >= config_.auto_reset_delay_s) {
       ResetRequest r;

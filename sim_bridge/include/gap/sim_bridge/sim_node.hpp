@@ -27,6 +27,7 @@
 
 #include <gap/arm_command_t.hpp>
 #include <gap/arm_state_t.hpp>
+#include <gap/episode_t.hpp>
 #include <gap/estop_t.hpp>
 #include <gap/image_t.hpp>
 #include <gap/sim_control_t.hpp>
@@ -38,6 +39,7 @@
 #include <vector>
 
 #include "gap/common/config.hpp"
+#include "gap/common/episode.hpp"
 #include "gap/common/lcm_node.hpp"
 #include "gap/common/robot_model.hpp"
 #include "gap/sim_bridge/camera.hpp"
@@ -66,6 +68,11 @@ struct SimConfig {
   /// next seed by itself (live demos: launch/sim.toml).
   bool auto_reset = false;
   double auto_reset_delay_s = 1.0;  ///< sim.auto_reset_delay_s
+  /// sim.episode_events: with auto_reset, mark each episode on EPISODE (start before its
+  /// first ARM_STATE; stop with the success label just before the next reset; a discard when
+  /// a SIM_CONTROL reset cuts it short), so that a live recording is a dataset as is. Set it
+  /// false when someone else marks episodes (gap-teleop): one marker per bus.
+  bool episode_events = true;
   /// drive.*: the joint drives' gains, see DriveParams.
   std::vector<double> kp{600, 600, 400, 150, 150, 80};
   std::vector<double> kd{50, 50, 40, 8, 8, 5};
@@ -96,6 +103,9 @@ struct SimNodeCounters {
   uint64_t controls_rejected = 0;   ///< SIM_CONTROL with an unknown task, placement or perturbation
   uint64_t frames_published = 0;
   uint64_t frames_skipped = 0;      ///< realtime: the render thread was still busy with the last frame
+  uint64_t episodes_started = 0;    ///< sim.episode_events: EPISODE starts published
+  uint64_t episodes_stopped = 0;    ///< ... stops (success or time limit)
+  uint64_t episodes_discarded = 0;  ///< ... discards (a SIM_CONTROL reset before the episode ended)
 };
 
 class SimNode {
@@ -145,6 +155,7 @@ class SimNode {
   void run_lockstep(const std::function<bool()>& stop);
   void run_realtime(const std::function<bool()>& stop);
   void request_frame() noexcept;
+  void end_episode_mark() noexcept;
 
   struct RenderThread;
 
@@ -159,6 +170,7 @@ class SimNode {
   gap::LatestSubscription<gap::arm_command_t> command_sub_;
   gap::LatestSubscription<gap::estop_t> estop_sub_;
   gap::QueuedSubscription<gap::sim_control_t> control_sub_;
+  gap::Publisher<gap::episode_t> episode_pub_;
   gap::arm_state_t state_{};
   gap::sim_task_t task_msg_{};
   gap::sim_control_t control_scratch_{};
@@ -169,6 +181,14 @@ class SimNode {
   bool realtime_ = false;
   int64_t next_task_us_ = 0;
   int64_t episode_end_us_ = -1;  // auto_reset: when success / the time limit was first seen
+  bool episode_success_ = false;  // auto_reset: success (not the time limit) ended it
+  // sim.episode_events (with auto_reset): the episode being marked.
+  bool mark_episodes_ = false;
+  bool episode_open_ = false;
+  bool episode_start_due_ = false;  // published with the next state, the episode's first
+  int64_t episode_start_us_ = 0;
+  gap::EpisodeResult episode_{};
+  gap::episode_t episode_msg_{};
   bool first_reset_ = true;
   int64_t task_period_us_ = 100000;
   int64_t next_frame_us_ = 0;
