@@ -260,3 +260,99 @@ TEST_CASE("auto_reset starts the next seed after success") {
   CHECK_FALSE(sim.world().success());
   CHECK(sim.counters().resets == 2);
 }
+
+namespace {
+/// EPISODE events and ARM_STATE utimes in the order a subscriber receives them.
+struct EpisodeTape {
+  explicit EpisodeTape(gap::LcmNode& node) {
+    node.lcm().subscribe(gap::channels::kEpisode, &EpisodeTape::on_episode, this);
+    node.lcm().subscribe(gap::channels::kArmState, &EpisodeTape::on_state, this);
+  }
+  void on_episode(const lcm::ReceiveBuffer* b, const std::string& /*channel*/) {
+    gap::episode_t e;
+    REQUIRE(e.decode(b->data, 0, static_cast<int>(b->data_size)) > 0);
+    events.push_back(e);
+    next_state_utime.push_back(-1);
+  }
+  void on_state(const lcm::ReceiveBuffer* b, const std::string& /*channel*/) {
+    gap::arm_state_t s;
+    REQUIRE(s.decode(b->data, 0, static_cast<int>(b->data_size)) > 0);
+    if (!next_state_utime.empty() && next_state_utime.back() < 0) next_state_utime.back() = s.utime;
+  }
+  std::vector<gap::episode_t> events;
+  std::vector<int64_t> next_state_utime;  // per event: the first ARM_STATE after it
+};
+}  // namespace
+
+TEST_CASE("auto_reset with episode_events marks each episode: start before its first state and stop with the label") {
+  gap::LcmNode node("memq://");
+  const auto robot = gap::sim_bridge::testing::robot();
+  auto cfg = gap::sim_bridge::testing::config();
+  cfg.auto_reset = true;
+  cfg.auto_reset_delay_s = 0.1;
+  cfg.seed = 4;
+  EpisodeTape tape(node);
+  gap::Publisher<gap::sim_control_t> control(node, gap::channels::kSimControl);
+  gap::sim_bridge::SimNode sim(node, robot, cfg);
+  std::array<double, 3> t{};
+  std::array<double, 4> q{};
+  sim.world().body_pose("target", &t, &q);
+  sim.world().set_body_pose("cylinder", {t[0], t[1], 0.03}, {1, 0, 0, 0});  // success at once
+  for (int k = 0; k < 103; ++k) sim.lockstep_tick(1);
+  node.handle_pending();
+  REQUIRE(tape.events.size() == 3);
+  const auto& e = tape.events;
+  CHECK(e[0].event == +gap::episode_t::EVENT_START);
+  CHECK(e[0].episode == 0);
+  CHECK(e[0].seed == 4);
+  CHECK(e[0].task == "pick_place");
+  CHECK(e[0].placement == "id");
+  CHECK(tape.next_state_utime[0] == e[0].utime);  // the episode's first state
+  CHECK(e[1].event == +gap::episode_t::EVENT_STOP);
+  CHECK(e[1].episode == 0);
+  CHECK(e[1].success);
+  CHECK(e[1].steps >= 0);  // never the old discard encoding
+  CHECK(e[1].utime > e[0].utime);
+  CHECK(e[2].event == +gap::episode_t::EVENT_START);
+  CHECK(e[2].episode == 1);
+  CHECK(e[2].seed == 5);
+  CHECK(tape.next_state_utime[2] == e[2].utime);
+  CHECK(e[2].utime > e[1].utime);
+
+  // A SIM_CONTROL reset before the episode ended: it is no data.
+  gap::sim_control_t c{};
+  c.command = gap::sim_control_t::COMMAND_RESET;
+  c.seed = 9;
+  control.publish(&c);
+  for (int k = 0; k < 3; ++k) sim.lockstep_tick(1);
+  node.handle_pending();
+  REQUIRE(tape.events.size() == 5);
+  CHECK(e[3].event == +gap::episode_t::EVENT_DISCARD);
+  CHECK(e[3].episode == 1);
+  CHECK(e[4].event == +gap::episode_t::EVENT_START);
+  CHECK(e[4].seed == 9);
+  CHECK(sim.counters().episodes_started == 3);
+  CHECK(sim.counters().episodes_stopped == 1);
+  CHECK(sim.counters().episodes_discarded == 1);
+}
+
+TEST_CASE("auto_reset without episode_events publishes no EPISODE and lockstep never does") {
+  for (const bool auto_reset : {true, false}) {
+    gap::LcmNode node("memq://");
+    const auto robot = gap::sim_bridge::testing::robot();
+    auto cfg = gap::sim_bridge::testing::config();
+    cfg.auto_reset = auto_reset;
+    cfg.episode_events = !auto_reset;  // on without auto_reset: still nothing to mark
+    cfg.auto_reset_delay_s = 0.1;
+    EpisodeTape tape(node);
+    gap::sim_bridge::SimNode sim(node, robot, cfg);
+    std::array<double, 3> t{};
+    std::array<double, 4> q{};
+    sim.world().body_pose("target", &t, &q);
+    sim.world().set_body_pose("cylinder", {t[0], t[1], 0.03}, {1, 0, 0, 0});
+    for (int k = 0; k < 103; ++k) sim.lockstep_tick(1);
+    node.handle_pending();
+    CHECK(tape.events.empty());
+    CHECK(sim.counters().resets == (auto_reset ? 2u : 1u));
+  }
+}
