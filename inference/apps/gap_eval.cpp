@@ -76,21 +76,23 @@ void plot_intervention(const std::string& path, const std::vector<int>& starts, 
   gap::plot::Panel p;
   p.title = title;
   p.x_label = "window start (policy step)";
+  p.y_label = "success %";
   p.x_min = 0;
   p.x_max = starts.empty() ? 1 : std::max(1, starts.back());
   p.y_min = 0;
   p.y_max = 100;
   p.y_ticks = {0, 25, 50, 75, 100};
-  p.x_ticks.assign(starts.begin(), starts.end());
+  p.x_ticks.assign(starts.begin(), starts.end());  // labels that would collide are left out
   p.hlines.push_back({base_success, {200, 0, 0}, 1, false, "base alone"});  // every field: -Wextra
   gap::plot::Series s;
+  s.name = "switched for the window";
   s.color = {0, 80, 200};
   s.x.assign(starts.begin(), starts.end());
   s.y = success;
   s.markers = true;
   p.series = {s};
-  gap::plot::Figure fig(640, 400);
-  fig.draw(p, 60, 40, 560, 310);
+  gap::plot::Figure fig(760, 400);
+  fig.draw(p, {0, 0, 760, 400});
   fig.save_png(path);
 }
 

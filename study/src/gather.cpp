@@ -188,17 +188,22 @@ void draw_plot(const Grid& g, const std::map<Key, MethodCell>& table, const std:
   std::vector<std::pair<std::string, std::string>> columns;  // (task, setting)
   for (const auto& t : g.tasks)
     for (const auto& s : g.settings) columns.emplace_back(t, s.name);
-  const int width = std::max(640, 160 + 130 * static_cast<int>(columns.size())), height = 520;
+  const int width = std::max(720, 260 + 130 * static_cast<int>(columns.size())), height = 520;
   plot::Figure fig(width, height);
   const std::vector<plot::Color> palette = {{31, 119, 180}, {255, 127, 14}, {44, 160, 44}, {214, 39, 40},
                                             {148, 103, 189}, {140, 86, 75}, {227, 119, 194}, {127, 127, 127}};
   plot::Panel p;
-  p.title = g.name + ": success %, mean +- std over seeds";  // fits the 640 px figure
+  p.title = g.name + ": success %, mean +- std over seeds";  // fits the 720 px figure
   p.x_min = -0.5;
   p.x_max = static_cast<double>(columns.size()) - 0.5;
   p.y_min = 0;
-  p.y_max = 120;  // room for the legend above 100
+  p.y_max = 105;  // error bars at 100 stay visible
   p.y_ticks = {0, 20, 40, 60, 80, 100};
+  p.y_label = "success %";
+  for (size_t c = 0; c < columns.size(); ++c) {
+    p.x_ticks.push_back(static_cast<double>(c));
+    p.x_tick_names.push_back(columns[c].first + "\n" + columns[c].second);
+  }
   const double spread = 0.6 / static_cast<double>(std::max<size_t>(1, g.methods.size()));
   struct Bar {
     double x, mean, std;
@@ -224,18 +229,12 @@ void draw_plot(const Grid& g, const std::map<Key, MethodCell>& table, const std:
       bars.push_back({x, mean(rates), sample_std(rates), color});
     }
   }
-  const int left = 70, top = 40, pw = width - 100, ph = height - 130;
-  const plot::Mapping map = fig.draw(p, left, top, pw, ph);
+  const plot::Mapping map = fig.draw(p, {0, 0, width, height}).mapping;
   for (const auto& b : bars) {
     const int x = map.px(b.x), y0 = map.py(std::max(0.0, b.mean - b.std)), y1 = map.py(std::min(100.0, b.mean + b.std));
     fig.line(x, y0, x, y1, b.color, 2);
     fig.line(x - 5, y0, x + 5, y0, b.color, 2);
     fig.line(x - 5, y1, x + 5, y1, b.color, 2);
-  }
-  for (size_t c = 0; c < columns.size(); ++c) {
-    const int x = map.px(static_cast<double>(c)) - 50;
-    fig.text(columns[c].first, x, top + ph + 24, 0.42);
-    fig.text(columns[c].second, x, top + ph + 44, 0.42);
   }
   fig.save_png(path);
 }

@@ -1,6 +1,7 @@
 #include "gap/trainer/plot.hpp"
 
 #include <algorithm>
+#include <cmath>
 #include <cstdio>
 
 #include "gap/common/plot.hpp"
@@ -33,7 +34,7 @@ void plot_episode(const Dataset& ds, size_t e, const std::vector<float>& rho, co
   const int W = 1280, ml = 60, mr = 30, thumb = 110;
   const size_t ncam = std::min<size_t>(ds.cameras().size(), 2);
   const int strip_top = 40, strip_h = static_cast<int>(ncam) * (thumb + 4) + 20;
-  const int plot_top = strip_top + strip_h + 30, plot_h = 300, H = plot_top + plot_h + 70;
+  const int cell_top = strip_top + strip_h + 24, H = cell_top + 420;
   plot::Figure fig(W, H);
 
   char head[256];
@@ -42,23 +43,27 @@ void plot_episode(const Dataset& ds, size_t e, const std::vector<float>& rho, co
   fig.text(head, ml, 24, 0.6);
 
   // rho over the episode; expert switches wide and pale underneath, CPD indices dashed on
-  // top, so both stay visible where they coincide.
+  // top, so both stay visible where they coincide. The legend goes below the axis.
   plot::Panel p;
   p.x_label = "tick (10 Hz)";
+  p.y_label = "rho";
   p.x_min = 0;
   p.x_max = std::max(1, T - 1);
+  p.x_integer = true;
   p.y_min = 0;
   p.y_max = 1;
   p.y_ticks = {0, 0.25, 0.5, 0.75, 1};
-  for (int t = 0; t < T; t += std::max(1, T / 10)) p.x_ticks.push_back(t);
-  for (int x : expert) p.vlines.push_back({static_cast<double>(x), kExpert, 7, false, ""});
-  for (int x : cpd) p.vlines.push_back({static_cast<double>(x), kCpd, 2, true, ""});
+  p.legend = plot::LegendAt::below;
+  for (int x : expert) p.vlines.push_back({static_cast<double>(x), kExpert, 7, false, "expert phase switch"});
+  if (expert.empty()) p.vlines.push_back({NAN, kExpert, 7, false, "expert phase switch (none)"});
+  for (int x : cpd) p.vlines.push_back({static_cast<double>(x), kCpd, 2, true, "CPD index"});
   plot::Series r;
+  r.name = "rho (transition probability)";
   r.color = kRho;
   r.y.assign(rho.begin(), rho.end());
   p.series = {r};
-  const plot::Mapping m = fig.draw(p, ml, plot_top, W - ml - mr, plot_h);
-  fig.text("rho", ml - 42, plot_top - 8, 0.5, kRho);
+  const plot::PanelLayout lay = fig.draw(p, {0, cell_top, W, H - cell_top});
+  const plot::Mapping& m = lay.mapping;
 
   // Thumbnails of the key moments laid out evenly, each linked to its tick on the time axis.
   const std::vector<int> keys = key_ticks(cpd, T, (W - ml - mr) / (thumb + 8));
@@ -76,17 +81,9 @@ void plot_episode(const Dataset& ds, size_t e, const std::vector<float>& rho, co
       if (k == 0) fig.text(cam.name, 4, y0 + thumb / 2, 0.4);
     }
     fig.text("t=" + std::to_string(tick), x0, strip_top + static_cast<int>(ncam) * (thumb + 4) + 12, 0.4);
-    fig.line(x0 + thumb / 2, strip_top + strip_h, m.px(tick), plot_top, kGrey);
+    fig.line(x0 + thumb / 2, strip_top + strip_h, m.px(tick), lay.plot.y, kGrey);
   }
 
-  // Legend.
-  const int ly = H - 14;
-  fig.line(ml, ly - 4, ml + 30, ly - 4, kRho, 2);
-  fig.text("rho (transition probability)", ml + 36, ly);
-  fig.line(ml + 290, ly - 14, ml + 290, ly + 2, kCpd, 2, true);
-  fig.text("CPD index", ml + 300, ly);
-  fig.line(ml + 420, ly - 14, ml + 420, ly + 2, kExpert, 7);
-  fig.text(expert.empty() ? "expert phase switch (none)" : "expert phase switch", ml + 430, ly);
   fig.save_png(path);
 }
 

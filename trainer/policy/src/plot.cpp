@@ -21,6 +21,8 @@ void write_curves_png(const std::vector<EpochRecord>& records, const std::string
   plot::Series ph = series("proprio rho>0.5", {220, 0, 0}), plo = series("proprio rho<=0.5", {255, 140, 140});
   plot::Series avh = vh, avlo = vlo, aph = ph, aplo = plo;  // the same four for the Adam update
   for (const auto& r : records) {
+    for (plot::Series* s : {&tl, &vl, &vh, &vlo, &ph, &plo, &avh, &avlo, &aph, &aplo})
+      s->x.push_back(static_cast<double>(s->x.size() + 1));  // epochs count from 1
     tl.y.push_back(r.train_loss);
     vl.y.push_back(r.val_loss);
     vh.y.push_back(r.grad_vision_hi);
@@ -32,20 +34,23 @@ void write_curves_png(const std::vector<EpochRecord>& records, const std::string
     aph.y.push_back(r.adam_proprio_hi);
     aplo.y.push_back(r.adam_proprio_lo);
   }
-  const std::string epochs = "epoch 1.." + std::to_string(records.size());
   plot::Panel loss, grads, updates;
   loss.title = "BC loss (log)";
   grads.title = "gradient norm per chunk and phase (log)";
   updates.title = "part of the Adam step due to each group (log)";
-  loss.x_label = grads.x_label = updates.x_label = epochs;
-  loss.log_y = grads.log_y = updates.log_y = true;
+  for (plot::Panel* p : {&loss, &grads, &updates}) {
+    p->x_label = "epoch";
+    p->x_integer = true;
+    p->log_y = true;
+    p->legend = plot::LegendAt::below;  // under the axis: the curves stay uncovered
+  }
   loss.series = {tl, vl};
   grads.series = {vh, vlo, ph, plo};
   updates.series = {avh, avlo, aph, aplo};
-  plot::Figure fig(1440, 360);
-  fig.draw(loss, 60, 30, 400, 290);
-  fig.draw(grads, 540, 30, 400, 290);
-  fig.draw(updates, 1020, 30, 400, 290);
+  plot::Figure fig(1440, 420);
+  fig.draw(loss, {0, 0, 480, 420});
+  fig.draw(grads, {480, 0, 480, 420});
+  fig.draw(updates, {960, 0, 480, 420});
   fig.save_png(path);
 }
 
