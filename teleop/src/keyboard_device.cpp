@@ -20,6 +20,7 @@ void KeyboardConfig::bind(gap::ConfigSchema& s, const std::string& p) {
 const char* keyboard_help() noexcept {
   return "gap-teleop keyboard: w/s +x/-x  a/d +y/-y  r/f +z/-z  z/x roll  t/g pitch  c/v yaw\n"
          "  space gripper toggle, o open, p close | b begin episode, y success, n failure, u discard\n"
+         "  (after a stop, until the next b: y / n relabel that episode, u discards it)\n"
          "  h help, q quit (Ctrl-C too). Hold a key to move; release it and the arm holds.\n";
 }
 

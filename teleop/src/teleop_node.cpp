@@ -102,8 +102,9 @@ void TeleopNode::handle_requests() noexcept {
       case EpisodeRequest::kStopSuccess:
       case EpisodeRequest::kStopFailure:
       case EpisodeRequest::kDiscard:
-        if (!episode_open_) ++counters_.episode_requests_ignored;
-        else stop_episode(state, r == EpisodeRequest::kStopSuccess, r == EpisodeRequest::kDiscard);
+        if (episode_open_) stop_episode(state, r == EpisodeRequest::kStopSuccess, r == EpisodeRequest::kDiscard);
+        else if (stopped_) verdict_after_stop(state, r);
+        else ++counters_.episode_requests_ignored;
         break;
       case EpisodeRequest::kNone: break;
     }
@@ -141,6 +142,7 @@ void TeleopNode::start_episode(const gap::arm_state_t& state) noexcept {
   episode_.steps = 0;
   episode_start_utime_ = state.utime;
   episode_open_ = true;
+  stopped_ = false;
   event_ = gap::episode_event(episode_, gap::episode_t::EVENT_START, state.utime);
   episode_pub_.publish(&event_);
   ++counters_.episodes_started;
@@ -149,13 +151,41 @@ void TeleopNode::start_episode(const gap::arm_state_t& state) noexcept {
 void TeleopNode::stop_episode(const gap::arm_state_t& state, bool success, bool discard) noexcept {
   episode_.success = success && !discard;
   episode_.duration_s = static_cast<double>(state.utime - episode_start_utime_) * 1e-6;
-  if (discard) episode_.steps = kDiscardedSteps;
-  event_ = gap::episode_event(episode_, gap::episode_t::EVENT_STOP, state.utime);
+  event_ = gap::episode_event(episode_, discard ? gap::episode_t::EVENT_DISCARD : gap::episode_t::EVENT_STOP,
+                              state.utime);
+  event_.duration_s = episode_.duration_s;  // episode_event() fills the outcome on EVENT_STOP only
+  event_.steps = static_cast<int32_t>(episode_.steps);
   episode_pub_.publish(&event_);
   episode_open_ = false;
+  stopped_ = !discard;
   if (discard) ++counters_.episodes_discarded;
   else if (success) ++counters_.episodes_succeeded;
   else ++counters_.episodes_failed;
+}
+
+// The operator's second thought about the episode just stopped, before the next begin: a
+// relabel (only when the label changes) or a discard. gap-train dataset applies it to that
+// episode (docs/dataset-format.md, "Episodes").
+void TeleopNode::verdict_after_stop(const gap::arm_state_t& state, EpisodeRequest request) noexcept {
+  const bool discard = request == EpisodeRequest::kDiscard;
+  const bool success = request == EpisodeRequest::kStopSuccess;
+  if (!discard && success == episode_.success) {
+    ++counters_.episode_requests_ignored;
+    return;
+  }
+  event_ = gap::episode_event(episode_, discard ? gap::episode_t::EVENT_DISCARD : gap::episode_t::EVENT_RELABEL,
+                              state.utime);
+  event_.success = discard ? false : success;
+  event_.duration_s = episode_.duration_s;
+  event_.steps = static_cast<int32_t>(episode_.steps);
+  episode_pub_.publish(&event_);
+  if (discard) {
+    stopped_ = false;
+    ++counters_.episodes_discarded;
+  } else {
+    episode_.success = success;
+    ++counters_.episodes_relabelled;
+  }
 }
 
 void TeleopNode::velocities(Eigen::Vector3d* v, Eigen::Vector3d* w, double* g) const noexcept {

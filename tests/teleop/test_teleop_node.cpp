@@ -147,50 +147,78 @@ TEST_CASE("the deadman timeout stops a SpaceMouse that goes silent, and garbage 
   CHECK(rig.arm.position().x() > 0.30 + 0.07);
 }
 
-TEST_CASE("episode marks: start, stop with a label, discard, ignored requests, SIM_TASK identity") {
+TEST_CASE("episode marks: start and stop with a label and discard and ignored requests") {
   Script s;
   s.tap(0.1, BTN_NORTH);   // stop without an episode: ignored
   s.tap(0.2, BTN_START);   // episode 0
   s.tap(0.4, BTN_START);   // already open: ignored
   s.key(0.5, BTN_TL, 1).key(1.0, BTN_TL, 0);
   s.tap(1.2, BTN_NORTH);   // success
+  s.tap(1.3, BTN_NORTH);   // after the stop, the label it has: ignored
   s.tap(1.4, BTN_START);   // episode 1
   s.tap(1.6, BTN_SELECT);  // discard
+  s.tap(1.7, BTN_WEST);    // after a discard nothing to relabel: ignored
   s.tap(1.8, BTN_START);   // episode 2
   s.tap(2.0, BTN_WEST);    // failure
-  s.tap(2.2, BTN_START);   // episode 3, still open at shutdown: discarded
+  s.tap(2.1, BTN_NORTH);   // after the stop: relabelled a success
+  s.tap(2.2, BTN_SELECT);  // after the stop: discarded after all
+  s.tap(2.3, BTN_NORTH);   // nothing left to relabel: ignored
+  s.tap(2.4, BTN_START);   // episode 3, still open at shutdown: discarded
   Rig rig(base_config(), gamepad(s.write("episodes")));
-  rig.run_until(2.5);
+  rig.run_until(2.7);
   rig.teleop->shutdown();
   rig.node.handle_pending();
   rig.rec.drain(0);
   const auto& ev = rig.rec.episode_list;
-  REQUIRE(ev.size() == 8);
+  using E = gap::episode_t;
+  const std::vector<std::pair<int, int64_t>> expected = {
+      {E::EVENT_START, 0}, {E::EVENT_STOP, 0},   {E::EVENT_START, 1},   {E::EVENT_DISCARD, 1}, {E::EVENT_START, 2},
+      {E::EVENT_STOP, 2},  {E::EVENT_RELABEL, 2}, {E::EVENT_DISCARD, 2}, {E::EVENT_START, 3},   {E::EVENT_DISCARD, 3}};
+  REQUIRE(ev.size() == expected.size());
   for (size_t i = 0; i < ev.size(); ++i) {
-    CHECK(ev[i].event == (i % 2 == 0 ? +gap::episode_t::EVENT_START : +gap::episode_t::EVENT_STOP));
-    CHECK(ev[i].episode == static_cast<int64_t>(i / 2));
+    CHECK(ev[i].event == expected[i].first);
+    CHECK(ev[i].episode == expected[i].second);
     CHECK(ev[i].task == "pick_place");
     CHECK(ev[i].placement == "id");
     CHECK(ev[i].utime >= rig.start_us);
+    if (i > 0) CHECK(ev[i].utime > ev[i - 1].utime);
   }
   CHECK(ev[1].success);
   CHECK(!is_discard(ev[1]));
   CHECK(ev[1].duration_s == Approx(1.0).margin(0.002));
   CHECK(ev[1].steps >= 5);  // chunks while the episode was open (deadman 0.5 - 1.0 s, + the stop chunk)
   CHECK(ev[1].steps <= 7);
-  CHECK(!ev[3].success);
   CHECK(is_discard(ev[3]));
-  CHECK(ev[3].steps == kDiscardedSteps);
+  CHECK(ev[3].steps >= 0);  // EVENT_DISCARD: the old steps = -1 encoding is gone
   CHECK(!ev[5].success);
   CHECK(!is_discard(ev[5]));
   CHECK(ev[5].steps == 0);
+  CHECK(ev[6].success);  // the relabel carries the new label
   CHECK(is_discard(ev[7]));
+  CHECK(is_discard(ev[9]));
   const auto& c = rig.teleop->counters();
   CHECK(c.episodes_started == 4);
   CHECK(c.episodes_succeeded == 1);
   CHECK(c.episodes_failed == 1);
-  CHECK(c.episodes_discarded == 2);
-  CHECK(c.episode_requests_ignored == 2);
+  CHECK(c.episodes_relabelled == 1);
+  CHECK(c.episodes_discarded == 3);
+  CHECK(c.episode_requests_ignored == 5);
+}
+
+TEST_CASE("is_discard: EVENT_DISCARD and the encoding of logs from before it") {
+  gap::episode_t e{};
+  e.event = gap::episode_t::EVENT_DISCARD;
+  CHECK(is_discard(e));
+  e.event = gap::episode_t::EVENT_STOP;
+  e.steps = kDiscardedSteps;
+  CHECK(is_discard(e));
+  e.success = true;
+  CHECK_FALSE(is_discard(e));
+  e.success = false;
+  e.steps = 0;
+  CHECK_FALSE(is_discard(e));
+  e.event = gap::episode_t::EVENT_RELABEL;
+  CHECK_FALSE(is_discard(e));
 }
 
 TEST_CASE("episodes take task, seed and placement from SIM_TASK in simulation") {

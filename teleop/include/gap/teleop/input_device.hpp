@@ -16,9 +16,9 @@ namespace gap::teleop {
 enum class EpisodeRequest : uint8_t {
   kNone,
   kStart,        ///< EVENT_START
-  kStopSuccess,  ///< EVENT_STOP, success = true
-  kStopFailure,  ///< EVENT_STOP, success = false
-  kDiscard,      ///< EVENT_STOP, success = false, steps = kDiscardedSteps
+  kStopSuccess,  ///< EVENT_STOP, success = true (none open: relabel the last one a success)
+  kStopFailure,  ///< EVENT_STOP, success = false (none open: relabel the last one a failure)
+  kDiscard,      ///< EVENT_DISCARD of the open episode (none open: of the last one stopped)
   kToggle,       ///< start if no episode is open, else stop with success (two-button devices)
 };
 

@@ -11,6 +11,11 @@
 /// deadman_timeout_s, device lost, ARM_STATE stale): one stop chunk holding the target, then
 /// nothing; the servo's chunk expiry brings the arm to a hold. Every limit is the servo's.
 ///
+/// Episode marks: begin -> EVENT_START; success / failure -> EVENT_STOP with the label;
+/// discard -> EVENT_DISCARD. With no episode open, success / failure / discard act on the
+/// last one stopped (until the next begin): EVENT_RELABEL with the new label, or
+/// EVENT_DISCARD for it (docs/teleop.md, "Episode marking").
+///
 ///     gap::LcmNode node("memq://");
 ///     gap::teleop::TeleopNode teleop(node, config, device, &clock);
 ///     for (;;) { node.handle_pending(); teleop.step(); }
@@ -34,13 +39,15 @@
 
 namespace gap::teleop {
 
-/// EPISODE.steps of a discarded episode (EVENT_STOP, success = false): the marker that
-/// tells a discard from a failure until episode_t has an event of its own for it.
+/// EPISODE.steps of a discarded episode in logs from before episode_t::EVENT_DISCARD
+/// (EVENT_STOP, success = false, steps = -1). gap-teleop now publishes EVENT_DISCARD;
+/// readers still take the old encoding as a discard.
 inline constexpr int32_t kDiscardedSteps = -1;
 
-/// Whether `stop` (an EVENT_STOP) marks a discarded episode.
-inline bool is_discard(const gap::episode_t& stop) noexcept {
-  return stop.event == gap::episode_t::EVENT_STOP && !stop.success && stop.steps == kDiscardedSteps;
+/// Whether `e` discards an episode: EVENT_DISCARD, or the old encoding above.
+inline bool is_discard(const gap::episode_t& e) noexcept {
+  return e.event == gap::episode_t::EVENT_DISCARD ||
+         (e.event == gap::episode_t::EVENT_STOP && !e.success && e.steps == kDiscardedSteps);
 }
 
 struct TeleopCounters {
@@ -57,8 +64,11 @@ struct TeleopCounters {
   uint64_t episodes_started = 0;
   uint64_t episodes_succeeded = 0;
   uint64_t episodes_failed = 0;
-  uint64_t episodes_discarded = 0;
-  uint64_t episode_requests_ignored = 0;  ///< start while open, stop / discard while none, no ARM_STATE yet
+  uint64_t episodes_discarded = 0;     ///< EVENT_DISCARD: the open episode, or the last one after its stop
+  uint64_t episodes_relabelled = 0;    ///< EVENT_RELABEL: the last episode's label changed after its stop
+  /// start while open; stop / discard with no episode open or stopped since the last start;
+  /// a relabel to the label it has
+  uint64_t episode_requests_ignored = 0;
 };
 
 class TeleopNode {
@@ -91,6 +101,7 @@ class TeleopNode {
   void handle_requests() noexcept;
   void start_episode(const gap::arm_state_t& state) noexcept;
   void stop_episode(const gap::arm_state_t& state, bool success, bool discard) noexcept;
+  void verdict_after_stop(const gap::arm_state_t& state, EpisodeRequest request) noexcept;
   void apply_gripper_request() noexcept;
   void velocities(Eigen::Vector3d* v, Eigen::Vector3d* w, double* g) const noexcept;
 
@@ -124,6 +135,7 @@ class TeleopNode {
   int num_joint_targets_ = 0;  ///< > 0: the chunks are KIND_JOINT
   // The open episode.
   bool episode_open_ = false;
+  bool stopped_ = false;  ///< the last episode stopped (not discarded) and no start since: verdicts apply to it
   gap::EpisodeResult episode_{};
   int64_t episode_start_utime_ = 0;
   int64_t next_episode_ = 0;
