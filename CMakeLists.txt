@@ -30,6 +30,7 @@ include(GapDependencies)
 enable_testing()
 
 add_subdirectory(lcmtypes)
+add_subdirectory(auth)     # gap::auth: MACs of authenticated LCM channels (libsodium), below common; gap-keygen
 add_subdirectory(common)
 add_subdirectory(sim_bridge)
 add_subdirectory(controller)

@@ -13,7 +13,7 @@ gap_add_library(common
     src/realtime.cpp
     src/robot_model.cpp
     src/stats.cpp
-  PUBLIC_LIBS gap::lcmtypes Eigen3::Eigen CLI11::CLI11 Threads::Threads
+  PUBLIC_LIBS gap::lcmtypes gap::auth Eigen3::Eigen CLI11::CLI11 Threads::Threads
   PRIVATE_LIBS ${GAP_TOML} PkgConfig::URDFDOM)
 target_compile_definitions(gap_common PRIVATE GAP_SOURCE_DIR_FOR_ROBOTS="${CMAKE_SOURCE_DIR}")
 
