@@ -3,6 +3,7 @@
 //   gap-train phases  --data DS [...]             CPD + transition probability rho
 //   gap-train policy  --data DS --out CKPT [...]  runs gap-train-policy (docs/policy.md), same options
 //   gap-train probe   --policy CKPT --data DS     runs gap-train-probe (linear probe of z_v)
+//   gap-train export  --format npz|lerobot --data DS --out DIR   for Python (docs/python.md)
 // Configuration: --config config/train.toml, --set key=value; flags override the file
 // (train_config.hpp). Exit codes: 0 ok, 1 failure, 2 usage / configuration error.
 #include <unistd.h>
@@ -24,6 +25,7 @@
 #include "gap/common/log.hpp"
 #include "gap/trainer/dataset.hpp"
 #include "gap/trainer/dataset_builder.hpp"
+#include "gap/trainer/export.hpp"
 #include "gap/trainer/phase_lstm.hpp"
 #include "gap/trainer/phases.hpp"
 #include "gap/trainer/plot.hpp"
@@ -325,6 +327,34 @@ int run_synthetic(const SyntheticCommand& c) {
   return 0;
 }
 
+/// `gap-train export` (export.hpp).
+struct ExportCommand {
+  CLI::App* cmd = nullptr;
+  ExportOptions options;
+  std::string data, out;
+  bool no_videos = false;
+};
+
+void add_export_command(CLI::App& app, ExportCommand& c) {
+  c.cmd = app.add_subcommand("export", "Export a dataset for Python: npz (one file per episode) or lerobot "
+                                       "(LeRobot v2.0 layout, npz data + mp4 videos; docs/python.md)");
+  c.cmd->fallthrough();
+  c.cmd->add_option("--format", c.options.format, "npz | lerobot")->required()->check(CLI::IsMember({"npz", "lerobot"}));
+  c.cmd->add_option("--data", c.data, "Dataset directory (gap-train dataset)")->required();
+  c.cmd->add_option("--out", c.out, "Output directory (must not exist)")->required();
+  c.cmd->add_flag("--no-videos", c.no_videos, "lerobot: frames as arrays in the data files instead of mp4");
+}
+
+int run_export(ExportCommand& c) {
+  c.options.videos = !c.no_videos;
+  try {
+    std::cout << export_dataset(c.data, c.out, c.options).to_json() << std::endl;
+  } catch (const std::invalid_argument& e) {  // an existing --out: a usage error
+    throw gap::ConfigError("--out", "out", e.what());
+  }
+  return 0;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -349,6 +379,8 @@ int main(int argc, char** argv) {
   cfg.policy_options->add_flags(*po);
   SyntheticCommand synthetic;
   add_synthetic_command(app, synthetic);
+  ExportCommand exporter;
+  add_export_command(app, exporter);
   CLI::App* probe = app.add_subcommand("probe", "Linear probe of a policy's frozen visual features z_v (runs gap-train-probe; "
                                                  "`gap-train probe --help` lists its options)");
   probe->prefix_command();
@@ -371,6 +403,7 @@ int main(int argc, char** argv) {
     if (gap::parse_log_level(log_level, &level)) gap::set_log_level(level);
     if (ds->parsed()) return run_dataset(cfg.dataset);
     if (synthetic.cmd->parsed()) return run_synthetic(synthetic);
+    if (exporter.cmd->parsed()) return run_export(exporter);
     return run_phases(pa);
   });
 }
