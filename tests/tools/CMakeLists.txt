@@ -9,6 +9,8 @@ add_dependencies(test_tools_record gap-record gap-test-ping)
 gap_add_test(test_tools_lcm_spy SOURCES test_lcm_spy.cpp LIBS gap::common TIMEOUT 120)
 add_dependencies(test_tools_lcm_spy gap_lcmtypes_jar)
 gap_add_test(test_tools_logplayer_gui SOURCES test_logplayer_gui.cpp LIBS gap::common TIMEOUT 120)
+gap_add_test(test_tools_systemd_units SOURCES test_systemd_units.cpp LIBS gap_test_support TIMEOUT 120)
+add_dependencies(test_tools_systemd_units gap-launch)
 # gap-bench's command line for every benchmark gap_add_bench registered (bench/ is configured
 # before tests/): --help exits 0 without running, an unknown flag exits 2.
 get_property(gap_bench_names GLOBAL PROPERTY GAP_BENCHES)
