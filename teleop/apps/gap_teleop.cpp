@@ -72,6 +72,7 @@ int main(int argc, char** argv) {
     GAP_LOG_INFO("teleop on %s, session %lld, %.0f Hz, horizon %d", node.url().c_str(),
                  static_cast<long long>(teleop.session()), config.rate_hz, config.horizon);
     bool was_engaged = false, was_open = false;
+    uint64_t relabelled = 0, discarded = 0;
     while (!gap::stop_requested() && !teleop.quit_requested()) {
       node.handle_for(5);
       teleop.step();
@@ -79,7 +80,9 @@ int main(int argc, char** argv) {
         was_engaged = teleop.engaged();
         GAP_LOG_INFO(was_engaged ? "engaged" : "disengaged: the arm holds");
       }
+      bool changed = false;
       if (teleop.episode_open() != was_open) {
+        changed = true;
         was_open = teleop.episode_open();
         const auto& c = teleop.counters();
         GAP_LOG_INFO("episode %s (started %llu, success %llu, failure %llu, discarded %llu)",
@@ -88,6 +91,13 @@ int main(int argc, char** argv) {
                      static_cast<unsigned long long>(c.episodes_failed),
                      static_cast<unsigned long long>(c.episodes_discarded));
       }
+      // The operator's verdicts after a stop: say what they did (nothing else shows it).
+      const auto& v = teleop.counters();
+      if (!changed && !was_open && (v.episodes_relabelled != relabelled || v.episodes_discarded != discarded)) {
+        GAP_LOG_INFO(v.episodes_relabelled != relabelled ? "the last episode relabelled" : "the last episode discarded");
+      }
+      relabelled = v.episodes_relabelled;
+      discarded = v.episodes_discarded;
       if (config.exit_at_end && dev->finished()) break;
     }
     teleop.shutdown();
