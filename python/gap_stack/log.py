@@ -21,6 +21,7 @@ import collections
 import json
 import mmap
 import os
+import stat
 import struct
 import sys
 
@@ -66,11 +67,10 @@ class LogReader:
         self._types_path = types_path
         self._types = None
         self._pos = 0
+        if not stat.S_ISREG(os.stat(self.path).st_mode):  # before open(): a FIFO would block
+            raise OSError("not a regular file: %s" % self.path)
         with open(self.path, "rb") as f:
-            st = os.fstat(f.fileno())
-            if not (st.st_mode & 0o170000 == 0o100000):
-                raise OSError("not a regular file: %s" % self.path)
-            self._size = st.st_size
+            self._size = os.fstat(f.fileno()).st_size
             self._mm = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) if self._size > 0 else b""
         self._view = memoryview(self._mm)
 

@@ -138,6 +138,19 @@ class ExportTest(unittest.TestCase):
         self.assertFalse(os.path.exists(out))
         self.assertEqual(support.run("gap-train", "export", "--help").returncode, 0)
 
+    def test_odd_frame_sizes_need_no_videos(self):
+        odd = self.scratch.path("odd-ds")
+        support.run("gap-train", "dataset", "--logs", self.scratch.path("ds.lcmlog"), "--out", odd, "--no-progress",
+                    "--width", 33, "--height", 24)
+        out = self.scratch.path("odd") + "/"  # a trailing slash names the same directory
+        p = support.run("gap-train", "export", "--format", "lerobot", "--data", odd, "--out", out, check=False)
+        self.assertEqual(p.returncode, 2)
+        self.assertIn("even sizes", p.stderr)
+        self.assertFalse(os.path.exists(out))
+        support.run("gap-train", "export", "--format", "lerobot", "--data", odd, "--out", out, "--no-videos")
+        le = export.LeRobotExport(out)
+        self.assertEqual(le.frames(0)["observation.images.wrist"].shape[1:], (24, 33, 3))
+
 
 if __name__ == "__main__":
     unittest.main()

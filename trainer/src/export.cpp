@@ -387,11 +387,19 @@ ExportReport export_dataset(const std::string& data_dir, const std::string& out_
     throw std::invalid_argument("export: unknown format '" + o.format + "' (npz or lerobot)");
   if (o.chunk_size < 1) throw std::invalid_argument("export: chunk size must be >= 1");
   if (out_dir.empty()) throw std::invalid_argument("export: no output directory");
-  const fs::path out = fs::path(out_dir).lexically_normal();
+  fs::path out = fs::path(out_dir).lexically_normal();
+  if (!out.has_filename()) out = out.parent_path();  // "dir/"
+  if (out.empty() || out.filename() == "." || out.filename() == "..")
+    throw std::invalid_argument("export: --out must name a new directory, got '" + out_dir + "'");
   std::error_code ec;
   if (fs::exists(out, ec) && !(fs::is_directory(out, ec) && fs::is_empty(out, ec)))
     throw std::invalid_argument("export: " + out.string() + " exists and is not an empty directory: choose another --out");
   const Dataset ds = Dataset::open(data_dir);
+  if (o.format == "lerobot" && o.videos)
+    for (const auto& c : ds.cameras())
+      if (c.width % 2 != 0 || c.height % 2 != 0)  // the encoder would drop the odd row / column
+        throw std::invalid_argument("export: camera " + c.name + " is " + std::to_string(c.width) + "x" +
+                                    std::to_string(c.height) + ", mp4 needs even sizes: export with --no-videos");
   ExportReport r;
   r.format = o.format;
   r.out = out.string();

@@ -38,7 +38,8 @@ struct ExportReport {
 };
 
 /// Exports the dataset at `data_dir` into `out_dir`, which must not exist (or be an empty
-/// directory). @throws std::invalid_argument on bad options or an existing `out_dir`,
+/// directory). @throws std::invalid_argument on bad options, an existing `out_dir` or (lerobot
+/// with videos) a camera of odd width or height,
 /// std::runtime_error if the dataset cannot be opened or on I/O errors (nothing left behind).
 ExportReport export_dataset(const std::string& data_dir, const std::string& out_dir, const ExportOptions& options);
 
