@@ -349,8 +349,9 @@ int run_export(ExportCommand& c) {
   c.options.videos = !c.no_videos;
   try {
     std::cout << export_dataset(c.data, c.out, c.options).to_json() << std::endl;
-  } catch (const std::invalid_argument& e) {  // an existing --out: a usage error
-    throw gap::ConfigError("--out", "out", e.what());
+  } catch (const std::invalid_argument& e) {  // an existing --out, odd frame sizes: usage errors
+    std::fprintf(stderr, "gap-train: %s\n", e.what());
+    return gap::kExitConfigError;
   }
   return 0;
 }
