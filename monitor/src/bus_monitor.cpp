@@ -159,6 +159,27 @@ struct BusMonitor::Impl {
     int64_t last_at_us = 0;
   } episodes;
 
+  // State changes, message by message: pending for take_events(), and the newest few kept.
+  std::vector<std::string> pending;
+  std::vector<std::pair<int64_t, std::string>> recent;
+  std::map<std::string, std::pair<std::string, int64_t>> last_state;  // row -> (state, since when)
+
+  void note_state(const std::string& who, const std::string& state, int32_t faults, bool healthy, int64_t now) {
+    auto it = last_state.find(who);
+    if (it == last_state.end()) {
+      last_state[who] = {state, now};
+      return;
+    }
+    if (it->second.first == state) return;
+    std::string text = who + ": " + it->second.first + " -> " + state;
+    if (faults != 0) text += " (" + join(fault_names(faults), "|") + ")";
+    else if (healthy) text += " (after " + fixed(static_cast<double>(now - it->second.second) * 1e-6, 2) + " s)";
+    it->second = {state, now};
+    if (pending.size() < 1000) pending.push_back(text);  // bounded: a caller that never takes
+    recent.emplace_back(now, text);
+    if (recent.size() > 20) recent.erase(recent.begin());
+  }
+
   template <class T>
   static bool decode(const void* data, int size, T* out) {
     return out->decode(data, 0, size) == size;
@@ -169,7 +190,12 @@ struct BusMonitor::Impl {
   void on_status(const std::string& channel, const char* type, const void* data, int size, int64_t now) {
     const std::string t = type;
     if (t == "servo_status_t" && channel == ch::kServoStatus) {
-      if (decode(data, size, &servo.msg)) servo.at_us = now, servo.have = true;
+      if (!decode(data, size, &servo.msg)) return;
+      servo.at_us = now;
+      servo.have = true;
+      const int8_t st = servo.msg.state;
+      note_state("servo", servo_state(st), servo.msg.fault_flags,
+                 st == gap::servo_status_t::STATE_TRACKING || st == gap::servo_status_t::STATE_HOLDING, now);
     } else if (t == "arm_state_t" && channel == ch::kArmState) {
       if (decode(data, size, &arm.msg)) arm.at_us = now, arm.have = true;
     } else if (t == "sim_task_t") {
@@ -178,10 +204,16 @@ struct BusMonitor::Impl {
       if (decode(data, size, &infer.msg)) infer.at_us = now, infer.have = true;
     } else if (t == "driver_status_t") {
       gap::driver_status_t m{};
-      if (decode(data, size, &m)) drivers[m.driver.empty() ? "driver" : m.driver] = {m, now, true};
+      if (!decode(data, size, &m)) return;
+      const std::string name = m.driver.empty() ? "driver" : m.driver;
+      note_state("driver:" + name, driver_state(m.state), m.fault_flags, m.state == gap::driver_status_t::STATE_ENABLED, now);
+      drivers[name] = {m, now, true};
     } else if (t == "camera_status_t") {
       gap::camera_status_t m{};
-      if (decode(data, size, &m)) cameras[m.camera.empty() ? m.channel : m.camera] = {m, now, true};
+      if (!decode(data, size, &m)) return;
+      const std::string name = m.camera.empty() ? m.channel : m.camera;
+      note_state("camera:" + name, camera_state(m.state), 0, m.state == gap::camera_status_t::STATE_STREAMING, now);
+      cameras[name] = {m, now, true};
     } else if (t == "estop_t") {
       if (decode(data, size, &estop.msg)) estop.at_us = now, estop.have = true;
     } else if (t == "episode_t") {
@@ -193,8 +225,10 @@ struct BusMonitor::Impl {
       } else if (m.event == gap::episode_t::EVENT_STOP) {
         ++episodes.stopped;
         if (m.success) ++episodes.succeeded;
-        if (!m.success && m.steps < 0) ++episodes.discarded;  // gap-teleop's discard convention
+        if (!m.success && m.steps < 0) ++episodes.discarded;  // the discard convention of older logs
         episodes.last_stop = {m, now, true};
+      } else if (m.event == 2) {  // EVENT_DISCARD (numbered here: older episode_t headers lack the name)
+        ++episodes.discarded;
       }
     }
   }
@@ -214,10 +248,9 @@ struct BusMonitor::Impl {
       return;
     }
     c.type = type;
-    // A full decode of every message: a channel whose payloads do not decode is what this
-    // monitor exists to show. Images are the largest (a copy of ~50 kB at 10 Hz): cheap.
-    nlohmann::json scratch;
-    if (decode_to_json(data, size, &scratch) != DecodeStatus::kOk) {
+    // A decode of every message: a channel whose payloads do not decode is what this monitor
+    // exists to show. Images are the largest (a copy of ~50 kB at 10 Hz): cheap.
+    if (check_decode(data, size) != DecodeStatus::kOk) {
       c.stats.on_decode_failure();
       return;
     }
@@ -284,7 +317,7 @@ struct BusMonitor::Impl {
       r.age_s = age(sim.at_us, now);
       r.health = Health::kOk;
       r.counters = {{"task", m.task}, {"seed", m.seed}, {"placement", m.placement}, {"elapsed_s", m.elapsed_s},
-                    {"time_limit_s", m.time_limit_s}, {"success", m.success}};
+                    {"time_limit_s", m.time_limit_s}, {"success", m.success != 0}};
       r.summary = fixed(m.elapsed_s, 1) + " / " + (fixed(m.time_limit_s, 0) + " s") + (m.success ? "  success" : "");
       if (r.age_s > expectation_for(ch::kSimTask).stale_s) set(&r, Health::kBad, "no SIM_TASK for " + (fixed(r.age_s, 1) + " s"));
       rows.push_back(std::move(r));
@@ -362,7 +395,7 @@ struct BusMonitor::Impl {
         const auto& m = episodes.last_stop.msg;
         r.summary += "  last: #" + std::to_string(m.episode) + " " + m.task + " seed " + std::to_string(m.seed) + " " +
                      (m.success ? "success" : "failure") + " in " + (fixed(m.duration_s, 1) + " s");
-        r.counters["last"] = {{"episode", m.episode}, {"task", m.task}, {"seed", m.seed}, {"success", m.success},
+        r.counters["last"] = {{"episode", m.episode}, {"task", m.task}, {"seed", m.seed}, {"success", m.success != 0},
                               {"duration_s", m.duration_s}};
       }
       rows.push_back(std::move(r));
@@ -374,7 +407,7 @@ struct BusMonitor::Impl {
       r.state = estop.msg.engage ? "ENGAGED" : "released";
       r.age_s = age(estop.at_us, now);
       r.health = Health::kOk;
-      r.counters = {{"engage", estop.msg.engage}, {"source", estop.msg.source}, {"reason", estop.msg.reason}};
+      r.counters = {{"engage", estop.msg.engage != 0}, {"source", estop.msg.source}, {"reason", estop.msg.reason}};
       r.summary = "by " + estop.msg.source + (estop.msg.reason.empty() ? "" : ": " + estop.msg.reason);
       if (estop.msg.engage) set(&r, Health::kBad, "engaged by " + estop.msg.source);
       rows.push_back(std::move(r));
@@ -421,6 +454,7 @@ struct BusMonitor::Impl {
       s.channels.push_back(std::move(r));
     }
     s.processes = processes(now);
+    s.events = recent;
     for (const auto& p : s.processes) s.overall = worse(s.overall, p.health);
     return s;
   }
@@ -436,6 +470,15 @@ void BusMonitor::on_message(const std::string& channel, const void* data, int si
   impl_->on_message(channel, data, size, now_us);
 }
 Snapshot BusMonitor::snapshot(int64_t now_us) const { return impl_->snapshot(now_us); }
+std::vector<std::string> BusMonitor::take_events() {
+  std::vector<std::string> out;
+  out.swap(impl_->pending);
+  return out;
+}
+std::vector<std::pair<int64_t, std::string>> BusMonitor::recent_events(size_t n) const {
+  const auto& r = impl_->recent;
+  return {r.end() - static_cast<std::ptrdiff_t>(std::min(n, r.size())), r.end()};
+}
 const ChannelStats* BusMonitor::stats(const std::string& channel) const {
   auto it = impl_->channels.find(channel);
   return it == impl_->channels.end() ? nullptr : &it->second.stats;
@@ -570,6 +613,13 @@ std::vector<std::string> render(const Snapshot& s, const RenderOptions& o) {
     std::snprintf(row, sizeof row, "%-14s %-24s %-6s %8.0f  %s", p.name.c_str(), p.state.c_str(), health_name(p.health),
                   p.age_s * 1e3, why.c_str());
     lines.push_back(paint(p.health, row));
+  }
+  if (!s.events.empty()) {
+    lines.emplace_back();
+    lines.emplace_back("RECENT STATE CHANGES");
+    const size_t from = s.events.size() > 5 ? s.events.size() - 5 : 0;
+    for (size_t i = from; i < s.events.size(); ++i)
+      lines.push_back(cut(fixed(static_cast<double>(s.now_us - s.events[i].first) * 1e-6, 1) + " s ago  " + s.events[i].second, o.width));
   }
   return lines;
 }

@@ -39,6 +39,12 @@ int64_t ChannelStats::count_in_window(int64_t now_us, double window_s) const noe
 double ChannelStats::rate_hz(int64_t now_us, double window_s, int64_t since_us) const noexcept {
   const int64_t n = count_in_window(now_us, window_s);
   if (n == 0) return 0.0;
+  const int64_t from = now_us - static_cast<int64_t>(window_s * 1e6);
+  if (first_us_ > from && first_us_ > since_us && first_us_ <= now_us) {
+    // The channel began inside the window: n messages since then are n - 1 intervals, so a
+    // channel that starts late is not under-reported (nor one message a huge rate).
+    return n >= 2 && now_us > first_us_ ? static_cast<double>(n - 1) / (static_cast<double>(now_us - first_us_) * 1e-6) : 0.0;
+  }
   double span_s = std::min(window_s, static_cast<double>(now_us - since_us) * 1e-6);
   if (static_cast<size_t>(n) == ring_.size() && count_ > n) {
     // The ring is full: the window reaches back only to the oldest kept arrival.

@@ -13,6 +13,7 @@
 #include <map>
 #include <memory>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "gap/monitor/channel_stats.hpp"
@@ -79,6 +80,7 @@ struct Snapshot {
   std::vector<ChannelRow> channels;    ///< sorted by name
   std::vector<ProcessRow> processes;   ///< in a fixed order: servo, arm, sim, driver:*, infer, camera:*, episodes, estop
   Health overall = Health::kUnknown;   ///< the worst row; kUnknown when nothing was heard
+  std::vector<std::pair<int64_t, std::string>> events;  ///< the newest state changes (time, text)
 };
 
 class BusMonitor {
@@ -93,6 +95,13 @@ class BusMonitor {
   void on_message(const std::string& channel, const void* data, int size, int64_t now_us);
   Snapshot snapshot(int64_t now_us) const;
   const ChannelStats* stats(const std::string& channel) const;
+
+  /// State changes reported on the status channels since the last call, message by message
+  /// (so a fault the servo recovers from within one snapshot is not missed):
+  /// "servo: TRACKING -> FAULT (STATE_TIMEOUT)", "servo: FAULT -> TRACKING (recovered after 0.12 s)".
+  std::vector<std::string> take_events();
+  /// The newest events (up to `n`) with their arrival time, kept for the dashboard.
+  std::vector<std::pair<int64_t, std::string>> recent_events(size_t n) const;
 
  private:
   struct Impl;

@@ -31,6 +31,10 @@ std::string fingerprint_hex(const void* data, int size);
 /// int64 utime, int64 seq after the fingerprint. False for foreign or short payloads.
 bool peek_seq(const void* data, int size, int64_t* seq) noexcept;
 
+/// Whether the payload decodes as the type its fingerprint names (no JSON: cheap enough for
+/// every message of a 1 kHz channel).
+DecodeStatus check_decode(const void* data, int size);
+
 /// Decode into `out` (an object with the message's fields). Byte arrays
 /// (image_t.data) are summarised as their length, not dumped.
 DecodeStatus decode_to_json(const void* data, int size, nlohmann::json* out);
