@@ -3,7 +3,7 @@
 gap_add_library(tools
   SOURCES src/launch_spec.cpp src/supervisor.cpp src/recorder.cpp
   PUBLIC_LIBS gap::common
-  PRIVATE_LIBS ${GAP_TOML} PkgConfig::LCM)
+  PRIVATE_LIBS ${GAP_TOML} PkgConfig::LCM gap::monitor)  # gap::monitor: gap-launch's health lines
 gap_add_executable(gap-launch SOURCES apps/gap_launch.cpp LIBS gap::tools)
 gap_add_executable(gap-record SOURCES apps/gap_record.cpp LIBS gap::tools)
 # lcm-spy needs the type jar.
