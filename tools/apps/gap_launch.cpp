@@ -8,12 +8,19 @@
 int main(int argc, char** argv) {
   CLI::App app{"gap-launch: start the processes of a launch file in dependency order, prefix and log\n"
                "their output, restart them per policy, and stop them in reverse order on SIGINT/SIGTERM.\n"
-               "No child outlives gap-launch, even if it is killed with SIGKILL.",
+               "No child outlives gap-launch, even if it is killed with SIGKILL. [health] lines report\n"
+               "process faults and recoveries, episode outcomes and a periodic summary (docs/LAUNCH.md).",
                "gap-launch"};
   std::string file;
   bool check = false;
   app.add_option("file", file, "Launch file (TOML), e.g. launch/sim.toml")->required();
   app.add_flag("--check", check, "Validate the launch file and print the start order; start nothing");
+  gap::tools::SupervisorOptions options;
+  bool no_health = false;
+  app.add_option("--health-interval", options.health_interval_s,
+                 "Seconds between one-line [health] summaries (0: none; state changes are still printed)")
+      ->check(CLI::Range(0.0, 86400.0))->capture_default_str();
+  app.add_flag("--no-health", no_health, "Do not watch the bus: no [health] lines at all");
   return gap::run_main(app, argc, argv, [&]() -> int {
     gap::tools::LaunchSpec spec;
     try {
@@ -41,8 +48,8 @@ int main(int argc, char** argv) {
       }
       return 0;
     }
-    gap::tools::SupervisorOptions options;
     options.bin_dir = bin_dir;
+    options.health = !no_health;
     try {
       gap::tools::Supervisor supervisor(std::move(spec), options);
       return supervisor.run();

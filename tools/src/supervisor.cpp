@@ -19,6 +19,8 @@
 #include <vector>
 
 #include "gap/common/child_process.hpp"
+#include "gap/common/lcm_node.hpp"
+#include "gap/monitor/bus_monitor.hpp"
 
 extern char** environ;
 
@@ -66,6 +68,12 @@ struct Supervisor::Impl {
   int stop_index = -1;
   int stop_step = 0;  // 0: not signalled yet, 1: SIGINT sent, 2: SIGTERM sent, 3: SIGKILL sent
   int64_t stop_deadline_us = 0;
+  // Health lines (options.health): the bus as gap-top sees it, judged every kHealthPeriodUs.
+  std::unique_ptr<monitor::BusMonitor> bus;
+  monitor::HealthWatch watch;
+  int64_t next_health_us = 0;
+  int64_t next_summary_us = 0;
+  static constexpr int64_t kHealthPeriodUs = 250000;
 
   void say(const char* fmt, ...) __attribute__((format(printf, 2, 3))) {
     char text[1024];
@@ -76,6 +84,15 @@ struct Supervisor::Impl {
     std::fprintf(options.out, "[launch] %s\n", text);
     std::fflush(options.out);
   }
+  void say_as(const char* tag, const char* fmt, ...) __attribute__((format(printf, 3, 4))) {
+    char text[2048];
+    va_list args;
+    va_start(args, fmt);
+    std::vsnprintf(text, sizeof text, fmt, args);
+    va_end(args);
+    std::fprintf(options.out, "[%s] %s\n", tag, text);
+    std::fflush(options.out);
+  }
 
   static void on_ready_message(const lcm_recv_buf_t* /*rbuf*/, const char* channel, void* user) {
     auto* self = static_cast<Impl*>(user);
@@ -84,6 +101,31 @@ struct Supervisor::Impl {
         c.ready = true;
         self->say("%s ready (heard %s)", c.spec->name.c_str(), channel);
       }
+    }
+  }
+
+  static void on_bus_message(const lcm_recv_buf_t* rbuf, const char* channel, void* user) {
+    auto* self = static_cast<Impl*>(user);
+    if (self->bus) self->bus->on_message(channel, rbuf->data, static_cast<int>(rbuf->data_size), now_us());
+  }
+
+  void health_tick() {
+    if (!bus || stopping) return;  // while stopping, stale channels are expected, not news
+    const int64_t t = now_us();
+    if (t < next_health_us) return;
+    next_health_us = t + kHealthPeriodUs;
+    try {
+      for (const auto& line : bus->take_events()) say_as("health", "%s", line.c_str());
+      const monitor::Snapshot snap = bus->snapshot(t);
+      for (const auto& line : watch.update(snap)) say_as("health", "%s", line.c_str());
+      if (options.health_interval_s > 0 && t >= next_summary_us) {
+        next_summary_us = t + static_cast<int64_t>(options.health_interval_s * 1e6);
+        say_as("health", "%s", monitor::summary_line(snap).c_str());
+      }
+    } catch (const std::exception& e) {
+      // The watch is a convenience: it never takes the stack down.
+      say_as("health", "health watch stopped: %s", e.what());
+      bus.reset();
     }
   }
 
@@ -99,16 +141,24 @@ struct Supervisor::Impl {
     signal_fd = signalfd(-1, &mask, SFD_CLOEXEC | SFD_NONBLOCK);
     if (signal_fd < 0) throw LaunchError(std::string("signalfd: ") + std::strerror(errno));
 
-    bool need_lcm = false;
+    bool need_lcm = options.health;
     for (const auto& p : spec.processes) need_lcm = need_lcm || !p.ready_channel.empty();
     if (need_lcm) {
-      const char* env_url = std::getenv("LCM_DEFAULT_URL");
-      const std::string url = !spec.lcm_url.empty() ? spec.lcm_url : (env_url != nullptr ? env_url : "");
-      lcm = lcm_create(url.empty() ? nullptr : url.c_str());
-      if (lcm == nullptr) throw LaunchError("cannot open LCM" + (url.empty() ? std::string() : " at " + url));
+      // The children's URL: the launch file's, else what they resolve themselves.
+      const std::string url = !spec.lcm_url.empty() ? spec.lcm_url : resolve_lcm_url("");
+      lcm = lcm_create(url.c_str());
+      if (lcm == nullptr) throw LaunchError("cannot open LCM at " + url);
       for (const auto& p : spec.processes)
         if (!p.ready_channel.empty())
           subs.push_back(lcm_subscribe(lcm, p.ready_channel.c_str(), &Impl::on_ready_message, this));
+      if (options.health) {
+        bus = std::make_unique<monitor::BusMonitor>(monitor::MonitorOptions{}, now_us());
+        lcm_subscription_t* all = lcm_subscribe(lcm, ".*", &Impl::on_bus_message, this);
+        // Room for a second of 1 kHz traffic: LCM drops the newest when a queue is full.
+        if (all != nullptr) lcm_subscription_set_queue_capacity(all, 5000);
+        subs.push_back(all);
+        next_summary_us = now_us() + static_cast<int64_t>(options.health_interval_s * 1e6);
+      }
     }
     if (!spec.log_dir.empty()) std::filesystem::create_directories(spec.log_dir);
 
@@ -385,12 +435,16 @@ struct Supervisor::Impl {
       if (rc < 0 && errno != EINTR) throw LaunchError(std::string("poll: ") + std::strerror(errno));
       size_t k = 1;
       if (lcm_fd >= 0) {
-        if (fds[k].revents & POLLIN) lcm_handle(lcm);
+        // Everything pending (the health watch hears 1 kHz channels), bounded per turn.
+        if (fds[k].revents & POLLIN)
+          for (int i = 0; i < 5000 && lcm_handle_timeout(lcm, 0) > 0; ++i) {
+          }
         ++k;
       }
       for (size_t i = 0; i < owners.size(); ++i, ++k)
         if (fds[k].revents & (POLLIN | POLLHUP)) drain(*owners[i], false);
       handle_signals();
+      health_tick();
     }
     for (auto& c : children)
       if (c.state == ChildState::kFailed) exit_code = 1;
