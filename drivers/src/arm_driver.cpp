@@ -72,6 +72,13 @@ ArmDriver::ArmDriver(const RobotModel& model, DriverSettings settings,
                                 std::to_string(na_));
   if (na_ > kMaxActuators) throw std::invalid_argument("ArmDriver: too many actuators");
   if (!(s_.rate_hz > 0.0)) throw std::invalid_argument("ArmDriver: rate_hz must be > 0");
+  if (s_.gravity_compensation) {
+    dyn_ = std::make_unique<Dynamics>(model, Eigen::Vector3d(s_.gravity[0], s_.gravity[1], s_.gravity[2]));
+    if (!dyn_->has_inertia())
+      throw std::invalid_argument("ArmDriver: gravity compensation, but robot description '" + model.name() +
+                                  "' has no inertials");
+    dyn_->set_payload(s_.payload_mass, Eigen::Vector3d(s_.payload_com[0], s_.payload_com[1], s_.payload_com[2]));
+  }
 
   // Size every message array once: the cycle then only overwrites elements.
   state_.num_joints = nj_;
@@ -207,8 +214,10 @@ void ArmDriver::enter_fault(int32_t flags) noexcept {
 
 void ArmDriver::start_probe() noexcept {
   BusReport r;
+  seen_.fill(false);
   backend_->power_on(fb_.data(), &r);
   bus_.absorb(r);
+  update_state();  // the power-on replies: positions before the first probe command
   phase_ = Phase::kProbe;
   probe_ = ProbeProgress{};
   phase_start_us_ = now_us_;
@@ -218,6 +227,7 @@ void ArmDriver::start_probe() noexcept {
 
 void ArmDriver::start_ramp(int64_t now_us) noexcept {
   hold_here();
+  ramp_from_ = sent_gain_;  // never back down to zero stiffness on the way up
   phase_ = Phase::kRamp;
   phase_start_us_ = now_us;
 }
@@ -255,6 +265,7 @@ void ArmDriver::expire_commands() noexcept {
 }
 
 void ArmDriver::recover(int64_t now_us) noexcept {
+  const bool had_latched = latched_ != 0;
   BusReport r;
   backend_->clear_errors(&r);
   bus_.absorb(r);
@@ -263,14 +274,22 @@ void ArmDriver::recover(int64_t now_us) noexcept {
   missing_.fill(0);
   motor_error_.fill(0);
   stall_cycles_.fill(0);
-  rt_log(LogLevel::kInfo, "recovery requested: safe start");
   requests_.probe_only = false;
   if (phase_ == Phase::kProbe) {
     // Already reading with zero gains: the probe goes on to the ramp when it is done.
-  } else if (phase_ == Phase::kDamp || phase_ == Phase::kRun || phase_ == Phase::kRamp) {
+    rt_log(LogLevel::kInfo, "recovery requested: the safe start goes on");
+  } else if ((phase_ == Phase::kRun || phase_ == Phase::kRamp) && !had_latched) {
+    // A healthy arm: nothing to recover from. Gains and the command stream stay as they are.
+    rt_log(LogLevel::kInfo, "recovery requested with nothing latched: no change");
+  } else if (phase_ == Phase::kDamp || phase_ == Phase::kRun || phase_ == Phase::kRamp ||
+             phase_ == Phase::kStopping) {
+    // Still powered (damping, or an ESTOP's stop released before the power-off): hold here
+    // and ramp up from the gains last sent. Commands from before count as stale.
+    rt_log(LogLevel::kInfo, "recovery requested: holding here, gains ramp up from %.2f", sent_gain_);
     start_ramp(now_us);
     enabled_since_us_ = now_us;
   } else {  // off (disabled or fault): the safe start from the beginning
+    rt_log(LogLevel::kInfo, "recovery requested: safe start");
     phase_ = Phase::kDisabled;
     requests_.enable = true;
   }
@@ -284,17 +303,47 @@ bool ArmDriver::command_fresh(int64_t now_us) const noexcept {
   return now_us - command_.receive_us <= expiry_us;
 }
 
+bool ArmDriver::pose_plausible() const noexcept {
+  // Read in this power-on and inside the limits: a wrong pose would make a wrong torque.
+  for (int i = 0; i < nj_; ++i) {
+    const auto k = static_cast<size_t>(i);
+    if (!seen_[k] || q_[k] < s_.joints[k].lower || q_[k] > s_.joints[k].upper) return false;
+  }
+  return true;
+}
+
+void ArmDriver::update_gravity() noexcept {
+  if (dyn_ == nullptr) return;
+  // Not in the limp bring-up probe either: its point is checking zero offsets, which a
+  // wrong offset would turn into a wrong torque.
+  if (!powered() || (phase_ == Phase::kProbe && (requests_.probe_only || !pose_plausible()))) {
+    grav_.fill(0.0);
+    return;
+  }
+  JointVector q(nj_), g;
+  for (int i = 0; i < nj_; ++i) q[i] = q_[static_cast<size_t>(i)];
+  dyn_->gravity(q, &g);
+  for (int i = 0; i < nj_; ++i) {
+    const auto k = static_cast<size_t>(i);
+    // Beyond the effort limit the arm cannot hold itself anyway; never command more.
+    grav_[k] = std::isfinite(g[i]) ? clampd(g[i], -s_.joints[k].effort, s_.joints[k].effort) : 0.0;
+  }
+}
+
 void ArmDriver::build_commands(int64_t now_us) noexcept {
-  // Default for every phase: zero gains at the last known position.
+  update_gravity();
+  // Default for every phase: zero gains at the last known position, gravity feed-forward.
   for (int i = 0; i < na_; ++i) {
     const auto k = static_cast<size_t>(i);
     cmd_[k] = ActuatorCommand{};
     cmd_[k].q = q_[k];
+    cmd_[k].tau = grav_[k];
   }
   switch (phase_) {
     case Phase::kDisabled:
     case Phase::kFault:
     case Phase::kProbe:
+      sent_gain_ = 0.0;
       break;
     case Phase::kRamp:
       ramp_commands(now_us);
@@ -304,20 +353,26 @@ void ArmDriver::build_commands(int64_t now_us) noexcept {
         build_commands(now_us);  // expired or stalled: this cycle's commands of the new phase
         return;
       }
+      sent_gain_ = 1.0;
       break;
     case Phase::kDamp:
     case Phase::kStopping:
     case Phase::kFaultStopping:
       damping_commands();
+      sent_gain_ = 0.0;
       break;
   }
   to_actuator_frame();
 }
 
+double ArmDriver::ramp_gain(int64_t now_us) const noexcept {
+  if (!(s_.ramp_s > 0.0)) return 1.0;
+  return clampd(ramp_from_ + static_cast<double>(now_us - phase_start_us_) * 1e-6 / s_.ramp_s, 0.0, 1.0);
+}
+
 void ArmDriver::ramp_commands(int64_t now_us) noexcept {
-  const double alpha = s_.ramp_s > 0.0
-                           ? clampd(static_cast<double>(now_us - phase_start_us_) * 1e-6 / s_.ramp_s, 0.0, 1.0)
-                           : 1.0;
+  const double alpha = ramp_gain(now_us);
+  sent_gain_ = alpha;
   for (int i = 0; i < nj_; ++i) {
     const auto k = static_cast<size_t>(i);
     cmd_[k].q = hold_q_[k];
@@ -353,19 +408,21 @@ bool ArmDriver::run_commands(int64_t now_us) noexcept {
 void ArmDriver::joint_command(size_t k, bool fresh, bool* clamped) noexcept {
   const JointSettings& j = s_.joints[k];
   ActuatorCommand& c = cmd_[k];
+  const double g = grav_[k];
   if (!fresh) {  // enabled, no command yet: hold where we started
     c.q = hold_q_[k];
     c.kp = j.kp;
     c.kd = j.kd;
+    c.tau = g;
     return;
   }
   const double qm = q_[k];
   switch (command_.mode) {
     case arm_command_t::MODE_POSITION:
-      c = {command_.q[k], command_.dq[k], j.kp, j.kd, 0.0};
+      c = {command_.q[k], command_.dq[k], j.kp, j.kd, g};
       break;
     case arm_command_t::MODE_VELOCITY:
-      c = {qm, command_.dq[k], 0.0, j.kd, 0.0};
+      c = {qm, command_.dq[k], 0.0, j.kd, g};
       break;
     case arm_command_t::MODE_TORQUE:
       c = {qm, 0.0, 0.0, 0.0, command_.tau[k]};
@@ -375,7 +432,7 @@ void ArmDriver::joint_command(size_t k, bool fresh, bool* clamped) noexcept {
            clamp_note(command_.kd[k], 0.0, j.max_kd, clamped), command_.tau[k]};
       break;
     default:  // MODE_DAMPING
-      c = {qm, 0.0, 0.0, command_.kd[k] > 0.0 ? clampd(command_.kd[k], 0.0, j.max_kd) : j.damping_kd, 0.0};
+      c = {qm, 0.0, 0.0, command_.kd[k] > 0.0 ? clampd(command_.kd[k], 0.0, j.max_kd) : j.damping_kd, g};
       break;
   }
   // The driver trusts no one: the robot description's limits, again.
@@ -448,8 +505,9 @@ void ArmDriver::cycle(int64_t now_us) noexcept {
 
 void ArmDriver::handle_requests(int64_t now_us) noexcept {
   // In order of precedence: stop / estop, recovery, enable.
-  // A recovery asked for during a safe stop waits until the power stage is off.
-  if (requests_.recover && !stopping()) {
+  // A recovery asked for during a fault's stop waits until the power stage is off; during
+  // an ESTOP's stop it takes over from the damping (still powered, nothing to power-cycle).
+  if (requests_.recover && phase_ != Phase::kFaultStopping) {
     requests_.recover = false;
     if (requests_.estop) {
       rt_log(LogLevel::kWarn, "recovery refused: ESTOP still engaged");
@@ -481,7 +539,7 @@ void ArmDriver::advance(int64_t now_us) noexcept {
       step_probe(now_us);
       break;
     case Phase::kRamp:
-      if (in_phase_s >= s_.ramp_s) {
+      if (in_phase_s >= s_.ramp_s || ramp_gain(now_us) >= 1.0) {
         phase_ = Phase::kRun;
         rt_log(LogLevel::kInfo, "enabled");
       }
@@ -568,6 +626,7 @@ void ArmDriver::update_state() noexcept {
         tau_[k] = f.tau;
       }
       known_[k] = true;
+      seen_[k] = true;
       temperature_[k] = f.temperature;
       if (f.error != 0) {
         if (motor_error_[k] != f.error)

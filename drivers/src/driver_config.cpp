@@ -2,6 +2,8 @@
 
 #include <cmath>
 
+#include "gap/common/dynamics.hpp"
+
 #include "gap/drivers/can_backend.hpp"
 #include "gap/drivers/dynamixel_backend.hpp"
 #include "gap/drivers/mit_protocol.hpp"
@@ -28,6 +30,31 @@ void bind_safety(ConfigSchema& s, SafetyConfig* c) {
   s.add("safety.auto_enable", &c->auto_enable,
         "enable after the safe start; false: stay limp, reading positions with zero gains, until ESTOP release");
   s.add("safety.status_hz", &c->status_hz, 0.1, 1000.0, "DRIVER_STATUS rate [Hz]");
+}
+
+void bind_gravity(ConfigSchema& s, GravityConfig* c) {
+  s.add("gravity.compensation", &c->compensation, {"auto", "on", "off"},
+        "add the gravity torques g(q) of the measured pose to hold, damping and position commands: "
+        "auto = on when the robot description has inertias (and the actuators take torques)");
+  s.add("gravity.vector", &c->vector, 3, 3, -100.0, 100.0, "gravitational acceleration in the base frame [m/s^2]");
+  s.add("gravity.payload_mass", &c->payload_mass, 0.0, 100.0, "mass carried at the tip, not in the URDF [kg]");
+  s.add("gravity.payload_com", &c->payload_com, 3, 3, -2.0, 2.0, "its centre of mass in the tip frame [m]");
+}
+
+/// Fill the gravity settings: `torques` says whether the actuators take a feed-forward torque.
+void apply_gravity(const GravityConfig& g, const RobotModel& model, bool torques, const std::string& why_not,
+                   const std::string& source, DriverSettings* s) {
+  const bool inertia = Dynamics(model).has_inertia();
+  if (g.compensation == "on" && !inertia)
+    throw ConfigError(source, "gravity.compensation",
+                      "\"on\", but robot description '" + model.name() + "' has no <inertial> masses");
+  if (g.compensation == "on" && !torques) throw ConfigError(source, "gravity.compensation", "\"on\", but " + why_not);
+  s->gravity_compensation = g.compensation == "on" || (g.compensation == "auto" && inertia && torques);
+  for (size_t i = 0; i < 3; ++i) {
+    s->gravity[i] = g.vector[i];
+    s->payload_com[i] = g.payload_com[i];
+  }
+  s->payload_mass = g.payload_mass;
 }
 
 void bind_realtime(ConfigSchema& s, RealtimeConfig* c) {
@@ -116,6 +143,7 @@ void bind_can_config(ConfigSchema& s, CanDriverConfig* c) {
         "wait this long for the replies of one cycle [us]");
   s.add("robot.description", &c->robot, {}, "robot.toml (\"\": the default robot, $GAP_ROBOT)");
   bind_safety(s, &c->safety);
+  bind_gravity(s, &c->gravity);
   bind_realtime(s, &c->realtime);
   bind_joints(s, &c->joints);
   s.add("joints.can_id", &c->can_id, 1, kMaxJoints, 1.0, 2047.0, "CAN id per joint (robot order)");
@@ -155,6 +183,7 @@ void bind_serial_config(ConfigSchema& s, SerialDriverConfig* c) {
         "position: goal position (servo PID); current: the driver's MIT law -> goal current");
   s.add("servo.configure", &c->configure_servos, "write operating modes and the gripper current limit at start");
   bind_safety(s, &c->safety);
+  bind_gravity(s, &c->gravity);
   bind_realtime(s, &c->realtime);
   bind_joints(s, &c->joints);
   s.add("joints.id", &c->id, 1, kMaxJoints, 0.0, 252.0, "Dynamixel id per joint (robot order)");
@@ -220,6 +249,7 @@ std::unique_ptr<ArmDriver> make_can_driver(const CanDriverConfig& c, const Robot
   const std::vector<std::string> specs = split_transports(c.transport, source);
   const size_t buses = transports.empty() ? specs.size() : transports.size();
   DriverSettings s = make_settings(c.safety, c.joints, model, source);
+  apply_gravity(c.gravity, model, true, "", source, &s);
   const auto n = static_cast<size_t>(model.num_joints());
   check_size(c.can_id, n, false, "joints.can_id", source);
   check_size(c.master_id, n, true, "joints.master_id", source);
@@ -283,6 +313,9 @@ std::unique_ptr<ArmDriver> make_serial_driver(const SerialDriverConfig& c, const
   check_size(c.id, n, false, "joints.id", source);
   check_size(c.torque_constant, n, true, "joints.torque_constant", source);
   check_size(c.current_limit, n, true, "joints.current_limit", source);
+  // Position control runs the servo's own loop: there is no torque to add a feed-forward to.
+  apply_gravity(c.gravity, model, c.control == "current",
+                "servo.control = \"position\" takes no torques (use \"current\")", source, &s);
   DynamixelBackendConfig bc;
   bc.control = c.control == "current" ? DxlControl::kCurrent : DxlControl::kPosition;
   bc.configure = c.configure_servos;

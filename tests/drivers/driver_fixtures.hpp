@@ -18,6 +18,7 @@
 
 #include "emu/dynamixel_bus_emulator.hpp"
 #include "emu/mit_bus_emulator.hpp"
+#include "gap/common/dynamics.hpp"
 #include "gap/common/robot_model.hpp"
 #include "gap/drivers/can_backend.hpp"
 #include "gap/drivers/driver_config.hpp"
@@ -74,13 +75,16 @@ struct CanRig : Cycling<CanRig> {
   std::thread thread;
   int64_t now = 1000000;
 
+  /// gravity: the emulated arm feels gap6's gravity (joint stops at its limits) and the
+  /// driver compensates it; otherwise neither does (a weightless arm).
   explicit CanRig(std::vector<double> start = {}, bool gripper = false, std::string model_name = "AK80-9",
-                  bool auto_enable = true) {
+                  bool auto_enable = true, bool gravity = false) {
     int sv[2];
     if (::socketpair(AF_UNIX, SOCK_SEQPACKET, 0, sv) != 0) throw std::runtime_error("socketpair");
     CanDriverConfig c;
     c.safety = test_safety();
     c.safety.auto_enable = auto_enable;
+    c.gravity.compensation = gravity ? "on" : "off";
     c.reply_timeout_us = kReplyTimeoutUs;
     const int n = model.num_joints();
     std::vector<emu::EmuActuator> acts;
@@ -92,6 +96,10 @@ struct CanRig : Cycling<CanRig> {
       a.master_id = static_cast<uint32_t>(0x10 + i + 1);
       a.model = *mit::find_model(model_name);
       a.q0 = start.empty() ? 0.0 : start[static_cast<size_t>(i)];
+      if (gravity) {
+        a.lower = model.joint(i).limits.lower;
+        a.upper = model.joint(i).limits.upper;
+      }
       acts.push_back(a);
     }
     c.model = {model_name};
@@ -109,6 +117,7 @@ struct CanRig : Cycling<CanRig> {
       acts.push_back(g);
     }
     emu = std::make_unique<emu::MitBusEmulator>(acts);
+    if (gravity) emu->set_gravity(Dynamics(model));
     emu->attach(sv[1]);
     thread = std::thread([this] { emu->serve(); });
     driver = make_can_driver(c, model, "test", CanTransport::from_fd(sv[0], "socketpair"));
@@ -164,6 +173,7 @@ struct SerialRig : Cycling<SerialRig> {
     c.retry_timeout_us = kReplyTimeoutUs;
     c.retries = 1;
     c.control = control;
+    c.gravity.compensation = "off";  // the Dynamixel emulator's servos are weightless
     for (int i = 0; i < n; ++i) {
       c.id.push_back(i + 1);
       servos.push_back({static_cast<uint8_t>(i + 1), start.empty() ? 0.0 : start[static_cast<size_t>(i)]});

@@ -67,6 +67,27 @@ TEST_CASE("alloc: the CAN driver allocates nothing through faults and expiry", "
   CHECK(rig.driver->driver_state() == DriverState::kFault);
 }
 
+TEST_CASE("alloc: the CAN driver with gravity compensation allocates nothing", "[alloc][gravity]") {
+  // Under gravity (RNE every cycle), through tracking, an ESTOP released during its damping
+  // (the ramp back up) and the safe stop.
+  drivers::testing::CanRig rig({0.0, 0.5, -0.9, 0.0, -0.6, 0.0}, false, "AK80-9", true, true);
+  REQUIRE(rig.driver->gravity_compensation());
+  gap::rt_log_start();
+  REQUIRE(rig.until(DriverState::kEnabled));
+  std::optional<gap::testing::AllocationCounter> count(std::in_place);
+  rig.cycles(100);
+  rig.driver->set_estop(true);
+  rig.cycles(5);
+  rig.driver->set_estop(false);
+  rig.driver->request_recover();
+  rig.cycles(100);
+  const uint64_t before_stop = count->total();
+  CHECK(count_cycles(rig, true) == 0);
+  count.reset();
+  CHECK(before_stop == 0);
+  CHECK(rig.driver->stopped());
+}
+
 TEST_CASE("alloc: the serial driver cycle allocates nothing", "[alloc]") {
   drivers::testing::SerialRig rig;
   CHECK(count_cycles(rig, true) == 0);

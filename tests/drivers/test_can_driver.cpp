@@ -345,6 +345,7 @@ TEST_CASE("can: unix:PATH transport to an emulator listening on a socket", "[can
     c.reply_timeout_us = drivers::testing::kReplyTimeoutUs;
     c.can_id = {1, 2, 3, 4, 5, 6};
     c.model = {"AK80-9"};
+    c.gravity.compensation = "off";  // a weightless emulator
     const RobotModel model = drivers::testing::gap6();
     auto d = make_can_driver(c, model, "test", std::move(transport));
     int64_t now = 1000;
@@ -424,6 +425,7 @@ TEST_CASE("can: joints split over two buses, a bus-off on one is a fault", "[can
     c.safety = drivers::testing::test_safety();
     c.reply_timeout_us = drivers::testing::kReplyTimeoutUs;
     c.transport = "unix:/a,unix:/b";
+    c.gravity.compensation = "off";  // weightless emulators
     c.can_id = {1, 2, 3, 1, 2, 3};
     c.bus = {0, 0, 0, 1, 1, 1};
     c.model = {"AK80-9"};
@@ -472,4 +474,172 @@ TEST_CASE("can: auto_enable = false reads limp until the release", "[can]") {
   rig.driver->request_recover();  // what an ESTOP release does
   REQUIRE(rig.until(DriverState::kEnabled));
   CHECK(rig.driver->state().q[0] == Approx(0.3).margin(0.01));
+}
+
+namespace {
+/// A slow sine on joint 1 (and fixed targets elsewhere), answered to the driver's last state.
+void follow(CanRig& rig, int k) {
+  std::vector<double> target(6, 0.0);
+  target[0] = 0.1 * std::sin(0.01 * k);
+  rig.driver->set_command(command_for(rig.driver->state(), arm_command_t::MODE_POSITION, target), rig.now);
+  rig.cycle();
+}
+/// What DriverNode does with an ESTOP release (estop_t.engage = false).
+void release(ArmDriver& d) {
+  d.set_estop(false);
+  d.request_recover();
+}
+}  // namespace
+
+TEST_CASE("can: an ESTOP release with nothing latched changes neither the gains nor the motion", "[can][release]") {
+  CanRig rig;
+  REQUIRE(rig.until(DriverState::kEnabled));
+  int k = 0;
+  for (; k < 100; ++k) follow(rig, k);
+  release(*rig.driver);  // nothing engaged, nothing latched
+  double min_kp = 1e9, max_p_error = 0.0;
+  int not_enabled = 0;
+  for (const int end = k + 300; k < end; ++k) {
+    follow(rig, k);
+    not_enabled += rig.driver->driver_state() == DriverState::kEnabled ? 0 : 1;
+    min_kp = std::min(min_kp, rig.driver->last_command(1).kp);
+    // The command stream is followed every cycle, not ignored by a new safe start.
+    max_p_error = std::max(max_p_error, std::fabs(rig.emu->view(0).last.p - 0.1 * std::sin(0.01 * k)));
+  }
+  CHECK(not_enabled == 0);
+  CHECK(min_kp == 40.0);
+  CHECK(max_p_error < 1e-3);  // the MIT packing's position step
+  CHECK(rig.emu->view(1).enters == 1);
+  CHECK(rig.emu->view(1).exits == 0);
+}
+
+TEST_CASE("can: ESTOP engaged and released before its first damping cycle keeps the arm stiff", "[can][release]") {
+  CanRig rig;
+  REQUIRE(rig.until(DriverState::kEnabled));
+  int k = 0;
+  for (; k < 100; ++k) follow(rig, k);
+  rig.driver->set_estop(true);  // both in one batch of ESTOP messages
+  release(*rig.driver);
+  double min_kp = 1e9;
+  for (const int end = k + 300; k < end; ++k) {
+    follow(rig, k);
+    min_kp = std::min(min_kp, rig.driver->last_command(1).kp);
+  }
+  CHECK(min_kp == 40.0);
+  CHECK(rig.driver->driver_state() == DriverState::kEnabled);
+  CHECK(rig.emu->view(1).exits == 0);
+}
+
+TEST_CASE("can: a release during the ESTOP's damping resumes from there without a power cycle", "[can][release]") {
+  CanRig rig;
+  REQUIRE(rig.until(DriverState::kEnabled));
+  int k = 0;
+  for (; k < 100; ++k) follow(rig, k);
+  rig.driver->set_estop(true);
+  rig.cycles(5);  // stop_damping_s 20 ms: still damping
+  REQUIRE(rig.driver->driver_state() == DriverState::kDamping);
+  release(*rig.driver);
+  // Gains only go up from where the damping left them: no new zero-gain probe.
+  double last_kp = -1.0;
+  bool monotonic = true;
+  for (int c = 0; c < 80; ++c) {
+    rig.cycle();
+    const double kp = rig.driver->last_command(1).kp;
+    monotonic = monotonic && kp >= last_kp;
+    last_kp = kp;
+  }
+  CHECK(monotonic);
+  CHECK(last_kp == 40.0);
+  CHECK(rig.driver->driver_state() == DriverState::kEnabled);
+  CHECK(rig.emu->view(1).exits == 0);
+  CHECK(rig.emu->view(1).enters == 1);
+}
+
+namespace {
+const std::vector<double> kLoaded = {0.0, 0.5, -0.9, 0.0, -0.6, 0.0};  // forearm out: joints 2-5 loaded
+constexpr double kTauStep = 36.0 / 4095.0;                              // AK80-9 torque packing step
+
+/// Largest |q - q0| over the joints right now.
+double away_from(CanRig& rig, const std::vector<double>& q0) {
+  double d = 0.0;
+  for (int i = 0; i < 6; ++i) d = std::max(d, std::fabs(rig.emu->view(i).q - q0[static_cast<size_t>(i)]));
+  return d;
+}
+std::vector<double> emu_q(CanRig& rig) {
+  std::vector<double> q;
+  for (int i = 0; i < 6; ++i) q.push_back(rig.emu->view(i).q);
+  return q;
+}
+/// Largest |tau_ff sent - g(q measured)| over the joints.
+double gravity_error(CanRig& rig) {
+  const Dynamics dyn(rig.model);
+  JointVector q(6), g;
+  for (int i = 0; i < 6; ++i) q[i] = rig.driver->state().q[static_cast<size_t>(i)];
+  dyn.gravity(q, &g);
+  double e = 0.0;
+  for (int i = 0; i < 6; ++i) e = std::max(e, std::fabs(rig.emu->view(i).last.tau - g[i]));
+  return e;
+}
+}  // namespace
+
+TEST_CASE("can: under gravity the hold and the damping after command expiry do not let the arm sag", "[can][gravity]") {
+  CanRig rig(kLoaded, false, "AK80-9", true, true);
+  REQUIRE(rig.until(DriverState::kEnabled));
+  rig.cycles(50);
+  CHECK(away_from(rig, kLoaded) < 0.005);  // the ramp and the hold carry the arm's weight
+  for (int k = 0; k < 50; ++k) {
+    rig.driver->set_command(command_for(rig.driver->state(), arm_command_t::MODE_POSITION, kLoaded), rig.now);
+    rig.cycle();
+  }
+  CHECK(away_from(rig, kLoaded) < 0.005);
+  rig.cycles(25);  // expiry 20 ms
+  REQUIRE(rig.driver->driver_state() == DriverState::kDamping);
+  const std::vector<double> q0 = emu_q(rig);
+  double sag = 0.0, ff_error = 0.0;
+  for (int k = 0; k < 500; ++k) {  // half a second of damping
+    rig.cycle();
+    sag = std::max(sag, away_from(rig, q0));
+    ff_error = std::max(ff_error, gravity_error(rig));
+  }
+  CHECK(rig.emu->view(1).last.kp == 0.0);  // still damping: no stiffness
+  // Not zero even for a weightless joint: "zero torque" packs to -0.0044 N m (code 2047 of
+  // 4095), which moves a joint of this emulator (almost no friction) ~8 mrad in 0.5 s of
+  // damping. Without compensation the arm falls 0.6 rad onto its stops.
+  CHECK(sag < 0.02);
+  CHECK(ff_error < 2.0 * kTauStep);  // the feed-forward is RNE gravity at the measured pose
+  CHECK(std::fabs(rig.emu->view(1).gravity) > 5.0);  // and the emulated arm is really loaded
+}
+
+TEST_CASE("can: ESTOP damping under gravity holds the pose until the power stage is off", "[can][gravity]") {
+  CanRig rig(kLoaded, false, "AK80-9", true, true);
+  REQUIRE(rig.until(DriverState::kEnabled));
+  rig.cycles(20);
+  const std::vector<double> q0 = emu_q(rig);
+  rig.driver->set_estop(true);
+  double sag = 0.0;
+  while (rig.emu->view(1).enabled) {
+    rig.cycle();
+    sag = std::max(sag, away_from(rig, q0));
+  }
+  CHECK(sag < 0.002);
+}
+
+TEST_CASE("can: re-enabling a loaded arm after a power-off does not drop it", "[can][gravity][release]") {
+  CanRig rig(kLoaded, false, "AK80-9", true, true);
+  REQUIRE(rig.until(DriverState::kEnabled));
+  rig.driver->set_estop(true);
+  REQUIRE(rig.until(DriverState::kDisabled));
+  // Off: the emulated arm only moves in motor mode (as if braked, or held by the operator).
+  const std::vector<double> q0 = emu_q(rig);
+  release(*rig.driver);
+  double drop = 0.0;
+  for (int k = 0; k < 300 && rig.driver->driver_state() != DriverState::kEnabled; ++k) {
+    rig.cycle();
+    drop = std::max(drop, away_from(rig, q0));
+  }
+  REQUIRE(rig.driver->driver_state() == DriverState::kEnabled);
+  rig.cycles(50);
+  drop = std::max(drop, away_from(rig, q0));
+  CHECK(drop < 0.005);  // through the zero-gain probe and the ramp
+  CHECK(rig.emu->view(1).enters == 2);
 }

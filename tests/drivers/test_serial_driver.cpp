@@ -198,3 +198,30 @@ TEST_CASE("serial: gap-driver-serial --help exits 0, bad config exits 2 naming t
   CHECK_THAT(bad.output, Catch::Contains("servo.control"));
   CHECK(run_process(bin + " --config " + std::string(GAP_SOURCE_DIR) + "/config/driver-serial.toml --print-config").code == 0);
 }
+
+TEST_CASE("serial: an ESTOP release with nothing latched does not freeze the arm", "[serial][release]") {
+  SerialRig rig;
+  REQUIRE(rig.until(DriverState::kEnabled));
+  auto follow = [&](int k) {
+    std::vector<double> target(6, 0.0);
+    target[0] = 0.2 * std::sin(0.02 * k);
+    rig.driver->set_command(command_for(rig.driver->state(), arm_command_t::MODE_POSITION, target), rig.now);
+    rig.cycle();
+    return target[0];
+  };
+  int k = 0;
+  for (; k < 100; ++k) follow(k);
+  rig.driver->set_estop(false);  // DriverNode's mapping of estop_t.engage = false
+  rig.driver->request_recover();
+  int32_t max_goal_error = 0;
+  int not_enabled = 0;
+  for (const int end = k + 200; k < end; ++k) {
+    const double q = follow(k);
+    not_enabled += rig.driver->driver_state() == DriverState::kEnabled ? 0 : 1;
+    const auto goal = static_cast<int32_t>(std::lround(q / x::kPositionRadPerTick)) + x::kPositionCenterTick;
+    max_goal_error = std::max(max_goal_error, std::abs(rig.emu->view(1).goal_position - goal));
+  }
+  CHECK(not_enabled == 0);
+  CHECK(max_goal_error <= 1);  // every cycle's goal is the command's, not a frozen hold
+  CHECK(rig.emu->view(1).torque);
+}

@@ -46,6 +46,16 @@ void MitBusEmulator::attach(int fd) {
   fd_ = fd;
 }
 
+double MitBusEmulator::gravity_on(const State& s) const {
+  if (dyn_ == nullptr) return 0.0;
+  const auto i = static_cast<int>(&s - act_.data());
+  if (i >= dyn_->num_joints()) return 0.0;
+  gap::JointVector q(dyn_->num_joints()), g;
+  for (int k = 0; k < dyn_->num_joints(); ++k) q[k] = act_[static_cast<size_t>(k)].v.q;
+  dyn_->gravity(q, &g);
+  return g[i];
+}
+
 void MitBusEmulator::step(State& s, const mit::Command& c) {
   const mit::ActuatorModel& m = s.spec.model;
   double tau = 0.0;
@@ -54,7 +64,9 @@ void MitBusEmulator::step(State& s, const mit::Command& c) {
     tau = std::clamp(tau, -m.t_max, m.t_max);
   }
   s.v.tau = tau;
-  if (s.stuck) {
+  const double g = gravity_on(s);  // the other joints move little within one step
+  s.v.gravity = g;
+  if (s.stuck || (brakes_ && !s.v.enabled)) {
     s.v.dq = 0.0;
     return;
   }
@@ -64,10 +76,33 @@ void MitBusEmulator::step(State& s, const mit::Command& c) {
   for (int k = 0; k < kSub; ++k) {
     double t = 0.0;
     if (s.v.enabled) t = std::clamp(c.kp * (c.p - s.v.q) + c.kd * (c.v - s.v.dq) + c.tau, -m.t_max, m.t_max);
-    const double acc = (t - s.spec.friction * s.v.dq) / s.spec.inertia;
+    const double acc = (t - g - s.spec.friction * s.v.dq) / s.spec.inertia;
     s.v.dq += acc * h;
     s.v.q += s.v.dq * h;
+    if (s.v.q <= s.spec.lower || s.v.q >= s.spec.upper) {  // resting on a hard stop
+      s.v.q = std::clamp(s.v.q, s.spec.lower, s.spec.upper);
+      s.v.dq = 0.0;
+    }
   }
+}
+
+void MitBusEmulator::set_gravity(const gap::Dynamics& dyn) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  dyn_ = std::make_unique<gap::Dynamics>(dyn);
+}
+
+void MitBusEmulator::set_brakes(bool on) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  brakes_ = on;
+}
+
+void MitBusEmulator::advance(double seconds) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  const mit::Command limp{};
+  const auto steps = static_cast<int>(std::lround(seconds / dt_));
+  for (int k = 0; k < steps; ++k)
+    for (State& s : act_)
+      if (!s.v.enabled) step(s, limp);  // enabled ones move with their command frames
 }
 
 void MitBusEmulator::reply(State& s) {

@@ -3,20 +3,26 @@
 /// An MIT-mode actuator bus for tests, benchmarks and bring-up by hand (gap-emu-can): it
 /// answers `struct can_frame`s on a SOCK_SEQPACKET descriptor the way CubeMars / Damiao
 /// actuators do (enter / exit / zero / clear-error frames, command frames with a reply per
-/// frame), runs simple joint dynamics per command (I ddq = tau - b dq, tau from the MIT law,
-/// clamped to the model's torque range; one fixed step dt per command, so runs are
+/// frame), runs simple joint dynamics per command (I ddq = tau - b dq - g(q), tau from the MIT
+/// law, clamped to the model's torque range; one fixed step dt per command, so runs are
 /// deterministic), and injects faults on request: dropped and corrupted replies, error
 /// frames, bus-off, a stuck actuator, an actuator error code.
+/// Gravity (set_gravity): the first N actuators are the joints of a robot description
+/// (actuator frame = joint frame) and feel its gravity torques g(q) (gap::Dynamics), also
+/// while switched off, so a limp arm falls until it rests on its joint stops (`lower` /
+/// `upper`), unless brakes hold the actuators that are out of motor mode.
 /// Thread-safe: serve() in one thread, fault calls from another.
 
 #include <linux/can.h>
 
 #include <atomic>
+#include <memory>
 #include <cstdint>
 #include <mutex>
 #include <string>
 #include <vector>
 
+#include "gap/common/dynamics.hpp"
 #include "gap/drivers/mit_protocol.hpp"
 
 namespace gap::drivers::emu {
@@ -28,6 +34,8 @@ struct EmuActuator {
   double q0 = 0.0;              ///< [rad] starting position
   double inertia = 0.02;        ///< [kg m^2]
   double friction = 0.05;       ///< [N m s/rad] viscous
+  double lower = -1e9;          ///< [rad] hard stops: the joint rests there (dq = 0)
+  double upper = 1e9;
 };
 
 /// What the emulator saw of one actuator (for tests).
@@ -39,6 +47,7 @@ struct EmuActuatorView {
   double max_abs_p_cmd_enabled = 0; ///< largest |p*| with kp > 0 seen while enabled
   double max_abs_tau_ff = 0;        ///< largest |tau_ff| seen
   double max_jump_on_enable = 0;    ///< largest |p* - q| with kp > 0 in the first 50 commands after enter
+  double gravity = 0;               ///< [N m] g(q) this actuator felt in its last step
   int enters = 0, exits = 0, zeros = 0, clears = 0;
 };
 
@@ -73,6 +82,12 @@ class MitBusEmulator {
   void set_motor_error(int i, int code);
   /// Teleport actuator i (set-up of a test: "the arm starts away from zero").
   void set_position(int i, double q);
+  /// The first dyn.num_joints() actuators feel the gravity of `dyn` (see above).
+  void set_gravity(const gap::Dynamics& dyn);
+  /// Brakes hold every actuator that is out of motor mode (released on enter).
+  void set_brakes(bool on);
+  /// Let the arm move for `seconds` with no command frames (a limp arm between cycles).
+  void advance(double seconds);
 
   EmuActuatorView view(int i) const;
   int size() const noexcept { return static_cast<int>(act_.size()); }
@@ -90,6 +105,7 @@ class MitBusEmulator {
   void handle(const can_frame& f);
   void reply(State& s);
   void step(State& s, const mit::Command& c);
+  double gravity_on(const State& s) const;
 
   mutable std::mutex mutex_;
   std::vector<State> act_;
@@ -98,6 +114,8 @@ class MitBusEmulator {
   bool pending_error_frame_ = false;
   bool pending_bus_off_ = false;
   bool bus_off_ = false;
+  std::unique_ptr<gap::Dynamics> dyn_;
+  bool brakes_ = false;
   std::atomic<bool> stop_{false};
 };
 

@@ -13,13 +13,22 @@
 ///   (2) ramp: hold the measured position while the gains ramp from 0 over `ramp_s`: no jump.
 /// - ENABLED: follows fresh ARM_COMMANDs, clamped again to the robot description's limits
 ///   (the driver trusts no one); holds its position until the first command arrives.
-/// - DAMPING: tau = -kd dq. Entered when commands expire (FAULT_COMMAND_TIMEOUT), on
-///   ESTOP, and before every power-off ("safe stop": damping for `stop_damping_s`, then off).
+/// - DAMPING: tau = -kd dq (+ g(q) with gravity compensation). Entered when commands expire
+///   (FAULT_COMMAND_TIMEOUT), on ESTOP, and before every power-off ("safe stop": damping for
+///   `stop_damping_s`, then off).
 /// - FAULT: a latched fault (missing replies N times in a row, bus-off, transport failure,
 ///   an actuator's own error, a stalled joint, refusal to enable): damping, then power off.
 /// Nothing leaves DAMPING or FAULT by itself: recovery is an explicit request_recover()
 /// (gap-driver-* map ESTOP release, estop_t.engage = false, to it), which clears actuator
-/// errors and runs the safe start again.
+/// errors and re-enables from where the arm is: with nothing latched and the arm enabled it
+/// changes nothing; while still powered (damping, an ESTOP's stop) the gains ramp up from
+/// the ones last sent; only from DISABLED / FAULT does the safe start run again.
+///
+/// Gravity compensation (DriverSettings::gravity_compensation): every torque the driver
+/// chooses itself (the probe once the positions are read and plausible, the ramp, the hold,
+/// damping, MODE_POSITION / MODE_VELOCITY / MODE_DAMPING commands) carries g(q) of the
+/// measured pose (gap::Dynamics on the robot description) as feed-forward, clamped to the
+/// effort limit. MODE_TORQUE and MODE_IMPEDANCE commands carry their sender's own.
 ///
 /// Real-time contract: after construction, cycle(), set_command() and the accessors allocate
 /// nothing, log only through gap::rt_log, and throw nothing (tests/drivers/test_alloc.cpp).
@@ -35,6 +44,7 @@
 #include <string>
 #include <vector>
 
+#include "gap/common/dynamics.hpp"
 #include "gap/common/kinematics.hpp"
 #include "gap/common/robot_model.hpp"
 #include "gap/common/stats.hpp"
@@ -89,6 +99,10 @@ struct DriverSettings {
   double gripper_open = 1.0;          ///< [rad] actuator position at opening 1
   double gripper_kp = 5.0;
   double gripper_kd = 0.2;
+  bool gravity_compensation = false;             ///< add g(q) (see above); needs inertias
+  std::array<double, 3> gravity{0.0, 0.0, -9.81};  ///< [m/s^2] in the robot's base frame
+  double payload_mass = 0.0;                     ///< [kg] carried at the tip
+  std::array<double, 3> payload_com{0.0, 0.0, 0.0};  ///< [m] its centre of mass, tip frame
 };
 
 /// Fill `joints` limits from a robot description, keeping the rest of each JointSettings.
@@ -141,6 +155,9 @@ class ArmDriver {
   int64_t commands_expired() const noexcept { return commands_expired_; }
   /// Time the last cycle spent waiting for replies [us] (bench).
   double last_wait_us() const noexcept { return last_wait_us_; }
+  /// Gravity feed-forward of the last cycle [N m] (joint frame; 0 when off).
+  double gravity_torque(int i) const noexcept { return grav_[static_cast<size_t>(i)]; }
+  bool gravity_compensation() const noexcept { return dyn_ != nullptr; }
   const Backend& backend() const noexcept { return *backend_; }
   Backend& backend() noexcept { return *backend_; }
 
@@ -164,7 +181,8 @@ class ArmDriver {
 
   // Named transitions.
   void start_probe() noexcept;                ///< kDisabled -> kProbe (power on, zero gains)
-  void start_ramp(int64_t now_us) noexcept;   ///< -> kRamp from the measured position
+  /// -> kRamp from the measured position, gains from the scale last sent (0 after a probe).
+  void start_ramp(int64_t now_us) noexcept;
   void finish_probe(int64_t now_us) noexcept; ///< kProbe -> kRamp (engage), or a refusal
   void expire_commands() noexcept;            ///< kRun -> kDamp
   void begin_stop(Phase end) noexcept;        ///< -> kStopping / kFaultStopping, then `end`
@@ -184,12 +202,16 @@ class ArmDriver {
   // The steps of build_commands().
   void build_commands(int64_t now_us) noexcept;
   void ramp_commands(int64_t now_us) noexcept;
+  double ramp_gain(int64_t now_us) const noexcept;
   /// @return false if the phase changed (expiry, stall): build again for the new phase.
   bool run_commands(int64_t now_us) noexcept;
   void joint_command(size_t k, bool fresh, bool* clamped) noexcept;
   void check_stall(size_t k, bool far, const ActuatorCommand& c) noexcept;
   void gripper_command(bool fresh, bool* clamped) noexcept;
   void damping_commands() noexcept;
+  /// g(q) of the last known pose into grav_ (zero if off or the pose is not trustworthy).
+  void update_gravity() noexcept;
+  bool pose_plausible() const noexcept;
   void to_actuator_frame() noexcept;
   bool command_fresh(int64_t now_us) const noexcept;
   void hold_here() noexcept;
@@ -198,6 +220,10 @@ class ArmDriver {
   DriverSettings s_;
   std::unique_ptr<Backend> backend_;
   Kinematics kin_;
+  std::unique_ptr<Dynamics> dyn_;  // null: no gravity compensation
+  std::array<double, kMaxActuators> grav_{};  // joint frame
+  double sent_gain_ = 0.0;  // gain scale of the last commands: 0 limp / damping .. 1 full
+  double ramp_from_ = 0.0;  // the ramp's starting scale
   int nj_ = 0;   // robot joints
   int na_ = 0;   // actuators
   // Latest accepted command (copied into fixed storage).
@@ -241,6 +267,7 @@ class ArmDriver {
   std::array<double, kMaxActuators> hold_q_{};        // joint frame
   std::array<double, kMaxActuators> q_{}, dq_{}, tau_{};  // joint frame, last known
   std::array<bool, kMaxActuators> known_{};
+  std::array<bool, kMaxActuators> seen_{};  // answered since the last power-on
   std::array<int32_t, kMaxActuators> missing_{};
   std::array<int32_t, kMaxActuators> motor_error_{};
   std::array<int32_t, kMaxActuators> stall_cycles_{};

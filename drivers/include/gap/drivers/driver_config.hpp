@@ -31,6 +31,14 @@ struct SafetyConfig {
   double status_hz = 10.0;
 };
 
+/// Keys under [gravity], shared by both drivers.
+struct GravityConfig {
+  std::string compensation = "auto";            ///< auto | on | off
+  std::vector<double> vector = {0.0, 0.0, -9.81};  ///< [m/s^2] base frame
+  double payload_mass = 0.0;                     ///< [kg] at the tip
+  std::vector<double> payload_com = {0.0, 0.0, 0.0};  ///< [m] tip frame
+};
+
 /// Keys under [realtime].
 struct RealtimeConfig {
   bool enable = false;
@@ -54,6 +62,7 @@ struct CanDriverConfig {
   std::string robot;                                      ///< robot.toml ("" = default)
   int reply_timeout_us = 800;
   SafetyConfig safety;
+  GravityConfig gravity;
   RealtimeConfig realtime;
   JointArrays joints;
   std::vector<double> can_id;                ///< [joints] can_id
@@ -82,6 +91,7 @@ struct SerialDriverConfig {
   int retry_timeout_us = 1000;
   int retries = 1;
   SafetyConfig safety;
+  GravityConfig gravity;
   RealtimeConfig realtime;
   JointArrays joints;
   std::vector<double> id;                     ///< [joints] id
