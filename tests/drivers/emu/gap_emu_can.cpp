@@ -9,11 +9,14 @@
 #include <csignal>
 #include <cstdio>
 #include <iostream>
+#include <memory>
+#include <stdexcept>
 #include <sstream>
 #include <string>
 #include <vector>
 
 #include "gap/common/app.hpp"
+#include "gap/common/dynamics.hpp"
 #include "mit_bus_emulator.hpp"
 
 namespace {
@@ -27,6 +30,8 @@ struct Options {
   std::string model = "AK80-9";
   std::vector<double> start;
   int gripper_id = 0;
+  bool no_gravity = false;
+  std::string robot;  // "" = gap::default_robot_path()
 };
 
 // One actuator per id (the model's ranges; reply id and start position where given), and an
@@ -126,7 +131,26 @@ int run(const Options& o) {
     std::fprintf(stderr, "gap-emu-can: unknown model %s (known: %s)\n", o.model.c_str(), mit::model_names());
     return 2;
   }
-  const std::vector<emu::EmuActuator> acts = actuators(o, *m);
+  std::vector<emu::EmuActuator> acts = actuators(o, *m);
+  // The arm feels its weight (as a real one does): the first joints of the robot
+  // description, resting on joint stops at its limits when limp.
+  std::unique_ptr<gap::Dynamics> dyn;
+  if (!o.no_gravity) {
+    try {
+      const gap::RobotModel model = gap::RobotModel::load(o.robot.empty() ? gap::default_robot_path() : o.robot);
+      if (static_cast<int>(o.ids.size()) != model.num_joints())
+        throw std::runtime_error(std::to_string(o.ids.size()) + " ids, but the robot has " +
+                                 std::to_string(model.num_joints()) + " joints (or pass --no-gravity)");
+      for (int i = 0; i < model.num_joints(); ++i) {
+        acts[static_cast<size_t>(i)].lower = model.joint(i).limits.lower;
+        acts[static_cast<size_t>(i)].upper = model.joint(i).limits.upper;
+      }
+      dyn = std::make_unique<gap::Dynamics>(model);
+    } catch (const std::exception& e) {
+      std::fprintf(stderr, "gap-emu-can: gravity: %s\n", e.what());
+      return 2;
+    }
+  }
   gap::install_stop_signal_handlers();
   std::signal(SIGPIPE, SIG_IGN);
   int lfd = -1;
@@ -137,6 +161,7 @@ int run(const Options& o) {
     return 1;
   }
   emu::MitBusEmulator bus(acts);
+  if (dyn != nullptr) bus.set_gravity(*dyn);
   std::fprintf(stderr, "gap-emu-can: %zu actuators (%s) listening on %s\n", acts.size(), o.model.c_str(), o.path.c_str());
   serve(lfd, bus, acts);
   ::close(lfd);
@@ -160,5 +185,7 @@ int main(int argc, char** argv) {
   app.add_option("--model", o.model, gap::drivers::mit::model_names())->capture_default_str();
   app.add_option("--start", o.start, "starting positions [rad]")->delimiter(',');
   app.add_option("--gripper-id", o.gripper_id, "add a gripper actuator (AK60-6) with this id (0: none)");
+  app.add_option("--robot", o.robot, "robot.toml whose gravity the joints feel (default: robots/gap6, $GAP_ROBOT)");
+  app.add_flag("--no-gravity", o.no_gravity, "weightless joints (gap-driver-can: gravity.compensation = \"off\")");
   return gap::run_main(app, argc, argv, [&] { return run(o); });
 }
