@@ -182,6 +182,10 @@ void bind_serial_config(ConfigSchema& s, SerialDriverConfig* c) {
   s.add("servo.control", &c->control, {"position", "current"},
         "position: goal position (servo PID); current: the driver's MIT law -> goal current");
   s.add("servo.configure", &c->configure_servos, "write operating modes and the gripper current limit at start");
+  s.add("servo.position_gains", &c->position_gains, 3, 3, 0.0, 16383.0,
+        "position control: Position P, I, D Gain registers of the joints, written before torque-on");
+  s.add("servo.damping_gains", &c->damping_gains, 2, 2, 0.0, 16383.0,
+        "position control: Position P and D Gain while damping (I = 0); P = 0: no pull-back, braked motion");
   bind_safety(s, &c->safety);
   bind_gravity(s, &c->gravity);
   bind_realtime(s, &c->realtime);
@@ -322,6 +326,9 @@ std::unique_ptr<ArmDriver> make_serial_driver(const SerialDriverConfig& c, const
   bc.reply_timeout_us = c.reply_timeout_us;
   bc.retry_timeout_us = c.retry_timeout_us;
   bc.retries = c.retries;
+  auto reg = [](double v) { return static_cast<uint16_t>(std::lround(v)); };
+  bc.position_gains = {reg(c.position_gains[0]), reg(c.position_gains[1]), reg(c.position_gains[2])};
+  bc.damping_gains = {reg(c.damping_gains[0]), 0, reg(c.damping_gains[1])};
   for (size_t i = 0; i < n; ++i) {
     DxlServo sv;
     sv.id = static_cast<uint8_t>(as_id(c.id[i], 252, "joints.id", source));

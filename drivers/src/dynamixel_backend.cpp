@@ -249,7 +249,27 @@ void DynamixelBackend::power_on(ActuatorFeedback* fb, BusReport* r) noexcept {
   read_state(fb, r);
 }
 
+void DynamixelBackend::write_gains(const ActuatorCommand* cmd, bool force, BusReport* r) noexcept {
+  bool change = force;
+  for (int i = 0; i < joints_; ++i) {
+    const bool damp = cmd != nullptr && cmd[i].kp == 0.0 && cmd[i].kd > 0.0;
+    change = change || damp != damping_[i];
+    damping_[i] = damp;
+  }
+  if (!change) return;
+  // D, I, P are adjacent (80, 82, 84): one sync write of 6 bytes a servo.
+  for (int i = 0; i < joints_; ++i) {
+    const DxlGains& g = damping_[i] ? config_.damping_gains : config_.position_gains;
+    dxl::put_u16(data_ + 6 * i, g.d);
+    dxl::put_u16(data_ + 6 * i + 2, damping_[i] ? 0 : g.i);
+    dxl::put_u16(data_ + 6 * i + 4, g.p);
+  }
+  sync_write(x::kPositionDGain, 6, data_, static_cast<size_t>(joints_), 0, r);
+}
+
 void DynamixelBackend::engage(const ActuatorCommand* hold, BusReport* r) noexcept {
+  // Position control: the holding gains (a damping left over from before is gone).
+  if (config_.control == DxlControl::kPosition) write_gains(nullptr, true, r);
   // Goal = where the servo is now, then torque on: no jump.
   for (int i = 0; i < n_; ++i) dxl::put_u32(data_ + 4 * i, static_cast<uint32_t>(position_ticks(hold[i].q)));
   if (config_.control == DxlControl::kPosition) {
@@ -294,6 +314,7 @@ void DynamixelBackend::exchange(const ActuatorCommand* cmd, bool powered, Actuat
                                 BusReport* r) noexcept {
   if (powered && engaged_) {
     if (config_.control == DxlControl::kPosition) {
+      write_gains(cmd, false, r);
       for (int i = 0; i < n_; ++i)
         dxl::put_u32(data_ + 4 * i, static_cast<uint32_t>(position_ticks(cmd[i].q)));
       sync_write(x::kGoalPosition, 4, data_, static_cast<size_t>(n_), 0, r);

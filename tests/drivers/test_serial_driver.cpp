@@ -225,3 +225,32 @@ TEST_CASE("serial: an ESTOP release with nothing latched does not freeze the arm
   CHECK(max_goal_error <= 1);  // every cycle's goal is the command's, not a frozen hold
   CHECK(rig.emu->view(1).torque);
 }
+
+TEST_CASE("serial: DAMPING in position control is compliant: a push is not pulled back", "[serial][damping]") {
+  SerialRig rig;
+  REQUIRE(rig.until(DriverState::kEnabled));
+  for (int k = 0; k < 30; ++k) {
+    rig.driver->set_command(command_for(rig.driver->state(), arm_command_t::MODE_POSITION, {}), rig.now);
+    rig.cycle();
+  }
+  rig.cycles(25);  // expiry 20 ms
+  REQUIRE(rig.driver->driver_state() == DriverState::kDamping);
+  // A 0.1 rad push by hand: the stiff hold pulled it back within 83 ms.
+  const double pushed = rig.emu->view(3).q + 0.1;
+  rig.emu->set_position(3, pushed);
+  rig.cycles(200);
+  CHECK(rig.emu->view(3).q == Approx(pushed).margin(0.005));
+  // A kick is braked to a stop where it ends, not sprung back.
+  rig.emu->set_velocity(2, 2.0);
+  rig.cycles(100);
+  CHECK(std::fabs(rig.emu->view(2).dq) < 0.01);
+  CHECK(rig.emu->view(2).q > 0.005);
+  CHECK(rig.emu->view(3).torque);  // still powered: damping, not off
+  // The recovery makes it stiff again, holding where it was left.
+  rig.driver->request_recover();
+  REQUIRE(rig.until(DriverState::kEnabled));
+  const double held = rig.emu->view(3).q;
+  rig.emu->set_position(3, held + 0.1);
+  rig.cycles(200);
+  CHECK(rig.emu->view(3).q == Approx(held).margin(0.005));
+}

@@ -21,10 +21,14 @@ namespace x = dxl::xseries;
 namespace {
 constexpr uint16_t kModelXM430W350 = 1020;
 constexpr uint8_t kErrAccess = 7;
-constexpr double kServoGain = 40.0;       // [1/s] position loop of the emulated servo
 constexpr double kServoMaxSpeed = 6.0;    // [rad/s]
-constexpr double kInertia = 0.002;        // [kg m^2] current mode
+constexpr double kInertia = 0.002;        // [kg m^2] reflected at the output
+constexpr double kFriction = 0.05;        // [N m s/rad] gearbox, always
+constexpr double kBraking = 0.3;          // [N m s/rad] motor windings driven by the H-bridge (torque on, position control)
 constexpr double kTorquePerAmp = 1.5;     // [N m/A]
+constexpr double kNmPerRadPerP = 20.0 / 800.0;   // Position P Gain 800: 20 N m/rad (100 rad/s with kInertia)
+constexpr double kNmSPerRadPerD = 0.3 / 1000.0;  // Position D Gain 1000: as much again as the braking
+constexpr uint16_t kDefaultPGain = 800;
 }  // namespace
 
 DynamixelBusEmulator::DynamixelBusEmulator(std::vector<EmuServo> servos, DynamixelEmulatorOptions options)
@@ -37,6 +41,7 @@ DynamixelBusEmulator::DynamixelBusEmulator(std::vector<EmuServo> servos, Dynamix
     s.table[7] = e.id;
     s.table[x::kOperatingMode] = x::kModePosition;
     dxl::put_u16(s.table + x::kCurrentLimit, 1193);
+    dxl::put_u16(s.table + x::kPositionPGain, kDefaultPGain);
     sync_present(s);
     dxl::put_u32(s.table + x::kGoalPosition, dxl::get_u32(s.table + x::kPresentPosition));
     servos_.push_back(s);
@@ -88,19 +93,32 @@ void DynamixelBusEmulator::sync_present(Servo& s) {
 void DynamixelBusEmulator::move(Servo& s) {
   const double dt = opt_.dt_s;
   double current = 0.0;  // [A]
-  if (s.stuck || s.table[x::kTorqueEnable] == 0) {
+  const bool torque = s.table[x::kTorqueEnable] != 0;
+  if (s.stuck) {
     s.dq = 0.0;
-  } else if (s.table[x::kOperatingMode] == x::kModeCurrent) {
-    current = static_cast<int16_t>(dxl::get_u16(s.table + x::kGoalCurrent)) * x::kCurrentAmpPerUnit;
-    const double tau = current * kTorquePerAmp - 0.05 * s.dq;
-    s.dq += tau / kInertia * dt;
-    s.q += s.dq * dt;
   } else {
+    const bool current_mode = s.table[x::kOperatingMode] == x::kModeCurrent;
     const auto goal = static_cast<int32_t>(dxl::get_u32(s.table + x::kGoalPosition));
     const double target = (goal - x::kPositionCenterTick) * x::kPositionRadPerTick;
-    s.dq = std::clamp(kServoGain * (target - s.q), -kServoMaxSpeed, kServoMaxSpeed);
-    s.q += s.dq * dt;
-    current = 0.02 * (target - s.q) / x::kPositionRadPerTick * x::kCurrentAmpPerUnit;
+    const double kp = dxl::get_u16(s.table + x::kPositionPGain) * kNmPerRadPerP;
+    const double kd = dxl::get_u16(s.table + x::kPositionDGain) * kNmSPerRadPerD;
+    const double goal_current = static_cast<int16_t>(dxl::get_u16(s.table + x::kGoalCurrent)) * x::kCurrentAmpPerUnit;
+    // Semi-implicit Euler in substeps: stable at P 800 with this inertia.
+    constexpr int kSub = 10;
+    const double h = dt / kSub;
+    for (int k = 0; k < kSub; ++k) {
+      double motor = 0.0, damping = kFriction;
+      if (torque && current_mode) {
+        motor = goal_current * kTorquePerAmp;
+      } else if (torque) {
+        motor = kp * (target - s.q) - kd * s.dq;
+        damping += kBraking;
+      }
+      s.dq += (motor - damping * s.dq) / kInertia * h;
+      s.dq = std::clamp(s.dq, -kServoMaxSpeed, kServoMaxSpeed);
+      s.q += s.dq * h;
+      current = motor / kTorquePerAmp;
+    }
   }
   dxl::put_u16(s.table + x::kPresentCurrent,
                static_cast<uint32_t>(static_cast<int32_t>(std::lround(current / x::kCurrentAmpPerUnit))) & 0xFFFFu);
@@ -190,6 +208,9 @@ void DynamixelBusEmulator::handle(const dxl::Packet& p, size_t wire_bytes) {
       status(*s, 0, nullptr, 0);
       s->table[x::kHardwareErrorStatus] = 0;
       s->table[x::kTorqueEnable] = 0;
+      dxl::put_u16(s->table + x::kPositionPGain, kDefaultPGain);  // RAM back to its defaults
+      dxl::put_u16(s->table + x::kPositionIGain, 0);
+      dxl::put_u16(s->table + x::kPositionDGain, 0);
       ++s->reboots;
       break;
     }
@@ -312,6 +333,14 @@ void DynamixelBusEmulator::set_position(uint8_t id, double q) {
   }
 }
 
+void DynamixelBusEmulator::set_velocity(uint8_t id, double dq) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  if (Servo* s = find(id)) {
+    s->dq = dq;
+    sync_present(*s);
+  }
+}
+
 EmuServoView DynamixelBusEmulator::view(uint8_t id) const {
   std::lock_guard<std::mutex> lock(mutex_);
   EmuServoView v;
@@ -324,6 +353,9 @@ EmuServoView DynamixelBusEmulator::view(uint8_t id) const {
     v.goal_position = static_cast<int32_t>(dxl::get_u32(s.table + x::kGoalPosition));
     v.goal_current = static_cast<int16_t>(dxl::get_u16(s.table + x::kGoalCurrent));
     v.current_limit = dxl::get_u16(s.table + x::kCurrentLimit);
+    v.p_gain = dxl::get_u16(s.table + x::kPositionPGain);
+    v.i_gain = dxl::get_u16(s.table + x::kPositionIGain);
+    v.d_gain = dxl::get_u16(s.table + x::kPositionDGain);
     v.hardware_error = s.table[x::kHardwareErrorStatus];
     v.reboots = s.reboots;
     v.sync_writes = s.sync_writes;

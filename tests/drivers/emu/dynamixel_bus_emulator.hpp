@@ -6,6 +6,10 @@
 /// goal current / position, present current / velocity / position); the emulator answers
 /// PING, READ, WRITE, SYNC READ, SYNC WRITE and REBOOT, refuses EEPROM writes while torque
 /// is on (access error), and moves the servos once per SYNC READ (fixed step: deterministic).
+/// Each servo is a rotor (reflected inertia, viscous friction). Position control is a PD loop
+/// on the Position P / D Gain registers (P 800, the X-series default, is stiff; P 0 leaves
+/// only D and the braking of a motor driven at zero PWM, so a push is not pulled back);
+/// current control applies goal current x torque constant. Torque off: friction only.
 /// Optionally it waits out the wire time of each exchange at a given baud rate, so the
 /// achieved cycle rate over a pty is the one a real bus would allow.
 /// Faults on request: dropped status packets, corrupted CRC, a hardware error (alert bit;
@@ -39,6 +43,7 @@ struct EmuServoView {
   int32_t goal_position = 2048;
   int16_t goal_current = 0;
   uint16_t current_limit = 0;
+  uint16_t p_gain = 0, i_gain = 0, d_gain = 0;  ///< Position P / I / D Gain registers
   uint8_t hardware_error = 0;
   int reboots = 0;
   int64_t sync_writes = 0;
@@ -64,6 +69,8 @@ class DynamixelBusEmulator {
   void set_hardware_error(uint8_t id, uint8_t bits);
   void set_stuck(uint8_t id, bool stuck);
   void set_position(uint8_t id, double q);
+  /// Kick a servo: its velocity becomes dq (a push by hand).
+  void set_velocity(uint8_t id, double dq);
   EmuServoView view(uint8_t id) const;
   int64_t instructions() const;
 

@@ -87,6 +87,8 @@ struct SerialDriverConfig {
   std::string robot;
   std::string control = "position";           ///< position | current
   bool configure_servos = true;
+  std::vector<double> position_gains = {800, 0, 0};  ///< [servo] position_gains: P, I, D (position control)
+  std::vector<double> damping_gains = {0, 0};        ///< [servo] damping_gains: P, D while damping
   int reply_timeout_us = 3000;
   int retry_timeout_us = 1000;
   int retries = 1;

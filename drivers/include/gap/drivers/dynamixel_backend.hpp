@@ -12,6 +12,15 @@
 ///
 /// The gripper (if any) is the last servo: current-based position control with its
 /// goal current at the configured limit, so it squeezes an object with bounded force.
+///
+/// Position control cannot take a torque, so the MIT law's damping (a joint command with
+/// kp = 0 and kd > 0: DAMPING) cannot be tau = -kd dq there. The most a position-mode servo
+/// can do is to give up its stiffness: the backend writes Position P / I Gain =
+/// damping_p_gain / 0 and D Gain = damping_d_gain while a joint is commanded so, and the
+/// position gains (position_p/i/d_gain, written before every torque-on) as soon as it is
+/// not. With P = 0 the servo drives its motor at about zero PWM: it brakes the motion
+/// (winding and gearbox losses, plus D) and does not pull a push back, but neither can it
+/// hold the arm's weight (gravity compensation needs current control).
 
 #include <cstdint>
 #include <memory>
@@ -36,6 +45,11 @@ struct DxlServo {
   double current_limit = 2.0;    ///< [A] goal currents are clamped to this
 };
 
+/// Position P / I / D Gain register values (X series units).
+struct DxlGains {
+  uint16_t p = 800, i = 0, d = 0;  ///< the X-series factory defaults
+};
+
 struct DynamixelBackendConfig {
   std::vector<DxlServo> servos;      ///< joints in robot order, then the gripper if any
   bool has_gripper = false;
@@ -45,6 +59,8 @@ struct DynamixelBackendConfig {
   int64_t retry_timeout_us = 1000;   ///< single read after a timeout / CRC error
   int retries = 1;                   ///< re-reads per servo and cycle
   int temperature_every = 100;       ///< read Present Temperature every N cycles (0: never)
+  DxlGains position_gains{};         ///< position control: the joints' gains when holding / tracking
+  DxlGains damping_gains{0, 0, 0};   ///< position control: while damping (i is always 0)
 };
 
 class DynamixelBackend final : public Backend {
@@ -100,6 +116,9 @@ class DynamixelBackend final : public Backend {
   void read_state(ActuatorFeedback* fb, BusReport* r) noexcept;
   void retry_missing(ActuatorFeedback* fb, BusReport* r) noexcept;
   void read_alerts(ActuatorFeedback* fb, BusReport* r) noexcept;
+  /// Position control: the joints' P / I / D gains for this cycle's commands (written only
+  /// when one changes).
+  void write_gains(const ActuatorCommand* cmd, bool force, BusReport* r) noexcept;
 
   std::unique_ptr<SerialPort> port_;
   DynamixelBackendConfig config_;
@@ -109,7 +128,7 @@ class DynamixelBackend final : public Backend {
   uint8_t ids_[kMaxActuators] = {};
   uint8_t tx_[512] = {};
   uint8_t rx_[512] = {};
-  uint8_t data_[kMaxActuators * 4] = {};
+  uint8_t data_[kMaxActuators * 6] = {};
   dxl::PacketParser parser_;
   bool got_[kMaxActuators] = {};
   bool alert_[kMaxActuators] = {};
@@ -117,6 +136,7 @@ class DynamixelBackend final : public Backend {
   ActuatorFeedback last_[kMaxActuators] = {};
   double temperature_[kMaxActuators] = {};
   int cycles_since_temperature_ = 0;
+  bool damping_[kMaxActuators] = {};  // a joint's damping gains are in place
 };
 
 }  // namespace gap::drivers
