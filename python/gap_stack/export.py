@@ -6,12 +6,17 @@
     ep = ex.episode(0)                            # numpy.load(...): ep["state"], ep["action"], ep["camera_wrist"], ...
     le = export.LeRobotExport("out/ds-lerobot")   # --format lerobot
     le.info["features"], le.episodes[0], le.frames(0)["observation.state"], le.video_path(0, "observation.images.wrist")
+
+frames() reads the parquet data files with gap_stack.parquet (no pyarrow needed); with pyarrow,
+pyarrow.parquet.read_table(le.data_path(e)) reads the same files.
 """
 
 import json
 import os
 
 import numpy as np
+
+from .parquet import read_parquet
 
 
 class NpzExport:
@@ -33,7 +38,7 @@ class NpzExport:
 
 
 class LeRobotExport:
-    """The LeRobot v2.0 folder layout with .npz data files (not loadable by lerobot itself)."""
+    """A LeRobot v2.0 dataset folder: meta/*.json(l), data/chunk-CCC/*.parquet, videos/.../*.mp4."""
 
     def __init__(self, directory):
         self.dir = str(directory)
@@ -51,12 +56,17 @@ class LeRobotExport:
         chunk = e // int(self.info["chunks_size"])
         return os.path.join(self.dir, template.format(episode_chunk=chunk, episode_index=e, **kw))
 
+    def data_path(self, e):
+        """The parquet file of episode `e`."""
+        return self._path(self.info["data_path"], e)
+
     def frames(self, e):
-        """The per-frame columns of episode `e` (a numpy NpzFile: "observation.state", "action", ...)."""
-        return np.load(self._path(self.info["data_path"], e))
+        """The per-frame columns of episode `e`: {name: numpy array}, lists as (T, n)
+        ("observation.state" (T, 7), "action" (T, 8), "action_chunk" (T, L * 8), ...)."""
+        return read_parquet(self.data_path(e))
 
     def video_path(self, e, video_key):
         """The mp4 of camera `video_key` ("observation.images.wrist") for episode `e`."""
         if not self.info.get("video_path"):
-            raise ValueError("%s: exported without videos (frames are in the data files)" % self.dir)
+            raise ValueError("%s: exported with --no-videos (no camera streams)" % self.dir)
         return self._path(self.info["video_path"], e, video_key=video_key)

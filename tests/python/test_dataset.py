@@ -12,6 +12,11 @@ import support
 from gap_stack.dataset import Dataset, DatasetError
 
 
+def write(path, text):
+    with open(path, "w") as f:
+        f.write(text)
+
+
 class DatasetTest(unittest.TestCase):
     @classmethod
     def setUpClass(cls):
@@ -88,7 +93,7 @@ class DatasetTest(unittest.TestCase):
         self.assertIn("no manifest.json", self.broken(lambda d: os.unlink(os.path.join(d, "manifest.json"))))
         self.assertIn("state.f32 has", self.broken(lambda d: os.truncate(os.path.join(d, "state.f32"), 100)))
         self.assertIn("cannot open", self.broken(lambda d: os.unlink(os.path.join(d, "rho.f32"))))
-        self.assertIn("bad manifest", self.broken(lambda d: open(os.path.join(d, "manifest.json"), "w").write("{")))
+        self.assertIn("bad manifest", self.broken(lambda d: write(os.path.join(d, "manifest.json"), "{")))
         self.assertIn("unsupported version", self.broken(self.edit_manifest(lambda m: m.update(version=9))))
         self.assertIn("not a gap dataset", self.broken(self.edit_manifest(lambda m: m.update(format="x"))))
         self.assertIn("bad manifest", self.broken(self.edit_manifest(lambda m: m.pop("episodes"))))

@@ -4,6 +4,7 @@ with numpy and gap_stack.export; failures leave nothing behind."""
 import glob
 import json
 import os
+import random
 import struct
 import unittest
 
@@ -11,6 +12,7 @@ import numpy as np
 
 import support
 from gap_stack import export
+from gap_stack.parquet import ParquetError, read_parquet
 from gap_stack.dataset import Dataset
 
 
@@ -94,10 +96,17 @@ class ExportTest(unittest.TestCase):
             want = self.ds.episode(i)
             n = want["info"]["length"]
             self.assertEqual(ep["length"], n)
-            f = le.frames(i)
+            f = le.frames(i)  # the parquet file, through gap_stack.parquet
+            self.assertTrue(le.data_path(i).endswith("data/chunk-000/episode_%06d.parquet" % i))
             np.testing.assert_array_equal(f["observation.state"], want["state"])
+            np.testing.assert_array_equal(f["observation.ee_quat"], want["ee_quat"])
             np.testing.assert_array_equal(f["action"], want["action"][:, 0, :])
-            np.testing.assert_array_equal(f["action_chunk"], want["action"])
+            np.testing.assert_array_equal(f["action_chunk"].reshape(n, -1, 8), want["action"])
+            np.testing.assert_array_equal(f["utime"], want["utime"])
+            np.testing.assert_array_equal(f["rho"], want["rho"])
+            np.testing.assert_array_equal(f["cpd"], want["cpd"].astype(bool))
+            np.testing.assert_array_equal(f["expert_phase"], want["expert_phase"])
+            np.testing.assert_array_equal(f["task_index"], np.zeros(n))
             np.testing.assert_array_equal(f["frame_index"], np.arange(n))
             np.testing.assert_array_equal(f["index"], np.arange(index, index + n))
             np.testing.assert_array_equal(f["episode_index"], np.full(n, i))
@@ -110,11 +119,32 @@ class ExportTest(unittest.TestCase):
         s = le.stats["observation.state"]
         np.testing.assert_allclose(s["mean"], np.asarray(self.ds.state, dtype=np.float64).mean(axis=0), rtol=1e-5, atol=1e-6)
 
+    def test_parquet_reader_refuses_damage(self):
+        le = export.LeRobotExport(self.export("lerobot", "lerobot-damage", "--no-videos"))
+        with open(le.data_path(0), "rb") as f:
+            good = f.read()
+        bad = self.scratch.path("bad.parquet")
+        rng = random.Random(19)
+        cases = [b"", b"PAR1", good[:-1], good[:len(good) // 2] + good[-8:], b"PAR1" + bytes(100) + b"PAR1"]
+        for _ in range(300):  # flipped bytes in the footer, where the structure is
+            b = bytearray(good)
+            for _ in range(rng.randint(1, 3)):
+                b[rng.randrange(max(4, len(b) - 1500), len(b) - 8)] = rng.randrange(256)
+            cases.append(bytes(b))
+        for data in cases:
+            with open(bad, "wb") as f:
+                f.write(data)
+            try:
+                read_parquet(bad)
+            except ParquetError:
+                pass
+
     def test_lerobot_without_videos(self):
-        le = export.LeRobotExport(self.export("lerobot", "lerobot-frames", "--no-videos"))
+        le = export.LeRobotExport(self.export("lerobot", "lerobot-novideo", "--no-videos"))
         self.assertIsNone(le.info["video_path"])
         self.assertFalse(os.path.exists(os.path.join(le.dir, "videos")))
-        np.testing.assert_array_equal(le.frames(1)["observation.images.front"], self.ds.episode(1)["camera_front"])
+        self.assertNotIn("observation.images.wrist", le.info["features"])
+        np.testing.assert_array_equal(le.frames(1)["observation.state"], self.ds.episode(1)["state"])
 
     def test_failures_leave_nothing(self):
         out = self.scratch.path("x")
@@ -148,8 +178,7 @@ class ExportTest(unittest.TestCase):
         self.assertIn("even sizes", p.stderr)
         self.assertFalse(os.path.exists(out))
         support.run("gap-train", "export", "--format", "lerobot", "--data", odd, "--out", out, "--no-videos")
-        le = export.LeRobotExport(out)
-        self.assertEqual(le.frames(0)["observation.images.wrist"].shape[1:], (24, 33, 3))
+        self.assertEqual(export.LeRobotExport(out).info["total_videos"], 0)
 
 
 if __name__ == "__main__":

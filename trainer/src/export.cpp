@@ -227,6 +227,232 @@ void export_npz(const Dataset& ds, const fs::path& out, ExportReport& r) {
   write_text(out / "index.json", index.dump(1) + "\n", r);
 }
 
+// ---- .parquet: the subset LeRobot's data files need -------------------------------------
+// One row group, one uncompressed PLAIN data page (v1) per column, REQUIRED scalars and
+// REQUIRED lists of a fixed length (the standard three-level LIST: repetition levels 0 at a
+// row's first element and 1 after, definition level 1 everywhere, both RLE). The footer is
+// FileMetaData in Thrift's compact protocol (parquet-format's parquet.thrift).
+
+enum PqType : int32_t { kPqBoolean = 0, kPqInt32 = 1, kPqInt64 = 2, kPqFloat = 4 };
+
+/// One column: `dim` 0 is a scalar per row, > 0 a list of `dim` values per row.
+struct PqColumn {
+  std::string name;
+  PqType type;
+  int64_t dim = 0;
+  const void* data = nullptr;  ///< rows * max(dim, 1) values (bool: one byte 0 / 1 each)
+};
+
+class ThriftCompact {
+ public:
+  enum : uint8_t { kTrue = 1, kFalse = 2, kI32 = 5, kI64 = 6, kBinary = 8, kList = 9, kStruct = 12 };
+  ThriftCompact() { last_.push_back(0); }
+  void i32(int16_t id, int32_t v) {
+    field(id, kI32);
+    varint(zigzag(v));
+  }
+  void i64(int16_t id, int64_t v) {
+    field(id, kI64);
+    varint(zigzag(v));
+  }
+  void str(int16_t id, const std::string& s) {
+    field(id, kBinary);
+    raw_str(s);
+  }
+  void begin_struct(int16_t id) {
+    field(id, kStruct);
+    last_.push_back(0);
+  }
+  void end_struct() {
+    out_ += '\0';
+    last_.pop_back();
+  }
+  void begin_list(int16_t id, uint8_t elem, size_t n) {
+    field(id, kList);
+    if (n < 15) {
+      out_ += static_cast<char>((n << 4) | elem);
+    } else {
+      out_ += static_cast<char>(0xF0 | elem);
+      varint(n);
+    }
+  }
+  void list_i32(int32_t v) { varint(zigzag(v)); }
+  void raw_str(const std::string& s) {
+    varint(s.size());
+    out_ += s;
+  }
+  void begin_element() { last_.push_back(0); }  ///< a struct inside a list: no field header
+  std::string finish() {
+    out_ += '\0';  // the top-level struct's stop
+    return std::move(out_);
+  }
+
+ private:
+  static uint64_t zigzag(int64_t v) { return (static_cast<uint64_t>(v) << 1) ^ static_cast<uint64_t>(v >> 63); }
+  void varint(uint64_t v) {
+    while (v >= 0x80) {
+      out_ += static_cast<char>((v & 0x7F) | 0x80);
+      v >>= 7;
+    }
+    out_ += static_cast<char>(v);
+  }
+  void field(int16_t id, uint8_t type) {
+    const int delta = id - last_.back();
+    if (delta > 0 && delta <= 15) {
+      out_ += static_cast<char>((delta << 4) | type);
+    } else {
+      out_ += static_cast<char>(type);
+      varint(zigzag(id));
+    }
+    last_.back() = id;
+  }
+  std::string out_;
+  std::vector<int16_t> last_;
+};
+
+// RLE runs (the RLE / bit-packing hybrid with RLE runs only) of bit width 1, length-prefixed.
+void rle_levels(std::string& page, const std::vector<std::pair<uint64_t, uint8_t>>& runs) {
+  std::string body;
+  for (const auto& [count, value] : runs) {
+    uint64_t h = count << 1;
+    while (h >= 0x80) {
+      body += static_cast<char>((h & 0x7F) | 0x80);
+      h >>= 7;
+    }
+    body += static_cast<char>(h);
+    body += static_cast<char>(value);
+  }
+  const auto n = static_cast<uint32_t>(body.size());
+  for (int i = 0; i < 4; ++i) page += static_cast<char>((n >> (8 * i)) & 0xFF);
+  page += body;
+}
+
+size_t pq_size(PqType t) { return t == kPqInt64 ? 8 : t == kPqBoolean ? 1 : 4; }
+
+uint64_t write_parquet(const std::string& path, const std::vector<PqColumn>& cols, int64_t rows) {
+  std::ofstream f(path, std::ios::binary | std::ios::trunc);
+  if (!f) throw std::runtime_error("export: cannot create " + path + ": " + std::strerror(errno));
+  std::string file = "PAR1";
+  struct Chunk {
+    int64_t offset, size, values;
+  };
+  std::vector<Chunk> chunks;
+  for (const auto& c : cols) {
+    const int64_t values = rows * std::max<int64_t>(c.dim, 1);
+    std::string page;
+    if (c.dim > 0 && rows > 0) {
+      std::vector<std::pair<uint64_t, uint8_t>> rep;
+      for (int64_t r = 0; r < rows; ++r) {
+        rep.emplace_back(1, 0);
+        if (c.dim > 1) rep.emplace_back(static_cast<uint64_t>(c.dim - 1), 1);
+      }
+      rle_levels(page, rep);
+      rle_levels(page, {{static_cast<uint64_t>(values), 1}});
+    }
+    const auto* p = static_cast<const uint8_t*>(c.data);
+    if (c.type == kPqBoolean) {  // PLAIN booleans: one bit each, LSB first
+      std::string bits(static_cast<size_t>((values + 7) / 8), '\0');
+      for (int64_t i = 0; i < values; ++i)
+        if (p[i] != 0) bits[static_cast<size_t>(i / 8)] = static_cast<char>(bits[static_cast<size_t>(i / 8)] | (1 << (i % 8)));
+      page += bits;
+    } else {
+      page.append(reinterpret_cast<const char*>(p), static_cast<size_t>(values) * pq_size(c.type));
+    }
+    if (page.size() > 0x7FFFFFFFu) throw std::runtime_error("export: column " + c.name + " over 2 GiB in " + path);
+    ThriftCompact h;
+    h.i32(1, 0);  // DATA_PAGE
+    h.i32(2, static_cast<int32_t>(page.size()));
+    h.i32(3, static_cast<int32_t>(page.size()));
+    h.begin_struct(5);
+    h.i32(1, static_cast<int32_t>(values));
+    h.i32(2, 0);  // PLAIN
+    h.i32(3, 3);  // RLE
+    h.i32(4, 3);
+    h.end_struct();
+    const std::string header = h.finish();
+    chunks.push_back({static_cast<int64_t>(file.size()), static_cast<int64_t>(header.size() + page.size()), values});
+    file += header;
+    file += page;
+  }
+  ThriftCompact m;
+  m.i32(1, 1);  // version
+  size_t elements = 1;
+  for (const auto& c : cols) elements += c.dim > 0 ? 3 : 1;
+  m.begin_list(2, ThriftCompact::kStruct, elements);
+  m.begin_element();
+  m.str(4, "schema");
+  m.i32(5, static_cast<int32_t>(cols.size()));
+  m.end_struct();
+  for (const auto& c : cols) {
+    m.begin_element();
+    if (c.dim == 0) m.i32(1, c.type);
+    m.i32(3, 0);  // REQUIRED
+    m.str(4, c.name);
+    if (c.dim > 0) {
+      m.i32(5, 1);
+      m.i32(6, 3);  // ConvertedType LIST
+      m.begin_struct(10);  // LogicalType LIST
+      m.begin_struct(3);
+      m.end_struct();
+      m.end_struct();
+      m.end_struct();
+      m.begin_element();
+      m.i32(3, 2);  // REPEATED
+      m.str(4, "list");
+      m.i32(5, 1);
+      m.end_struct();
+      m.begin_element();
+      m.i32(1, c.type);
+      m.i32(3, 0);
+      m.str(4, "element");
+    }
+    m.end_struct();
+  }
+  m.i64(3, rows);
+  m.begin_list(4, ThriftCompact::kStruct, 1);
+  m.begin_element();
+  m.begin_list(1, ThriftCompact::kStruct, cols.size());
+  int64_t total = 0;
+  for (size_t i = 0; i < cols.size(); ++i) {
+    const auto& c = cols[i];
+    const Chunk& k = chunks[i];
+    total += k.size;
+    m.begin_element();
+    m.i64(2, k.offset);  // file_offset (deprecated): the first page, as most writers
+    m.begin_struct(3);
+    m.i32(1, c.type);
+    m.begin_list(2, ThriftCompact::kI32, c.dim > 0 ? 2 : 1);
+    m.list_i32(0);  // PLAIN
+    if (c.dim > 0) m.list_i32(3);  // RLE (levels)
+    m.begin_list(3, ThriftCompact::kBinary, c.dim > 0 ? 3 : 1);
+    m.raw_str(c.name);
+    if (c.dim > 0) {
+      m.raw_str("list");
+      m.raw_str("element");
+    }
+    m.i32(4, 0);  // UNCOMPRESSED
+    m.i64(5, k.values);
+    m.i64(6, k.size);
+    m.i64(7, k.size);
+    m.i64(9, k.offset);
+    m.end_struct();
+    m.end_struct();
+  }
+  m.i64(2, total);
+  m.i64(3, rows);
+  m.end_struct();
+  m.str(6, "gap-stack gap-train export");
+  const std::string meta = m.finish();
+  file += meta;
+  const auto n = static_cast<uint32_t>(meta.size());
+  for (int i = 0; i < 4; ++i) file += static_cast<char>((n >> (8 * i)) & 0xFF);
+  file += "PAR1";
+  f.write(file.data(), static_cast<std::streamsize>(file.size()));
+  f.close();
+  if (!f) throw std::runtime_error("export: cannot write " + path);
+  return file.size();
+}
+
 json feature(const char* dtype, std::vector<int64_t> shape, json names = nullptr) {
   return {{"dtype", dtype}, {"shape", shape}, {"names", std::move(names)}};
 }
@@ -302,32 +528,29 @@ void export_lerobot(const Dataset& ds, const fs::path& out, const ExportOptions&
       frame_index[static_cast<size_t>(i)] = i;
       index[static_cast<size_t>(i)] = s + i;
     }
-    std::vector<NpyArray> a{view("observation.state", "<f4", {T, 7}, ds.state() + s * 7),
-                            view("action", "<f4", {T, kActionDim}, action0.data()),
-                            view("action_chunk", "<f4", {T, L, kActionDim}, ds.action() + s * L * kActionDim),
-                            view("timestamp", "<f4", {T}, timestamp.data()),
-                            view("frame_index", "<i8", {T}, frame_index.data()),
-                            view("episode_index", "<i8", {T}, episode_index.data()), view("index", "<i8", {T}, index.data()),
-                            view("task_index", "<i8", {T}, task_col.data()), view("next.done", "|b1", {T}, done.data()),
-                            view("utime", "<i8", {T}, ds.utime() + s), view("rho", "<f4", {T}, ds.rho() + s),
-                            view("cpd", "|u1", {T}, ds.cpd() + s), view("expert_phase", "<i4", {T}, ds.expert_phase() + s)};
-    if (ds.ee_quat() != nullptr) a.push_back(view("observation.ee_quat", "<f4", {T, 4}, ds.ee_quat() + s * 4));
-    for (size_t c = 0; c < ds.cameras().size(); ++c) {
-      const auto& cam = ds.cameras()[c];
-      const std::string key = "observation.images." + cam.name;
-      if (o.videos) {
-        const fs::path dir = out / "videos" / chunk / key;
-        fs::create_directories(dir);
-        write_video(ds, c, ep, dir / episode_name(e, ".mp4"), r.fps);
-        ++r.files;
-        r.bytes += fs::file_size(dir / episode_name(e, ".mp4"));
-      } else {
-        const int64_t px = int64_t{cam.height} * cam.width * 3;
-        a.push_back(view(key, "|u1", {T, cam.height, cam.width, 3}, ds.images(c) + s * px));
-      }
+    std::vector<PqColumn> cols{{"observation.state", kPqFloat, 7, ds.state() + s * 7},
+                               {"action", kPqFloat, kActionDim, action0.data()},
+                               {"action_chunk", kPqFloat, L * kActionDim, ds.action() + s * L * kActionDim},
+                               {"timestamp", kPqFloat, 0, timestamp.data()},
+                               {"frame_index", kPqInt64, 0, frame_index.data()},
+                               {"episode_index", kPqInt64, 0, episode_index.data()},
+                               {"index", kPqInt64, 0, index.data()},
+                               {"task_index", kPqInt64, 0, task_col.data()},
+                               {"next.done", kPqBoolean, 0, done.data()},
+                               {"utime", kPqInt64, 0, ds.utime() + s},
+                               {"rho", kPqFloat, 0, ds.rho() + s},
+                               {"cpd", kPqBoolean, 0, ds.cpd() + s},
+                               {"expert_phase", kPqInt32, 0, ds.expert_phase() + s}};
+    if (ds.ee_quat() != nullptr) cols.push_back({"observation.ee_quat", kPqFloat, 4, ds.ee_quat() + s * 4});
+    for (size_t c = 0; c < ds.cameras().size() && o.videos; ++c) {
+      const fs::path dir = out / "videos" / chunk / ("observation.images." + ds.cameras()[c].name);
+      fs::create_directories(dir);
+      write_video(ds, c, ep, dir / episode_name(e, ".mp4"), r.fps);
+      ++r.files;
+      r.bytes += fs::file_size(dir / episode_name(e, ".mp4"));
     }
     fs::create_directories(out / "data" / chunk);
-    r.bytes += write_npz((out / "data" / chunk / episode_name(e, ".npz")).string(), a);
+    r.bytes += write_parquet((out / "data" / chunk / episode_name(e, ".parquet")).string(), cols, T);
     ++r.files;
     json row = {{"episode_index", e}, {"tasks", {ep.task}}, {"length", T}, {"gap", episode_row(ep)}};
     episodes_jsonl += row.dump() + "\n";
@@ -335,26 +558,26 @@ void export_lerobot(const Dataset& ds, const fs::path& out, const ExportOptions&
   json features = {
       {"observation.state", feature("float32", {7}, {"x", "y", "z", "theta_x", "theta_y", "theta_z", "gripper"})},
       {"action", feature("float32", {kActionDim}, {"x", "y", "z", "qw", "qx", "qy", "qz", "gripper"})},
-      {"action_chunk", feature("float32", {L, kActionDim})},
+      {"action_chunk", feature("float32", {L * kActionDim})},  // row-major (L, 8)
       {"timestamp", feature("float32", {1})}, {"frame_index", feature("int64", {1})},
       {"episode_index", feature("int64", {1})}, {"index", feature("int64", {1})}, {"task_index", feature("int64", {1})},
       {"next.done", feature("bool", {1})}, {"utime", feature("int64", {1})}, {"rho", feature("float32", {1})},
-      {"cpd", feature("uint8", {1})}, {"expert_phase", feature("int32", {1})}};
+      {"cpd", feature("bool", {1})}, {"expert_phase", feature("int32", {1})}};
   if (ds.ee_quat() != nullptr) features["observation.ee_quat"] = feature("float32", {4}, {"qw", "qx", "qy", "qz"});
   for (const auto& cam : ds.cameras()) {
-    json f = feature(o.videos ? "video" : "uint8", {cam.height, cam.width, 3}, {"height", "width", "channels"});
-    if (o.videos)
-      f["info"] = {{"video.fps", r.fps}, {"video.height", cam.height}, {"video.width", cam.width}, {"video.channels", 3},
-                   {"video.codec", "mp4v"}, {"video.pix_fmt", "yuv420p"}, {"video.is_depth_map", false}, {"has_audio", false}};
+    if (!o.videos) break;  // --no-videos: no camera features (--format npz has the frames)
+    json f = feature("video", {cam.height, cam.width, 3}, {"height", "width", "channels"});
+    f["info"] = {{"video.fps", r.fps}, {"video.height", cam.height}, {"video.width", cam.width}, {"video.channels", 3},
+                 {"video.codec", "mp4v"}, {"video.pix_fmt", "yuv420p"}, {"video.is_depth_map", false}, {"has_audio", false}};
     features["observation.images." + cam.name] = f;
   }
   const size_t chunks = n_ep == 0 ? 0 : (n_ep - 1) / static_cast<size_t>(o.chunk_size) + 1;
-  const json info = {{"codebase_version", "v2.0"}, {"gap_export", "lerobot-style: data files are .npz, not parquet (docs/python.md)"},
+  const json info = {{"codebase_version", "v2.0"},
                      {"robot_type", "gap6"}, {"total_episodes", n_ep}, {"total_frames", ds.num_samples()},
                      {"total_tasks", task_index.size()}, {"total_videos", o.videos ? n_ep * ds.cameras().size() : 0},
                      {"total_chunks", chunks}, {"chunks_size", o.chunk_size}, {"fps", r.fps},
                      {"splits", {{"train", "0:" + std::to_string(n_ep)}}},
-                     {"data_path", "data/chunk-{episode_chunk:03d}/episode_{episode_index:06d}.npz"},
+                     {"data_path", "data/chunk-{episode_chunk:03d}/episode_{episode_index:06d}.parquet"},
                      {"video_path", o.videos ? json("videos/chunk-{episode_chunk:03d}/{video_key}/episode_{episode_index:06d}.mp4") : json(nullptr)},
                      {"features", features}};
   const int64_t N = ds.num_samples();
@@ -399,7 +622,7 @@ ExportReport export_dataset(const std::string& data_dir, const std::string& out_
     for (const auto& c : ds.cameras())
       if (c.width % 2 != 0 || c.height % 2 != 0)  // the encoder would drop the odd row / column
         throw std::invalid_argument("export: camera " + c.name + " is " + std::to_string(c.width) + "x" +
-                                    std::to_string(c.height) + ", mp4 needs even sizes: export with --no-videos");
+                                    std::to_string(c.height) + ", mp4 needs even sizes: --no-videos (no cameras) or --format npz");
   ExportReport r;
   r.format = o.format;
   r.out = out.string();

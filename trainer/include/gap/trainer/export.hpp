@@ -5,11 +5,11 @@
 ///
 ///   npz      OUT/index.json + OUT/episode_NNNNNN.npz per episode (numpy.load), every
 ///            dataset array of the episode under its dataset name
-///   lerobot  LeRobot v2.0 folder layout: meta/info.json, meta/episodes.jsonl,
-///            meta/tasks.jsonl, meta/stats.json, data/chunk-CCC/episode_NNNNNN.npz (the
-///            per-frame columns, LeRobot's names), videos/chunk-CCC/observation.images.CAM/
-///            episode_NNNNNN.mp4. "LeRobot-style": lerobot itself reads parquet, which
-///            Debian 12 cannot write, so lerobot cannot load it as is.
+///   lerobot  a LeRobot v2.0 dataset: meta/info.json, meta/episodes.jsonl, meta/tasks.jsonl,
+///            meta/stats.json, data/chunk-CCC/episode_NNNNNN.parquet (LeRobot's per-frame
+///            columns and ours; our own minimal parquet writer: PLAIN, uncompressed, REQUIRED
+///            columns and fixed-length lists), videos/chunk-CCC/observation.images.CAM/
+///            episode_NNNNNN.mp4 (OpenCV, mp4v)
 ///
 /// The output is written under a temporary name beside OUT and renamed at the end: a failed
 /// export leaves nothing behind.
@@ -23,7 +23,7 @@ namespace gap::trainer {
 /// What to write.
 struct ExportOptions {
   std::string format = "npz";  ///< "npz" or "lerobot"
-  bool videos = true;          ///< lerobot: frames as mp4 (OpenCV, mp4v); false: arrays in the npz
+  bool videos = true;          ///< lerobot: frames as mp4 (OpenCV, mp4v); false: no camera streams
   int chunk_size = 1000;       ///< lerobot: episodes per data/chunk-CCC folder (LeRobot's default)
 };
 
