@@ -337,12 +337,12 @@ struct ExportCommand {
 
 void add_export_command(CLI::App& app, ExportCommand& c) {
   c.cmd = app.add_subcommand("export", "Export a dataset for Python: npz (one file per episode) or lerobot "
-                                       "(LeRobot v2.0 layout, npz data + mp4 videos; docs/python.md)");
+                                       "(LeRobot v2.0: parquet data + mp4 videos; docs/python.md)");
   c.cmd->fallthrough();
   c.cmd->add_option("--format", c.options.format, "npz | lerobot")->required()->check(CLI::IsMember({"npz", "lerobot"}));
   c.cmd->add_option("--data", c.data, "Dataset directory (gap-train dataset)")->required();
   c.cmd->add_option("--out", c.out, "Output directory (must not exist)")->required();
-  c.cmd->add_flag("--no-videos", c.no_videos, "lerobot: frames as arrays in the data files instead of mp4");
+  c.cmd->add_flag("--no-videos", c.no_videos, "lerobot: no camera streams (no mp4; --format npz keeps the frames)");
 }
 
 int run_export(ExportCommand& c) {
