@@ -42,6 +42,7 @@ add_subdirectory(inference)
 add_subdirectory(monitor)  # gap-top, gap-echo, gap-hz: health at a glance (gap::monitor: common + lcmtypes)
 add_subdirectory(tools)
 add_subdirectory(study)   # the study runner: drives the executables above, no torch
+add_subdirectory(soak)    # gap-soak: the live stack under seeded chaos, checked from outside (docs/soak.md)
 add_subdirectory(tests/support)  # allocation counting, shared by tests and benches
 add_subdirectory(bench)
 add_subdirectory(tests)
