@@ -10,3 +10,22 @@ if(TARGET gap_sim_bridge)
     LIBS gap::controller gap::sim_bridge
     LABELS integration auth)
 endif()
+
+# The hardware-shaped stacks as real processes over udpm (bus emulators for the arm, file and
+# synthetic cameras, a scripted gamepad): docs/real-arm.md.
+if(TARGET gap-emu-can AND TARGET gap-camera AND TARGET gap-infer)
+  gap_add_test(test_hardware_loop
+    SOURCES test_hardware_loop.cpp
+    LIBS gap::common gap_test_support nlohmann_json::nlohmann_json opencv_core opencv_imgcodecs
+    LABELS integration
+    TIMEOUT 300)
+  add_dependencies(test_hardware_loop gap-emu-can gap-emu-dynamixel gap-driver-can gap-driver-serial gap-camera
+                   gap-servo gap-teleop gap-record gap-train gap-train-policy gap-infer)
+  gap_add_test(test_collection_launch
+    SOURCES test_collection_launch.cpp
+    LIBS gap::common
+    LABELS integration
+    TIMEOUT 240)
+  add_dependencies(test_collection_launch gap-launch gap-emu-can gap-emu-dynamixel gap-driver-can gap-driver-serial
+                   gap-camera gap-servo gap-teleop)
+endif()

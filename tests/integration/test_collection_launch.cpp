@@ -1,0 +1,117 @@
+// The shipped collection launch files, run through gap-launch as a whole stack: the bus
+// emulator + arm driver + gap-camera (two synthetic cameras) + gap-servo + gap-teleop on the
+// scripted gamepad session (config/teleop-dry-run.txt). The stack must come up: ARM_STATE with
+// no fault, both cameras' images and CAMERA_STATUS, SERVO_STATUS, teleop's chunks and its
+// episode marks; and stop cleanly. The file is run as shipped except for what would collide
+// with another test or a running stack: the LCM URL, the emulator's socket / pty, the logs.
+#include <catch2/catch.hpp>
+
+#include <regex>
+
+#include "../tools/child_process.hpp"
+#include "hardware_rig.hpp"
+
+namespace fs = std::filesystem;
+using namespace gap::testing;
+
+namespace {
+
+/// Replaces every `from` in `text` by `to`; REQUIREs at least one (a changed launch file
+/// must fail here loudly, not silently run on the shared default URL).
+std::string replace_all(std::string text, const std::string& from, const std::string& to) {
+  size_t n = 0;
+  for (size_t pos = text.find(from); pos != std::string::npos; pos = text.find(from, pos + to.size())) {
+    text.replace(pos, from.size(), to);
+    ++n;
+  }
+  INFO("expected '" << from << "' in the launch file");
+  REQUIRE(n > 0);
+  return text;
+}
+
+struct Arm {
+  std::string name;         // can | serial
+  std::string emu_path;     // the emulator's socket / pty as shipped
+  std::string driver_conf;  // config/driver-<name>.toml
+};
+
+void run_collection(const Arm& arm, int salt) {
+  const fs::path dir = hw_scratch("collect-" + arm.name);
+  const std::string url = hw_url(salt);
+  const std::string emu = "/tmp/gap-test-collect-" + arm.name + "-" + std::to_string(::getpid());
+
+  // The driver's config with the emulator path of this test and a command expiry of 500 ms
+  // instead of 50 (a driver process starved that long on the loaded 2-core VM would latch a
+  // damping hold: the VM's scheduling, not the stack); the rest of config/ by absolute path.
+  const std::string driver_conf = (dir / ("driver-" + arm.name + ".toml")).string();
+  std::ofstream(driver_conf) << replace_all(replace_all(hw_read(kSrc + arm.driver_conf), arm.emu_path, emu),
+                                            "command_expiry_ms = 50.0", "command_expiry_ms = 500.0");
+  std::string text = hw_read(kSrc + "launch/collect-" + arm.name + ".toml");
+  text = std::regex_replace(text, std::regex("lcm_url = \"[^\"]*\""), "lcm_url = \"" + url + "\"");
+  REQUIRE(text.find(url) != std::string::npos);
+  text = std::regex_replace(text, std::regex("log_dir = \"[^\"]*\""), "log_dir = \"" + (dir / "logs").string() + "\"");
+  text = replace_all(text, "\"" + arm.emu_path + "\"", "\"" + emu + "\"");
+  text = replace_all(text, "\"" + arm.driver_conf + "\"", "\"" + driver_conf + "\"");
+  text = replace_all(text, "\"config/", "\"" + kSrc + "config/");
+  const std::string file = (dir / "collect.toml").string();
+  std::ofstream(file) << text;
+
+  StackObserver obs(url);
+  gap::tools::testing::ChildProcess launch({kBin + "gap-launch", file});
+  // The script ends about 8 s after teleop's first ARM_STATE; start-up on a loaded VM can
+  // take many seconds more, hence the deadline.
+  const bool teleop_done = obs.spin_until([&] { return launch.occurrences("teleop (pid") >= 2 || !launch.running(); }, 120);
+  obs.spin(500);
+  const std::string out = launch.output();
+  INFO(out.substr(out.size() > 6000 ? out.size() - 6000 : 0));
+  REQUIRE(teleop_done);
+  CHECK_THAT(out, Catch::Contains("teleop (pid") && Catch::Contains("exited with code 0"));
+  REQUIRE(launch.running());  // the stack keeps running after the operator's session
+
+  std::printf("collect-%s: %lld ARM_STATE (%lld without fault), %lld wrist / %lld front frames, %lld SERVO_STATUS, "
+              "%zu teleop chunks, %zu EPISODE\n",
+              arm.name.c_str(), static_cast<long long>(obs.n_states), static_cast<long long>(obs.n_states_ok),
+              static_cast<long long>(obs.n_wrist), static_cast<long long>(obs.n_front),
+              static_cast<long long>(obs.n_servo), obs.chunks_from("teleop"), obs.episode_list.size());
+  CHECK(obs.n_states_ok >= 1000);  // >= 2 s of an enabled arm at 500 Hz
+  CHECK(obs.n_wrist >= 60);        // >= 2 s at 30 Hz, each
+  CHECK(obs.n_front >= 60);
+  CHECK(obs.status_cameras == std::set<std::string>{"wrist", "front"});
+  CHECK(obs.n_servo >= 20);
+  CHECK(obs.n_servo_tracking >= 1);  // the servo followed teleop's chunks
+  CHECK(obs.chunks_from("teleop") >= 20);
+  CHECK(obs.chunks_from("teleop") == obs.chunk_list.size());
+  // The dry run's marks: two successes and a discard.
+  REQUIRE(obs.episode_list.size() == 6);
+  int starts = 0, successes = 0, discards = 0;
+  for (const auto& e : obs.episode_list) {
+    starts += e.event == gap::episode_t::EVENT_START ? 1 : 0;
+    successes += e.event == gap::episode_t::EVENT_STOP && e.success ? 1 : 0;
+    // EVENT_DISCARD, or the older convention (EVENT_STOP, success false, steps -1).
+    discards += e.event == gap::episode_t::EVENT_DISCARD ||
+                        (e.event == gap::episode_t::EVENT_STOP && !e.success && e.steps < 0)
+                    ? 1
+                    : 0;
+  }
+  CHECK(starts == 3);
+  CHECK(successes == 2);
+  CHECK(discards == 1);
+
+  launch.signal(SIGINT);
+  const int status = launch.wait_exit(60);
+  REQUIRE(status != -1);
+  REQUIRE(WIFEXITED(status));
+  CHECK(WEXITSTATUS(status) == 0);
+  CHECK_THAT(launch.output(), Catch::Contains("stack 'collect-" + arm.name + "' stopped (exit code 0)"));
+  CHECK(!hw_path_exists(emu));  // the emulator cleaned up its socket / pty link
+}
+
+}  // namespace
+
+TEST_CASE("collect-can.toml comes up as a whole stack under gap-launch", "[launch][processes]") {
+  run_collection({"can", "/tmp/gap-emu-can.sock", "config/driver-can.toml"}, 1);
+}
+
+TEST_CASE("collect-serial.toml comes up as a whole stack under gap-launch", "[launch][processes]") {
+  run_collection({"serial", "/tmp/gap-emu-dynamixel", "config/driver-serial.toml"}, 2);
+}
