@@ -64,6 +64,8 @@ foreach(n ${GAP_LCM_TYPE_NAMES})
 endforeach()
 add_custom_command(
   OUTPUT ${GAP_LCM_PY}
+  # lcm-gen only adds to an existing __init__.py: start afresh so a removed type goes too.
+  COMMAND ${CMAKE_COMMAND} -E rm -rf ${GAP_PY_DIR}/gap
   COMMAND ${CMAKE_COMMAND} -E make_directory ${GAP_PY_DIR}
   COMMAND ${LCM_GEN} --python --ppath ${GAP_PY_DIR} ${GAP_LCM_FILES}
   COMMAND ${CMAKE_COMMAND} "-DFILES=${GAP_LCM_PY}" -P ${CMAKE_SOURCE_DIR}/python/harden_lcm_python.cmake
