@@ -538,9 +538,10 @@ std::vector<std::string> quiet_hints(const std::string& url) {
   h.push_back("  - is a stack running with the same LCM URL? (gap-launch's [launch] lcm_url, $LCM_DEFAULT_URL, --lcm-url)");
   if (url.rfind("udpm://", 0) == 0) {
     h.push_back("  - the multicast route: `ip route get 239.255.76.67` must name a device; without a default route add");
-    h.push_back("    `sudo ip route add 239.0.0.0/8 dev lo` (one host) or `dev <nic>` (several hosts)");
+    h.push_back("    `sudo ip link set lo multicast on; sudo ip route add 239.0.0.0/8 dev lo` (one host) or `dev <nic>` (several)");
     h.push_back("  - the udpm TTL: ttl=0 keeps traffic on this host; publishers on another host need ttl=1 in both URLs");
     h.push_back("  - a firewall dropping UDP multicast on the port of the URL");
+    h.push_back("  (docs/MONITORING.md, docs/ROBOT-PC.md)");
   }
   return h;
 }

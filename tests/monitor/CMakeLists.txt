@@ -1,3 +1,5 @@
 gap_add_test(test_monitor_stats SOURCES test_monitor_stats.cpp LIBS gap::monitor TIMEOUT 60)
 gap_add_test(test_monitor_tools SOURCES test_monitor_tools.cpp LIBS gap::monitor TIMEOUT 120)
 add_dependencies(test_monitor_tools gap-top gap-echo gap-hz)
+gap_add_test(test_monitor_live SOURCES test_monitor_live.cpp LIBS gap::monitor gap_test_support TIMEOUT 300)
+add_dependencies(test_monitor_live gap-top gap-launch gap-record gap-sim gap-servo gap-expert)
