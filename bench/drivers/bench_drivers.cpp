@@ -3,6 +3,8 @@
 //    cycle with an in-process loopback backend (no syscalls), and full driver cycles
 //    against the MIT bus emulator over a socketpair (emulator in its own thread): the
 //    driver's own share = cycle time minus the time blocked waiting for replies.
+//  - Gravity compensation: RNE g(q) alone (random poses) and the driver's compute per cycle
+//    with gravity.compensation on vs off, alternating repeats (best and median of each).
 //  - Serial: 7 Dynamixel servos at 4 Mbit/s against the emulator on a pty, with the
 //    emulator waiting out the wire time of each exchange (so the pty does not flatter the
 //    result), cycles run back to back: achieved rate next to the theoretical bus-time limit.
@@ -20,6 +22,7 @@
 #include "emu/mit_bus_emulator.hpp"
 #include "gap/common/app.hpp"
 #include "gap/common/clock.hpp"
+#include "gap/common/dynamics.hpp"
 #include "gap/common/log.hpp"
 #include "gap/common/stats.hpp"
 #include "gap/drivers/can_backend.hpp"
@@ -238,6 +241,99 @@ json bench_driver_compute(int cycles) {
           {"note", "ArmDriver::cycle with an in-process backend (pack, decode, reply, decode): no syscalls"}};
 }
 
+/// One batch of `cycles` driver cycles following a moving MODE_POSITION command: ns a cycle.
+double batch_ns(ArmDriver& driver, arm_command_t& cmd, int64_t* now, int cycles, int* k) {
+  const int64_t b0 = monotonic_us();
+  for (int c = 0; c < cycles; ++c, ++*k) {
+    cmd.q[1] = 0.1 * std::sin(0.002 * *k);
+    driver.set_command(cmd, *now);
+    driver.cycle(*now += 1000);
+  }
+  return static_cast<double>(monotonic_us() - b0) * 1e3 / cycles;
+}
+
+json best_median(std::vector<double> v) {
+  std::sort(v.begin(), v.end());
+  return {{"best", v.front()}, {"median", percentile(v, 0.5)}};
+}
+
+json bench_gravity(int cycles, int repeats) {
+  const RobotModel model = RobotModel::load(default_robot_path());
+  const double cpu0 = process_cpu_seconds();
+  // RNE alone over random poses inside the limits.
+  const Dynamics dyn(model);
+  std::vector<JointVector> poses;
+  uint64_t seed = 18;
+  for (int k = 0; k < 1024; ++k) {
+    JointVector q(model.num_joints());
+    for (int i = 0; i < model.num_joints(); ++i) {
+      seed = seed * 6364136223846793005ull + 1442695040888963407ull;
+      const double u = static_cast<double>(seed >> 11) / 9007199254740992.0;
+      q[i] = model.joint(i).limits.lower + u * (model.joint(i).limits.upper - model.joint(i).limits.lower);
+    }
+    poses.push_back(q);
+  }
+  // gravity() (statics: one forward pass, one backward accumulation) beside the full
+  // inverse_dynamics() at zero velocity and acceleration, alternating.
+  std::vector<double> rne_ns, full_ns;
+  double sink = 0.0;
+  const JointVector zero = JointVector::Zero(model.num_joints());
+  for (int r = 0; r < repeats; ++r) {
+    JointVector g;
+    int64_t t0 = monotonic_us();
+    for (int k = 0; k < cycles; ++k) {
+      dyn.gravity(poses[static_cast<size_t>(k) & 1023u], &g);
+      sink += g[1];
+    }
+    rne_ns.push_back(static_cast<double>(monotonic_us() - t0) * 1e3 / cycles);
+    t0 = monotonic_us();
+    for (int k = 0; k < cycles; ++k) {
+      dyn.inverse_dynamics(poses[static_cast<size_t>(k) & 1023u], zero, zero, &g);
+      sink += g[1];
+    }
+    full_ns.push_back(static_cast<double>(monotonic_us() - t0) * 1e3 / cycles);
+  }
+  // The driver's compute per cycle, with and without, alternating.
+  auto make = [&](bool gravity) {
+    DriverSettings s;
+    s.probe_cycles = 5;
+    s.ramp_s = 0.01;
+    s.command_expiry_s = 1e4;
+    s.joints.resize(static_cast<size_t>(model.num_joints()));
+    apply_robot_limits(model, &s);
+    s.has_gripper = true;
+    s.gravity_compensation = gravity;
+    auto d = std::make_unique<ArmDriver>(model, s, std::make_unique<LoopbackBackend>(model.num_joints() + 1));
+    int64_t now = 1000;
+    for (int k = 0; k < 100; ++k) d->cycle(now += 1000);
+    return d;
+  };
+  auto on = make(true), off = make(false);
+  arm_command_t cmd = zero_command(model.num_joints(), arm_command_t::MODE_POSITION, 0.0, 0.0);
+  cmd.q = {0.0, 0.5, -0.9, 0.0, -0.6, 0.0};
+  int64_t now_on = 200000, now_off = 200000;
+  int k_on = 0, k_off = 0;
+  std::vector<double> with_ns, without_ns;
+  for (int r = 0; r < repeats; ++r) {
+    with_ns.push_back(batch_ns(*on, cmd, &now_on, cycles, &k_on));
+    without_ns.push_back(batch_ns(*off, cmd, &now_off, cycles, &k_off));
+  }
+  const json with = best_median(with_ns), without = best_median(without_ns);
+  return {{"joints", model.num_joints()},
+          {"cycles_per_repeat", cycles},
+          {"repeats", repeats},
+          {"rne_gravity_ns", best_median(rne_ns)},
+          {"rne_full_at_rest_ns", best_median(full_ns)},
+          {"driver_cycle_ns_with_gravity", with},
+          {"driver_cycle_ns_without_gravity", without},
+          {"driver_cycle_added_ns_median", with["median"].get<double>() - without["median"].get<double>()},
+          {"enabled", on->driver_state() == DriverState::kEnabled && off->driver_state() == DriverState::kEnabled},
+          {"cpu_s", process_cpu_seconds() - cpu0},
+          {"checksum", sink},
+          {"note", "ArmDriver::cycle on the loopback backend (no syscalls), MODE_POSITION with kp 30 at the "
+                   "loaded pose; gravity adds one RNE of the measured pose a cycle"}};
+}
+
 json bench_serial(int cycles, bool simulate_wire) {
   const RobotModel model = RobotModel::load(default_robot_path());
   emu::DynamixelEmulatorOptions opt;
@@ -307,6 +403,7 @@ int main(int argc, char** argv) {
     out["benchmark"] = "drivers";
     out["can_codec"] = bench_codec(codec_iterations);
     out["can_driver_compute"] = bench_driver_compute(can_cycles * 4);
+    out["gravity"] = bench_gravity(can_cycles * 4, 9);
     out["can_cycle"] = bench_can_cycle(can_cycles);
     out["serial_4mbit"] = bench_serial(serial_cycles, true);
     out["serial_pty_only"] = bench_serial(serial_cycles, false);

@@ -160,8 +160,34 @@ void Dynamics::inverse_dynamics(const JointVector& q, const JointVector& dq, con
 }
 
 void Dynamics::gravity(const JointVector& q, JointVector* tau) const noexcept {
-  JointVector zero = JointVector::Zero(n_);
-  inverse_dynamics(q, zero, zero, tau);
+  // RNE at rest collapses to statics: joint i carries the weight of everything below it,
+  // i.e. mass M_i at the centre of mass S_i / M_i. One forward pass for the frames, one
+  // backward pass accumulating M_i and S_i (first moment): O(n), no inertia tensors.
+  std::array<Eigen::Vector3d, kMaxJoints> z{}, o{}, c{};
+  Eigen::Isometry3d t = Eigen::Isometry3d::Identity();
+  for (int i = 0; i < n_; ++i) {
+    const auto k = static_cast<size_t>(i);
+    t = t * origin_[k];
+    z[k] = t.linear() * axis_[k];
+    if (prismatic_[k]) {
+      t.translation() += z[k] * q[i];
+    } else {
+      t.linear() = t.linear() * Eigen::AngleAxisd(q[i], axis_[k]).toRotationMatrix();
+    }
+    o[k] = t.translation();
+    c[k] = t * body_[k].com;
+  }
+  tau->resize(n_);
+  double mass = 0.0;
+  Eigen::Vector3d moment = Eigen::Vector3d::Zero();
+  for (int i = n_ - 1; i >= 0; --i) {
+    const auto k = static_cast<size_t>(i);
+    mass += body_[k].mass;
+    moment += body_[k].mass * c[k];
+    // The joint holds the weight m g at the centre of mass: tau = z . (r x (-M g)).
+    const Eigen::Vector3d weight = -mass * gravity_;
+    (*tau)[i] = prismatic_[k] ? z[k].dot(weight) : z[k].dot((moment - mass * o[k]).cross(-gravity_));
+  }
 }
 
 }  // namespace gap
