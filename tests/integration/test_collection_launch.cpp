@@ -40,12 +40,9 @@ void run_collection(const Arm& arm, int salt) {
   const std::string url = hw_url(salt);
   const std::string emu = "/tmp/gap-test-collect-" + arm.name + "-" + std::to_string(::getpid());
 
-  // The driver's config with the emulator path of this test and a command expiry of 500 ms
-  // instead of 50 (a driver process starved that long on the loaded 2-core VM would latch a
-  // damping hold: the VM's scheduling, not the stack); the rest of config/ by absolute path.
+  // The driver's config with the emulator path of this test; the rest of config/ by absolute path.
   const std::string driver_conf = (dir / ("driver-" + arm.name + ".toml")).string();
-  std::ofstream(driver_conf) << replace_all(replace_all(hw_read(kSrc + arm.driver_conf), arm.emu_path, emu),
-                                            "command_expiry_ms = 50.0", "command_expiry_ms = 500.0");
+  std::ofstream(driver_conf) << replace_all(hw_read(kSrc + arm.driver_conf), arm.emu_path, emu);
   std::string text = hw_read(kSrc + "launch/collect-" + arm.name + ".toml");
   text = std::regex_replace(text, std::regex("lcm_url = \"[^\"]*\""), "lcm_url = \"" + url + "\"");
   REQUIRE(text.find(url) != std::string::npos);
