@@ -1,7 +1,11 @@
 // gap-launch: validation, start order with ready channels, restart with backoff and a limit,
-// reverse-order shutdown with escalation, and no child left after SIGTERM or SIGKILL.
+// reverse-order shutdown with escalation, no child left after SIGTERM or SIGKILL, and the
+// [health] lines (a fault and its recovery, episode outcomes, the periodic summary).
 #include <catch2/catch.hpp>
 
+#include <gap/episode_t.hpp>
+#include <gap/servo_status_t.hpp>
+#include <lcm/lcm-cpp.hpp>
 #include <sys/prctl.h>
 
 #include <filesystem>
@@ -241,4 +245,81 @@ TEST_CASE("no child survives gap-launch being killed with SIGKILL", "[launch][pr
   REQUIRE(launch.wait_exit(30) != -1);
   CHECK(gap::tools::testing::wait_gone(one, 10));
   CHECK(gap::tools::testing::wait_gone(two, 10));
+}
+
+namespace {
+
+/// Publishes SERVO_STATUS at 10 Hz in `state` for `seconds` (the test plays the servo).
+void play_servo(lcm::LCM& lcm, int8_t state, int32_t faults, double seconds) {
+  gap::servo_status_t st{};
+  st.state = state;
+  st.fault_flags = faults;
+  static int64_t seq = 0;
+  const auto end = std::chrono::steady_clock::now() + std::chrono::duration<double>(seconds);
+  while (std::chrono::steady_clock::now() < end) {
+    st.seq = seq++;
+    lcm.publish("SERVO_STATUS", &st);
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  }
+}
+
+}  // namespace
+
+TEST_CASE("health lines report a fault and its recovery and episode outcomes", "[launch][process][health]") {
+  Subreaper subreaper;
+  const auto dir = temp_dir();
+  const std::string url = gap::tools::testing::unique_udpm_url(7);
+  const std::string file = write(dir, "[launch]\nname = \"h\"\nlcm_url = \"" + url + "\"\nstop_timeout_s = 2\n"
+                                      "[[process]]\nname = \"sleeper\"\ncommand = \"sleep\"\nargs = [\"300\"]\n");
+  ChildProcess launch({kLaunch, "--health-interval", "1", file});
+  REQUIRE(launch.wait_for("started sleeper", 30));
+  lcm::LCM lcm(url);
+  REQUIRE(lcm.good());
+  play_servo(lcm, gap::servo_status_t::STATE_TRACKING, 0, 1.0);
+  play_servo(lcm, gap::servo_status_t::STATE_FAULT, gap::servo_status_t::FAULT_STATE_TIMEOUT, 1.0);
+  play_servo(lcm, gap::servo_status_t::STATE_TRACKING, 0, 1.0);
+  gap::episode_t e{};
+  e.event = gap::episode_t::EVENT_STOP;
+  e.episode = 3;
+  e.task = "pick_place";
+  e.seed = 7;
+  e.success = 1;
+  e.duration_s = 4.25;
+  lcm.publish("EPISODE", &e);
+  CHECK(launch.wait_for("[health] episode #3 pick_place seed 7: success in 4.2 s", 30));
+  CHECK(launch.wait_for("[health] servo: recovered (TRACKING)", 30));
+  CHECK(launch.wait_for("[health] health ", 30, 2));  // the summary, every second
+  launch.signal(SIGTERM);
+  REQUIRE(launch.wait_exit(60) != -1);
+  const std::string out = launch.output();
+  INFO(out);
+  // Both ways, in order: the state change as it happened, the health judgement, then back.
+  const auto to_fault = out.find("[health] servo: TRACKING -> FAULT (STATE_TIMEOUT)");
+  const auto bad = out.find("[health] servo: BAD (FAULT");
+  const auto to_tracking = out.find("[health] servo: FAULT -> TRACKING (after ");
+  const auto recovered = out.find("[health] servo: recovered (TRACKING)");
+  REQUIRE(to_fault != std::string::npos);
+  REQUIRE(bad != std::string::npos);
+  REQUIRE(to_tracking != std::string::npos);
+  REQUIRE(recovered != std::string::npos);
+  CHECK(to_fault < to_tracking);
+  CHECK(bad < recovered);
+  CHECK_THAT(out, Catch::Contains("servo TRACKING"));  // in a summary line
+  // Stopping is not news: no health lines after the stop began.
+  CHECK(out.find("[health]", out.find("received Terminated")) == std::string::npos);
+
+  // --no-health: not one health line; --health-interval 0: changes but no summary.
+  ChildProcess quiet({kLaunch, "--no-health", file});
+  REQUIRE(quiet.wait_for("started sleeper", 30));
+  play_servo(lcm, gap::servo_status_t::STATE_FAULT, 0, 0.6);
+  quiet.signal(SIGTERM);
+  REQUIRE(quiet.wait_exit(60) != -1);
+  CHECK_THAT(quiet.output(), !Catch::Contains("[health]"));
+  ChildProcess changes_only({kLaunch, "--health-interval", "0", file});
+  REQUIRE(changes_only.wait_for("started sleeper", 30));
+  play_servo(lcm, gap::servo_status_t::STATE_FAULT, 0, 0.6);
+  CHECK(changes_only.wait_for("[health] servo: BAD (FAULT", 30));
+  changes_only.signal(SIGTERM);
+  REQUIRE(changes_only.wait_exit(60) != -1);
+  CHECK_THAT(changes_only.output(), !Catch::Contains("[health] health "));
 }
