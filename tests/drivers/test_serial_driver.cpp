@@ -254,3 +254,28 @@ TEST_CASE("serial: DAMPING in position control is compliant: a push is not pulle
   rig.cycles(200);
   CHECK(rig.emu->view(3).q == Approx(held).margin(0.005));
 }
+
+TEST_CASE("serial: DAMPING in current control is tau = -kd dq", "[serial][damping]") {
+  SerialRig rig({}, "current");
+  REQUIRE(rig.until(DriverState::kEnabled));
+  for (int k = 0; k < 30; ++k) {
+    rig.driver->set_command(command_for(rig.driver->state(), arm_command_t::MODE_POSITION, {}), rig.now);
+    rig.cycle();
+  }
+  rig.cycles(25);
+  REQUIRE(rig.driver->driver_state() == DriverState::kDamping);
+  const double pushed = rig.emu->view(3).q + 0.1;
+  rig.emu->set_position(3, pushed);
+  rig.emu->set_velocity(2, 1.0);
+  rig.cycle();
+  // Goal current from the driver's MIT law with kp 0: -damping_kd dq / torque constant.
+  // (this cycle's write uses the velocity the last one read)
+  const double dq = rig.driver->state().dq[1];
+  REQUIRE(dq > 0.5);
+  rig.cycle();
+  const double expected = -1.0 * dq / 1.5 / x::kCurrentAmpPerUnit;  // damping_kd 1, 1.5 N m/A
+  CHECK(std::fabs(rig.emu->view(2).goal_current - expected) <= 1.0);
+  rig.cycles(200);
+  CHECK(std::fabs(rig.emu->view(2).dq) < 0.01);                     // braked
+  CHECK(rig.emu->view(3).q == Approx(pushed).margin(0.005));        // not pulled back
+}

@@ -41,6 +41,7 @@ bool handle_command(emu::DynamixelBusEmulator& bus, const std::vector<int>& ids,
   else if (cmd == "hwerror" && in >> id >> n) bus.set_hardware_error(u8(id), u8(n));
   else if (cmd == "stuck" && in >> id >> n) bus.set_stuck(u8(id), n != 0);
   else if (cmd == "pos" && in >> id >> q) bus.set_position(u8(id), q);
+  else if (cmd == "vel" && in >> id >> q) bus.set_velocity(u8(id), q);  // a push by hand
   else if (cmd == "quit") return false;
   else if (cmd == "show" || cmd.empty()) {
     for (int i : ids) {
@@ -97,7 +98,7 @@ int main(int argc, char** argv) {
   CLI::App app{"gap-emu-dynamixel: emulated X-series Dynamixel servos on a pty; point "
                "gap-driver-serial at bus.port = the --link path.\n"
                "stdin commands (by servo id): drop ID N | crc ID N | hwerror ID BITS | stuck ID 0/1 | "
-               "pos ID RAD | show | quit  (N < 0: until cleared; BITS e.g. 4 = overheating, 32 = overload)",
+               "pos ID RAD | vel ID RAD_PER_S | show | quit  (N < 0: until cleared; BITS e.g. 4 = overheating, 32 = overload)",
                "gap-emu-dynamixel"};
   Options o;
   app.add_option("--link", o.link, "symlink to the pty slave")->capture_default_str();
