@@ -9,6 +9,12 @@ if(TARGET gap_sim_bridge)
     SOURCES test_auth_servo_sim.cpp
     LIBS gap::controller gap::sim_bridge
     LABELS integration auth)
+  gap_add_test(test_auth_processes
+    SOURCES test_auth_processes.cpp
+    LIBS gap::tools
+    LABELS integration auth
+    TIMEOUT 180)
+  add_dependencies(test_auth_processes gap-launch gap-sim gap-servo)
 endif()
 
 # The hardware-shaped stacks as real processes over udpm (bus emulators for the arm, file and

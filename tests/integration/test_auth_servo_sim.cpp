@@ -104,7 +104,8 @@ RunResult run(bool attacker, bool auth_on = true) {
   commands.on_message([&](const gap::arm_command_t& c) { r.commands.push_back({c.state_seq, c.q, c.dq, c.gripper}); });
 
   const auto path = gap::testing::pick_and_place_path(0.3);
-  gap::action_chunk_t c;
+  gap::action_chunk_t c{};
+  c.num_joints = 0;
   c.horizon = 9;
   c.dt = 0.1;
   c.kind = gap::action_chunk_t::KIND_EE_ABSOLUTE;
@@ -134,7 +135,7 @@ RunResult run(bool attacker, bool auth_on = true) {
       }
       chunks.publish(&c);
     }
-    gap::estop_t e;
+    gap::estop_t e{};
     e.utime = s.utime;
     e.source = "operator";
     e.reason = "test";

@@ -11,6 +11,8 @@
 #include <set>
 #include <sstream>
 
+#include "gap/auth/auth.hpp"
+
 namespace gap::tools {
 
 namespace {
@@ -165,6 +167,51 @@ ProcessSpec parse_process(const toml::node& pn, int index, const std::string& so
   return ps;
 }
 
+// [auth] (docs/LAUNCH.md, docs/auth.md): validated here, handed to every child as $GAP_AUTH
+// (the policy) and $GAP_AUTH_SENDER (its process name, unless its env sets one).
+void parse_auth_table(const toml::table& root, const std::string& source, LaunchSpec& spec) {
+  const toml::node* node = root.get("auth");
+  if (node == nullptr) return;
+  const toml::table* t = node->as_table();
+  const std::string where = "[auth]";
+  if (t == nullptr) fail(source, where, "must be a table");
+  check_keys(*t, {"key_file", "window_ms", "grace_s", "reload_ms", "status_ms", "channels"}, source, where);
+  std::string key_file = get_string(*t, "key_file", source, where, true);
+  if (key_file.empty()) fail(source, where, "key_file is empty");
+  key_file = std::filesystem::absolute(key_file).lexically_normal().string();
+  std::ostringstream text;
+  text << "key_file=" << key_file
+       << ";window_ms=" << static_cast<int64_t>(get_number(*t, "window_ms", 2000, 1, 3600000, source, where))
+       << ";grace_ms=" << static_cast<int64_t>(1000 * get_number(*t, "grace_s", 30, 0, 86400, source, where))
+       << ";reload_ms=" << static_cast<int64_t>(get_number(*t, "reload_ms", 500, 10, 60000, source, where))
+       << ";status_ms=" << static_cast<int64_t>(get_number(*t, "status_ms", 1000, 0, 3600000, source, where));
+  if (const toml::node* ch = t->get("channels")) {
+    const toml::table* ct = ch->as_table();
+    if (ct == nullptr) fail(source, where, "channels must be a table: CHANNEL = [\"sender\", ...]");
+    for (auto&& [k, v] : *ct) {
+      (void)v;
+      const std::vector<std::string> senders = get_string_array(*ct, std::string(k.str()).c_str(), source, where + " channels");
+      text << ";channel." << k.str() << "=";
+      for (size_t i = 0; i < senders.size(); ++i) text << (i > 0 ? "," : "") << senders[i];
+    }
+  }
+  try {
+    gap::auth::Policy::parse(text.str());
+    gap::auth::read_key_file(key_file);  // refused here (permissions, format) rather than in every child
+  } catch (const gap::auth::AuthError& e) {
+    fail(source, where, e.what());
+  }
+  for (auto& ps : spec.processes) {
+    if (ps.env.count(gap::auth::kSenderEnv) == 0) {
+      if (!gap::auth::valid_sender_id(ps.name))
+        fail(source, "process '" + ps.name + "'",
+             "with [auth] the name is the sender id: 1-15 characters of A-Z a-z 0-9 _ . - (or set env.GAP_AUTH_SENDER)");
+      ps.env[gap::auth::kSenderEnv] = ps.name;
+    }
+    ps.env[gap::auth::kPolicyEnv] = text.str();
+  }
+}
+
 void check_dependencies(const std::vector<ProcessSpec>& in_file, const std::set<std::string>& names,
                         const std::string& source) {
   for (const auto& ps : in_file)
@@ -207,7 +254,7 @@ std::vector<ProcessSpec> start_order(const std::vector<ProcessSpec>& in_file, co
 
 LaunchSpec parse_launch_text(const std::string& text, const std::string& source) {
   const toml::table root = parse_toml(text, source);
-  check_keys(root, {"launch", "process"}, source, "top level");
+  check_keys(root, {"launch", "process", "auth"}, source, "top level");
   LaunchSpec spec;
   spec.file = source;
   parse_launch_table(root, source, spec);
@@ -221,6 +268,7 @@ LaunchSpec parse_launch_text(const std::string& text, const std::string& source)
     in_file.push_back(parse_process(pn, static_cast<int>(in_file.size()), source, names));
   check_dependencies(in_file, names, source);
   spec.processes = start_order(in_file, source);
+  parse_auth_table(root, source, spec);
   return spec;
 }
 
