@@ -35,3 +35,15 @@ if(TARGET gap-emu-can AND TARGET gap-camera AND TARGET gap-infer)
   add_dependencies(test_collection_launch gap-launch gap-emu-can gap-emu-dynamixel gap-driver-can gap-driver-serial
                    gap-camera gap-servo gap-teleop)
 endif()
+
+# Live recordings are training data: gap-sim in real time with cameras + gap-servo + scripted
+# gap-teleop (or gap-expert with gap-sim's auto-reset marks) recorded by gap-record ->
+# gap-train dataset, the pairing checked against the log (docs/RECORDING.md).
+if(TARGET gap_sim_bridge AND TARGET gap-teleop)
+  gap_add_test(test_live_sim_recording
+    SOURCES test_live_sim_recording.cpp
+    LIBS gap::trainer_data gap_test_support nlohmann_json::nlohmann_json
+    LABELS integration
+    TIMEOUT 240)
+  add_dependencies(test_live_sim_recording gap-sim gap-servo gap-teleop gap-expert gap-record gap-train)
+endif()
