@@ -221,6 +221,28 @@ TEST_CASE("e2e: gap-servo + gap-driver-can + emulator track end-effector chunks"
   CHECK(rig.driver->commands_expired() == 0);
 }
 
+TEST_CASE("e2e: under gravity gap-servo + gap-driver-can track chunks through a stray ESTOP release", "[e2e][gravity]") {
+  // The emulated arm has gap6's weight and the driver compensates it; a release over LCM
+  // with nothing engaged (a tool "clearing" an ESTOP) must not interrupt the tracking.
+  drivers::testing::CanRig rig({0.0, 0.5, -0.9, 0.0, -0.6, 0.0}, false, "AK80-9", true, true);
+  ServoOnDriver<drivers::testing::CanRig> loop(rig);
+  for (int k = 0; k < 300; ++k) loop.step();
+  REQUIRE(rig.driver->driver_state() == DriverState::kEnabled);
+  const Eigen::Vector3d p0 = loop.tool_position();
+  const Eigen::Quaterniond q0 = quat_from_wxyz(loop.states.latest()->ee_orientation);
+  const std::vector<Eigen::Vector3d> targets = {p0 + Eigen::Vector3d(-0.05, 0.0, 0.0),
+                                                p0 + Eigen::Vector3d(0.0, 0.05, -0.05)};
+  for (const auto& target : targets) {
+    const Eigen::Vector3d p = loop.hold_tool_at(target, q0, 11, 1.0);
+    INFO("target " << target.transpose() << " reached " << p.transpose());
+    CHECK((p - target).norm() < 0.01);
+    publish_estop(loop.lcm, false);
+  }
+  CHECK(rig.driver->driver_state() == DriverState::kEnabled);
+  CHECK(rig.emu->view(1).enters == 1);  // never re-enabled
+  CHECK(std::fabs(rig.emu->view(1).gravity) > 5.0);
+}
+
 TEST_CASE("e2e: gap-servo + gap-driver-serial + Dynamixel emulator track end-effector chunks", "[e2e]") {
   drivers::testing::SerialRig rig({0.0, 0.5, -0.9, 0.0, -0.6, 0.0});
   ServoOnDriver<drivers::testing::SerialRig> loop(rig);

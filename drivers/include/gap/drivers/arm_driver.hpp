@@ -124,7 +124,10 @@ class ArmDriver {
   void set_command(const arm_command_t& command, int64_t receive_us) noexcept;
   /// Run the safe start (from DISABLED), or leave the limp probe of auto_enable = false.
   void request_enable() noexcept;
-  /// Explicit recovery: clears latched faults and actuator errors, then safe start again.
+  /// Explicit recovery (ESTOP release): clears latched faults and actuator errors and
+  /// re-enables from where the arm is: no change when enabled with nothing latched; a ramp
+  /// up from the gains last sent while still powered (DAMPING, an ESTOP's stop); the safe
+  /// start from DISABLED / FAULT (after a fault's stop, once the power is off).
   /// The only way out of DAMPING (after command expiry) and FAULT.
   void request_recover() noexcept;
   /// ESTOP engaged: damping, then power off; stays off until request_recover().
