@@ -16,6 +16,7 @@
 #include <random>
 #include <vector>
 
+#include "gap/auth/auth.hpp"
 #include "gap/common/app.hpp"
 #include "gap/common/channels.hpp"
 #include "gap/common/kinematics.hpp"
@@ -261,8 +262,10 @@ nlohmann::json bench_core(const gap::RobotModel& robot, int ticks, bool ensemble
 }
 
 /// ServoNode over memq: ARM_STATE publish -> handler (decode, tick, encode, publish) per tick.
-nlohmann::json bench_node(const gap::RobotModel& robot, int ticks) {
-  gap::LcmNode node("memq://");
+/// With `auth`, also verification of ARM_STATE and POLICY_ACTION and signing of ARM_COMMAND.
+nlohmann::json bench_node(const gap::RobotModel& robot, int ticks,
+                          std::shared_ptr<gap::auth::Context> auth = nullptr) {
+  gap::LcmNode node("memq://", auth);
   gap::controller::ServoNode servo(node, robot, gap::controller::ServoConfig{});
   gap::Publisher<gap::arm_state_t> state_pub(node, gap::channels::kArmState);
   gap::Publisher<gap::action_chunk_t> chunk_pub(node, gap::channels::kPolicyAction, 16384);
@@ -299,12 +302,136 @@ nlohmann::json bench_node(const gap::RobotModel& robot, int ticks) {
   }
   const uint64_t allocs_new = count->total();
   count.reset();
+  if (auth != nullptr && auth->stats().rejected() != 0) throw std::runtime_error("auth bench: messages rejected");
   return {{"ticks", ticks},
+          {"auth", auth != nullptr},
           {"handler_us", to_json(summarize(handle_us))},
           {"handler_us_p99_per_block", block_p99(handle_us, 10)},
           {"allocations_incl_lcm_memq", allocs_new},
           {"note", "handler = LCM dispatch + decode + tick + encode + memq publish; LCM's memq provider "
                    "mallocs a copy of every published message (outside gap code)"}};
+}
+
+/// Cost of signing and verifying one message (keyed BLAKE2b-256 over channel + payload + trailer,
+/// replay table) by message type, and the servo's handler over memq with authentication off and
+/// on (ARM_STATE and POLICY_ACTION verified, ARM_COMMAND signed: every tick verifies one message
+/// and signs one), in alternating repeats.
+nlohmann::json bench_auth(const gap::RobotModel& robot, int ticks) {
+  auto keys = std::make_shared<gap::auth::KeyRing>(gap::auth::generate_key(1));
+  auto ctx = std::make_shared<gap::auth::Context>(
+      gap::auth::Policy::parse("key_file=/unused;status_ms=0;channel.ARM_STATE=*"), keys, "bench");
+  nlohmann::json per_message = nlohmann::json::object();
+  gap::arm_state_t st = initial_state(robot);
+  gap::arm_command_t cmd;
+  {
+    gap::controller::ServoCore core(robot, gap::controller::ServoConfig{});
+    core.prepare(&cmd);
+    core.tick(st, &cmd);
+  }
+  const gap::action_chunk_t chunk = moving_chunk(1000000, 1, 0.0);
+  auto measure = [&](const char* name, const auto& msg, const char* channel) {
+    const int size = msg.getEncodedSize();
+    std::vector<uint8_t> buf(static_cast<size_t>(size) + gap::auth::kTrailerBytes);
+    msg.encode(buf.data(), 0, size);
+    gap::auth::Signer signer(ctx, channel);
+    gap::auth::ChannelRule rule{channel, {"*"}};
+    gap::auth::Verifier verifier(ctx, rule);
+    const int n = 20000;
+    std::vector<double> sign_us, verify_us;
+    sign_us.reserve(n);
+    verify_us.reserve(n);
+    std::optional<gap::testing::AllocationCounter> count(std::in_place);
+    for (int i = 0; i < n; ++i) {
+      const int64_t t0 = now_ns();
+      signer.sign(buf.data(), static_cast<size_t>(size));
+      const int64_t t1 = now_ns();
+      size_t payload = 0;
+      if (verifier.verify(buf.data(), buf.size(), &payload) != gap::auth::Verdict::kOk)
+        throw std::runtime_error("auth bench: verification failed");
+      const int64_t t2 = now_ns();
+      sign_us.push_back(static_cast<double>(t1 - t0) * 1e-3);
+      verify_us.push_back(static_cast<double>(t2 - t1) * 1e-3);
+    }
+    const uint64_t allocs = count->total();
+    count.reset();
+    per_message[name] = {{"bytes", size + static_cast<int>(gap::auth::kTrailerBytes)},
+                         {"sign_us", to_json(summarize(sign_us))},
+                         {"verify_us", to_json(summarize(verify_us))},
+                         {"allocations", allocs}};
+  };
+  measure("arm_state_t", st, gap::channels::kArmState);
+  measure("arm_command_t", cmd, gap::channels::kArmCommand);
+  measure("action_chunk_t", chunk, gap::channels::kPolicyAction);
+  // The servo's tick as the real-time path sees it: verify the ARM_STATE datagram, ServoCore
+  // tick, encode ARM_COMMAND, sign it; against the same without authentication. Thread CPU
+  // time, alternating blocks of 1000 ticks (the machine's load drifts).
+  std::vector<double> tick_off, tick_on;
+  {
+    gap::controller::ServoCore core(robot, gap::controller::ServoConfig{});
+    gap::arm_command_t c;
+    core.prepare(&c);
+    gap::arm_state_t s = initial_state(robot);
+    core.tick(s, &c);
+    gap::auth::Signer state_signer(ctx, gap::channels::kArmState);  // the sim's side, not timed
+    gap::auth::Signer cmd_signer(ctx, gap::channels::kArmCommand);
+    gap::auth::ChannelRule rule{gap::channels::kArmState, {"*"}};
+    gap::auth::Verifier state_verifier(ctx, rule);
+    std::vector<uint8_t> state_buf(4096), cmd_buf(4096);
+    std::vector<gap::action_chunk_t> chunks;
+    for (int k = 0; k <= ticks / 100; ++k) chunks.push_back(moving_chunk(0, k + 1, 0.1 * k));
+    tick_off.reserve(static_cast<size_t>(ticks));
+    tick_on.reserve(static_cast<size_t>(ticks));
+    for (int k = 0; k < 2 * ticks; ++k) {
+      const bool on = (k / 1000) % 2 == 1;
+      if (k % 100 == 0) {
+        auto& ch = chunks[static_cast<size_t>(k / 100) % chunks.size()];
+        ch.obs_utime = s.utime;
+        core.on_chunk(ch);
+      }
+      s.utime += 1000;
+      ++s.seq;
+      s.q = c.q;
+      s.dq = c.dq;
+      const int ssize = s.getEncodedSize();
+      s.encode(state_buf.data(), 0, ssize);
+      if (on) state_signer.sign(state_buf.data(), static_cast<size_t>(ssize));
+      const size_t received = static_cast<size_t>(ssize) + (on ? gap::auth::kTrailerBytes : 0);
+      const int64_t c0 = cpu_ns();
+      size_t payload = received;
+      if (on && state_verifier.verify(state_buf.data(), received, &payload) != gap::auth::Verdict::kOk)
+        throw std::runtime_error("auth bench: state verification failed");
+      core.tick(s, &c);
+      const int csize = c.getEncodedSize();
+      c.encode(cmd_buf.data(), 0, csize);
+      if (on) cmd_signer.sign(cmd_buf.data(), static_cast<size_t>(csize));
+      (on ? tick_on : tick_off).push_back(static_cast<double>(cpu_ns() - c0) * 1e-3);
+    }
+  }
+  // Alternating repeats: off, on, off, on, ... (the machine's load drifts).
+  std::vector<double> off_p99, on_p99;
+  nlohmann::json runs = nlohmann::json::array();
+  for (int rep = 0; rep < 3; ++rep) {
+    for (bool on : {false, true}) {
+      nlohmann::json r = bench_node(robot, ticks, on ? ctx : nullptr);
+      (on ? on_p99 : off_p99).push_back(r["handler_us"]["p99"].get<double>());
+      runs.push_back({{"auth", on}, {"handler_us", r["handler_us"]}});
+    }
+  }
+  auto best = [](std::vector<double> v) { return *std::min_element(v.begin(), v.end()); };
+  auto median = [](std::vector<double> v) {
+    std::sort(v.begin(), v.end());
+    return v[v.size() / 2];
+  };
+  const Summary toff = summarize(tick_off), ton = summarize(tick_on);
+  return {{"per_message", per_message},
+          {"tick_cpu_us_off", to_json(toff)},
+          {"tick_cpu_us_on", to_json(ton)},
+          {"tick_cpu_us_on_p99_per_block", block_p99(tick_on, 10)},
+          {"tick_p99_added_us", ton.p99 - toff.p99},
+          {"node_memq_runs", runs},
+          {"handler_us_p99_off", {{"best", best(off_p99)}, {"median", median(off_p99)}}},
+          {"handler_us_p99_on", {{"best", best(on_p99)}, {"median", median(on_p99)}}},
+          {"note", "on: every tick verifies ARM_STATE and signs ARM_COMMAND; chunks (10 Hz) verified too"}};
 }
 
 /// Closed loop with gap-sim and the scripted expert in lockstep; tool error vs the chunk
@@ -394,6 +521,7 @@ struct Options {
   std::vector<std::string> tasks;  // empty: every task
   int64_t seed = 1;
   double max_s = 30.0;
+  bool auth_only = false;
 };
 
 // The closed loop on each task; the worst task's p99 tool errors beside the rows.
@@ -419,12 +547,18 @@ int run_bench(const Options& o) {
   const gap::RobotModel robot = gap::RobotModel::load(gap::default_robot_path());
   nlohmann::json out;
   out["benchmark"] = "servo";
+  if (o.auth_only) {
+    out["auth"] = bench_auth(robot, o.ticks / 4);
+    std::printf("%s\n", out.dump(2).c_str());
+    return 0;
+  }
   out["core"] = bench_core(robot, o.ticks, false);
   out["core_ensemble"] = bench_core(robot, o.ticks / 4, true);
   out["core_hostile"] = bench_core(robot, o.ticks, false, true);
   out["hostile_over_tracking_tick_p99"] =
       out["core_hostile"]["tick_cpu_us"]["p99"].get<double>() / out["core"]["tick_cpu_us"]["p99"].get<double>();
   out["node_memq"] = bench_node(robot, o.ticks / 2);
+  out["auth"] = bench_auth(robot, o.ticks / 4);
   tracking_section(robot, o, out);
   out["targets"] = {{"tick_us_p99_max", 20.0}, {"allocations_per_tick", 0}, {"ee_error_p99_mm_max", 5.0}};
   std::printf("%s\n", out.dump(2).c_str());
@@ -440,5 +574,6 @@ int main(int argc, char** argv) {
   app.add_option("--task", o.tasks, "tracking task(s) (default: every task)");
   app.add_option("--seed", o.seed, "placement seed of the tracking episodes");
   app.add_option("--max-s", o.max_s, "longest tracking episode [s of sim time]");
+  app.add_flag("--auth-only", o.auth_only, "run only the authentication section");
   return gap::run_main(app, argc, argv, [&] { return run_bench(o); });
 }
