@@ -4,6 +4,7 @@
 
 #include <gap/estop_t.hpp>
 
+#include <algorithm>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
@@ -204,4 +205,83 @@ TEST_CASE("gap-record on a full disk stops with a clear error and a log readable
   }
   CHECK(events == tail.events);
   CHECK(last_seq > 100);
+}
+
+TEST_CASE("gap-record records a burst without losing a message", "[record][process]") {
+  // lcm-logger's queue of 30 messages lost such bursts (a thawed publisher's backlog).
+  const fs::path dir = fs::temp_directory_path() / ("gap_record_burst_" + std::to_string(getpid()));
+  fs::remove_all(dir);
+  const std::string url = gap::tools::testing::unique_udpm_url(6) + "&recv_buf_size=8388608";
+  gap::tools::testing::ChildProcess rec({std::string(GAP_BINARY_DIR) + "/bin/gap-record", "--dir", dir.string(), "--name", "t",
+                                         "--lcm-url", url, "--report-s", "0.2"});
+  REQUIRE(rec.wait_for("recording all channels", 30));
+  lcm::LCM lcm(url);
+  REQUIRE(lcm.good());
+  gap::estop_t msg{};
+  msg.source = "burst";
+  constexpr int kBurst = 20000;
+  for (int i = 0; i < kBurst; ++i) {
+    msg.seq = i;
+    lcm.publish("BURST_CHANNEL", &msg);
+  }
+  REQUIRE(rec.wait_for(std::to_string(kBurst) + " msgs", 60));
+  rec.signal(SIGINT);
+  const int status = rec.wait_exit(30);
+  REQUIRE(WIFEXITED(status));
+  CHECK(WEXITSTATUS(status) == 0);
+  std::vector<fs::path> files;
+  for (const auto& e : fs::directory_iterator(dir)) files.push_back(e.path());
+  REQUIRE(files.size() == 1);
+  lcm::LogFile log(files[0].string(), "r");
+  REQUIRE(log.good());
+  std::vector<bool> seen(kBurst, false);
+  while (const lcm::LogEvent* ev = log.readNextEvent()) {
+    if (ev->channel != "BURST_CHANNEL") continue;
+    gap::estop_t decoded{};
+    REQUIRE(decoded.decode(ev->data, 0, ev->datalen) == ev->datalen);
+    if (decoded.seq >= 0 && decoded.seq < kBurst) seen[static_cast<size_t>(decoded.seq)] = true;
+  }
+  CHECK(std::count(seen.begin(), seen.end(), true) == kBurst);
+  fs::remove_all(dir);
+}
+
+TEST_CASE("gap-record's log after a SIGKILL is readable to its last complete event", "[record][process]") {
+  const fs::path dir = fs::temp_directory_path() / ("gap_record_kill_" + std::to_string(getpid()));
+  fs::remove_all(dir);
+  const std::string url = gap::tools::testing::unique_udpm_url(7);
+  gap::tools::testing::ChildProcess rec({std::string(GAP_BINARY_DIR) + "/bin/gap-record", "--dir", dir.string(), "--name", "t",
+                                         "--lcm-url", url, "--report-s", "0.2"});
+  REQUIRE(rec.wait_for("recording all channels", 30));
+  lcm::LCM lcm(url);
+  gap::estop_t msg{};
+  msg.source = "kill";
+  msg.reason = std::string(700, 'k');  // events straddle stdio's buffer boundaries
+  for (int i = 0; i < 3000 && !rec.wait_for("KILL_CHANNEL", 0.001); ++i) {
+    msg.seq = i;
+    lcm.publish("KILL_CHANNEL", &msg);
+  }
+  REQUIRE(rec.wait_for("KILL_CHANNEL", 30));
+  for (int i = 3000; i < 6000; ++i) {
+    msg.seq = i;
+    lcm.publish("KILL_CHANNEL", &msg);
+  }
+  rec.signal(SIGKILL);
+  REQUIRE(rec.wait_exit(30) != -1);
+  std::vector<fs::path> files;
+  for (const auto& e : fs::directory_iterator(dir)) files.push_back(e.path());
+  REQUIRE(files.size() == 1);
+  const gap::tools::LogTail tail = gap::tools::check_log_tail(files[0].string(), false);
+  CHECK_FALSE(tail.damaged);
+  CHECK(tail.events > 0);
+  lcm::LogFile log(files[0].string(), "r");
+  REQUIRE(log.good());
+  uint64_t events = 0;
+  while (const lcm::LogEvent* ev = log.readNextEvent()) {
+    ++events;
+    if (ev->channel != "KILL_CHANNEL") continue;
+    gap::estop_t decoded{};
+    REQUIRE(decoded.decode(ev->data, 0, ev->datalen) == ev->datalen);
+  }
+  CHECK(events == tail.events);
+  fs::remove_all(dir);
 }

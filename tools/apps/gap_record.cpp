@@ -4,9 +4,9 @@
 #include "gap/tools/recorder.hpp"
 
 int main(int argc, char** argv) {
-  CLI::App app{"gap-record: run lcm-logger with gap-stack's LCM URL and receive buffer, name the file\n"
-               "<dir>/<name>-<date>.lcmlog, and print what is being recorded. The files are plain\n"
-               "LCM logs: lcm-logplayer, lcm::LogFile and gap-train read them.",
+  CLI::App app{"gap-record: record LCM traffic with gap-stack's LCM URL and receive buffer into\n"
+               "<dir>/<name>-<date>.lcmlog (lcm-logger's format), and print what is being recorded. The files\n"
+               "are plain LCM logs: lcm-logplayer, lcm::LogFile and gap-train read them.",
                "gap-record"};
   gap::tools::RecordOptions o;
   std::string url;
@@ -21,7 +21,10 @@ int main(int argc, char** argv) {
       ->check(CLI::Range(0.0, 3600.0))->capture_default_str();
   app.add_option("--duration-s", o.duration_s, "Stop after N seconds (0: until SIGINT/SIGTERM)")
       ->check(CLI::Range(0.0, 1e7));
-  app.add_option("--logger", o.logger, "lcm-logger executable")->capture_default_str();
+  app.add_flag("--external-logger", o.external_logger,
+               "Run lcm-logger as a child instead of the built-in writer (lcm-logger keeps LCM's default\n"
+               "queue of 30 messages and loses bursts)");
+  app.add_option("--logger", o.logger, "lcm-logger executable (with --external-logger)")->capture_default_str();
   return gap::run_main(app, argc, argv, [&]() -> int {
     o.lcm_url = gap::resolve_lcm_url(url);
     return gap::tools::run_recorder(o);

@@ -2,6 +2,7 @@
 
 #include <fcntl.h>
 #include <lcm/lcm.h>
+#include <lcm/eventlog.h>
 #include <poll.h>
 #include <signal.h>
 #include <sys/stat.h>
@@ -15,6 +16,7 @@
 #include <cstring>
 #include <filesystem>
 #include <map>
+#include <regex>
 #include <stdexcept>
 
 #include "gap/common/app.hpp"
@@ -130,6 +132,134 @@ uint64_t free_bytes(const std::string& dir) {
 
 }  // namespace
 
+namespace {
+
+// The built-in logger: one LCM subscription with a deep queue, events written by liblcm's own
+// eventlog writer (the lcm-logger file format). Why not lcm-logger: its subscription keeps
+// liblcm's default queue of 30 messages, about 15 ms of ARM_STATE + ARM_COMMAND at 1 kHz, so
+// any longer scheduling hiccup of the logger or a publisher's burst loses messages (gap-soak
+// measured thousands per minute on a loaded 2-core machine).
+struct Writer {
+  lcm_eventlog_t* log = nullptr;
+  std::string base, current;
+  int part = 0;
+  double split_bytes = 0.0;
+  uint64_t bytes = 0;
+  const std::regex* filter = nullptr;
+  bool invert = false;
+  int error = 0;  // errno of the first failed write
+  std::map<std::string, ChannelCount>* counts = nullptr;
+};
+
+void write_message(const lcm_recv_buf_t* rbuf, const char* channel, void* user) {
+  auto* w = static_cast<Writer*>(user);
+  if (w->filter != nullptr && std::regex_match(channel, *w->filter) == w->invert) return;
+  ChannelCount& c = (*w->counts)[channel];
+  ++c.total;
+  ++c.window;
+  c.bytes += rbuf->data_size;
+  if (w->error != 0 || w->log == nullptr) return;
+  if (w->split_bytes > 0 && static_cast<double>(w->bytes) >= w->split_bytes) {
+    lcm_eventlog_destroy(w->log);
+    char suffix[16];
+    std::snprintf(suffix, sizeof suffix, ".%02d", ++w->part);
+    w->current = w->base + suffix;
+    w->log = lcm_eventlog_create(w->current.c_str(), "w");
+    w->bytes = 0;
+    if (w->log == nullptr) {
+      w->error = errno != 0 ? errno : EIO;
+      return;
+    }
+  }
+  lcm_eventlog_event_t ev{};
+  ev.timestamp = rbuf->recv_utime;
+  ev.channellen = static_cast<int32_t>(std::strlen(channel));
+  ev.datalen = static_cast<int32_t>(rbuf->data_size);
+  ev.channel = const_cast<char*>(channel);
+  ev.data = rbuf->data;
+  errno = 0;
+  if (lcm_eventlog_write_event(w->log, &ev) != 0) w->error = errno != 0 ? errno : EIO;
+  w->bytes += 28u + static_cast<uint64_t>(ev.channellen) + rbuf->data_size;
+}
+
+}  // namespace
+
+static int run_builtin(const RecordOptions& o, const std::string& file) {
+  std::map<std::string, ChannelCount> counts;
+  Writer w;
+  w.base = w.current = file;
+  w.split_bytes = o.split_mb * 1e6;
+  w.counts = &counts;
+  std::regex filter;
+  if (!o.channels.empty()) {
+    try {
+      filter = std::regex(o.channels);
+    } catch (const std::regex_error& e) {
+      std::fprintf(stderr, "gap-record: --channels '%s' is not a regular expression: %s\n", o.channels.c_str(), e.what());
+      return 2;
+    }
+    w.filter = &filter;
+    w.invert = o.invert_channels;
+  }
+  lcm_t* lcm = lcm_create(o.lcm_url.c_str());
+  if (lcm == nullptr) {
+    std::fprintf(stderr, "gap-record: cannot open LCM on %s\n", o.lcm_url.c_str());
+    return 1;
+  }
+  w.log = lcm_eventlog_create(file.c_str(), "w");
+  if (w.log == nullptr) {
+    std::fprintf(stderr, "gap-record: cannot create %s: %s\n", file.c_str(), std::strerror(errno));
+    lcm_destroy(lcm);
+    return 1;
+  }
+  lcm_subscription_t* sub = lcm_subscribe(lcm, ".*", &write_message, &w);
+  // Deep enough for seconds of a stalled disk or scheduler at full rate; beyond it liblcm drops.
+  lcm_subscription_set_queue_capacity(sub, 1 << 18);
+  std::printf("gap-record: recording %s of %s into %s\n",
+              o.channels.empty() ? "all channels" : ((o.invert_channels ? "channels not matching " : "channels matching ") + o.channels).c_str(),
+              o.lcm_url.c_str(), file.c_str());
+  std::fflush(stdout);
+  const int64_t start = monotonic_us();
+  int64_t last_report = start, last_flush = start;
+  while (!stop_requested() && !(o.duration_s > 0 && monotonic_us() - start > static_cast<int64_t>(o.duration_s * 1e6))) {
+    pollfd pfd{lcm_get_fileno(lcm), POLLIN, 0};
+    if (poll(&pfd, 1, 50) > 0) lcm_handle(lcm);
+    const int64_t t = monotonic_us();
+    // Flushed every 100 ms: a SIGKILL loses at most that much, and the file ends in complete
+    // events or a cut last one (readers such as gap::trainer::LogReader stop before it).
+    if (w.error == 0 && w.log != nullptr && t - last_flush > 100000) {
+      errno = 0;
+      if (std::fflush(w.log->f) != 0) w.error = errno != 0 ? errno : EIO;
+      last_flush = t;
+    }
+    if (w.error != 0) break;
+    if (o.report_s > 0 && t - last_report > static_cast<int64_t>(o.report_s * 1e6)) {
+      print_summary(counts, static_cast<double>(t - last_report) / 1e6, w.current, false);
+      for (auto& [ch, c] : counts) c.window = 0;
+      last_report = t;
+    }
+  }
+  lcm_destroy(lcm);
+  if (w.log != nullptr) {
+    errno = 0;
+    if (std::fflush(w.log->f) != 0 && w.error == 0) w.error = errno != 0 ? errno : EIO;
+    lcm_eventlog_destroy(w.log);
+  }
+  print_summary(counts, static_cast<double>(monotonic_us() - start) / 1e6, w.current, true);
+  if (w.error == 0) return 0;
+  // A failed write (a full disk): cut the half-written last event, say what is left.
+  const LogTail tail = check_log_tail(w.current, true);
+  const uint64_t free_now = free_bytes(o.dir);
+  const bool full = w.error == ENOSPC || free_now < (1u << 20);
+  std::fprintf(stderr, "gap-record: error: writing %s failed (%s)%s; it holds %llu complete events%s\n", w.current.c_str(),
+               std::strerror(w.error),
+               full ? (", the disk is full (" + std::to_string(free_now) + " bytes free in " + o.dir + ")").c_str() : "",
+               static_cast<unsigned long long>(tail.events),
+               tail.cut ? (", a partial last event (" + std::to_string(tail.tail_bytes) + " bytes) cut off").c_str()
+               : tail.damaged ? ", damaged after them" : "");
+  return 1;
+}
+
 int run_recorder(const RecordOptions& o) {
   // A directory we cannot write to is a usage error: one line, exit 2, before lcm-logger.
   std::error_code ec;
@@ -140,8 +270,9 @@ int run_recorder(const RecordOptions& o) {
     return 2;
   }
   const std::string file = record_file_name(o.dir, o.name, std::time(nullptr));
-  const std::vector<std::string> cmd = logger_command(o, file);
   install_stop_signal_handlers();
+  if (!o.external_logger) return run_builtin(o, file);
+  const std::vector<std::string> cmd = logger_command(o, file);
   ChildSpec spec;
   spec.argv = cmd;
   spec.death_signal = SIGTERM;  // lcm-logger flushes and exits on SIGTERM

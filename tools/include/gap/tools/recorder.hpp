@@ -19,6 +19,7 @@ struct RecordOptions {
   double split_mb = 0.0;        ///< > 0: start a new file every split_mb MB
   double report_s = 5.0;        ///< summary interval
   double duration_s = 0.0;      ///< > 0: stop after this long
+  bool external_logger = false; ///< run `logger` (lcm-logger) instead of the built-in writer
   std::string logger = "lcm-logger";
 };
 
@@ -44,10 +45,13 @@ struct LogTail {
 /// (a full disk, a killed logger) so that any LCM reader reads the log to its last complete event.
 LogTail check_log_tail(const std::string& path, bool cut_partial_tail);
 
-/// Run lcm-logger until SIGINT/SIGTERM (or duration_s), printing a summary every report_s.
-/// If lcm-logger stops by itself (a full disk), cuts the partial last event (check_log_tail)
+/// Record until SIGINT/SIGTERM (or duration_s), printing a summary every report_s: with the
+/// built-in writer (an LCM subscription with a deep queue, liblcm's eventlog format, flushed
+/// every 100 ms), or with `external_logger`, lcm-logger as a child.
+/// If writing fails (a full disk), cuts the partial last event (check_log_tail)
 /// and prints one line saying why and what the log holds.
-/// @return lcm-logger's exit status (0 on a clean stop); 2 if `dir` cannot be written to.
+/// @return 0 on a clean stop, 1 when writing failed (lcm-logger's exit status with
+/// external_logger); 2 if `dir` cannot be written to.
 int run_recorder(const RecordOptions& options);
 
 }  // namespace gap::tools
