@@ -222,9 +222,9 @@ std::vector<gap::episode_t> logged_episodes(const fs::path& logs) {
   return v;
 }
 
-/// Whether the recorder wrote every EPISODE event the test received. lcm-logger subscribes
-/// with LCM's default queue of 30 messages: starved for ~30 ms by a loaded machine it drops
-/// whatever arrives then, an EPISODE event too. The dataset then follows the log, not the
+/// Whether the recorder wrote every EPISODE event the test received. A recorder starved by a
+/// loaded machine can drop messages, an EPISODE event too (lcm-logger keeps LCM's default
+/// queue of 30 messages, ~30 ms of ARM_STATE). The dataset then follows the log, not the
 /// session, and the episode counts below cannot be checked (the pairing still is).
 bool recorder_lost_none(const std::vector<int>& published, const fs::path& logs) {
   std::vector<int> logged;
