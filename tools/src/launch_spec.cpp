@@ -3,11 +3,15 @@
 #include <toml++/toml.h>
 #include <unistd.h>
 
+#include <algorithm>
+#include <cctype>
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <map>
+#include <optional>
 #include <set>
 #include <sstream>
 
@@ -250,13 +254,321 @@ std::vector<ProcessSpec> start_order(const std::vector<ProcessSpec>& in_file, co
   return order;
 }
 
+// ---- Arguments and includes (docs/LAUNCH.md, "Arguments and includes") ----
+// A file is expanded before it is parsed: its [args] resolved (defaults, then name=value),
+// ${name} replaced in every string, processes with enabled = false dropped, and its includes
+// expanded the same way and merged in. What comes out has only [launch], [[process]] and the
+// other tables, so the parsing above does not know arguments exist.
+
+constexpr int kMaxIncludeDepth = 16;
+
+bool valid_arg_name(const std::string& n) {
+  if (n.empty() || std::isdigit(static_cast<unsigned char>(n[0]))) return false;
+  for (char c : n)
+    if (!std::isalnum(static_cast<unsigned char>(c)) && c != '_') return false;
+  return true;
+}
+
+// A scalar as the text it substitutes: strings as they are, numbers and booleans as written.
+bool scalar_text(const toml::node& n, std::string& out) {
+  if (auto s = n.value_exact<std::string>()) out = *s;
+  else if (auto b = n.value_exact<bool>()) out = *b ? "true" : "false";
+  else if (auto i = n.value_exact<int64_t>()) out = std::to_string(*i);
+  else if (auto d = n.value_exact<double>()) {
+    std::ostringstream os;
+    os << *d;
+    out = os.str();
+  } else
+    return false;
+  return true;
+}
+
+struct ArgDecl {
+  bool has_default = false;
+  std::string def, help;
+};
+
+std::string names_of(const std::map<std::string, ArgDecl>& decls) {
+  std::string list;
+  for (const auto& [n, d] : decls) list += (list.empty() ? "" : ", ") + n;
+  return list;
+}
+
+std::map<std::string, ArgDecl> parse_args_table(const toml::table& root, const std::string& source) {
+  std::map<std::string, ArgDecl> decls;
+  const toml::node* node = root.get("args");
+  if (node == nullptr) return decls;
+  const toml::table* t = node->as_table();
+  if (t == nullptr) fail(source, "[args]", "must be a table: name = \"default\" or name = { default = ..., help = ... }");
+  for (auto&& [k, v] : *t) {
+    const std::string name(k.str());
+    if (!valid_arg_name(name)) fail(source, "[args]", "argument name '" + name + "': letters, digits and _ only, not starting with a digit");
+    ArgDecl d;
+    if (const toml::table* dt = v.as_table()) {
+      check_keys(*dt, {"default", "help"}, source, "[args] " + name);
+      if (const toml::node* dn = dt->get("default")) {
+        if (!scalar_text(*dn, d.def)) fail(source, "[args] " + name, "default must be a string, number or boolean");
+        d.has_default = true;
+      }
+      d.help = get_string(*dt, "help", source, "[args] " + name, false);
+    } else if (scalar_text(v, d.def)) {
+      d.has_default = true;
+    } else {
+      fail(source, "[args] " + name, "must be a string, number, boolean or { default = ..., help = ... }");
+    }
+    decls[name] = d;
+  }
+  return decls;
+}
+
+// ${name} -> lookup(name); $${ -> a literal ${; any other $ stays.
+template <typename Lookup>
+std::string substitute_text(const std::string& s, Lookup&& lookup, const std::string& source, const std::string& where) {
+  std::string out;
+  for (size_t i = 0; i < s.size();) {
+    if (s.compare(i, 3, "$${") == 0) {
+      out += "${";
+      i += 3;
+    } else if (s.compare(i, 2, "${") == 0) {
+      const size_t end = s.find('}', i + 2);
+      if (end == std::string::npos) fail(source, where, "unclosed '${' in \"" + s + "\"");
+      out += lookup(s.substr(i + 2, end - i - 2));
+      i = end + 1;
+    } else {
+      out += s[i++];
+    }
+  }
+  return out;
+}
+
+// The value of every declared argument: given, else its default (which may use others).
+std::map<std::string, std::string> resolve_args(const std::map<std::string, ArgDecl>& decls, const LaunchArgs& given,
+                                                const std::string& source) {
+  for (const auto& [n, v] : given) {
+    (void)v;
+    if (decls.count(n) == 0)
+      fail(source, "arguments",
+           "unknown argument '" + n + "' " + (decls.empty() ? "(the file declares none)" : "(declared: " + names_of(decls) + ")"));
+  }
+  std::map<std::string, std::string> values;
+  std::vector<std::string> chain;
+  std::function<void(const std::string&)> resolve = [&](const std::string& name) {
+    if (values.count(name) != 0) return;
+    if (std::find(chain.begin(), chain.end(), name) != chain.end()) {
+      std::string loop;
+      for (const auto& c : chain) loop += c + " -> ";
+      fail(source, "[args]", "arguments refer to each other: " + loop + name);
+    }
+    const auto g = given.find(name);
+    if (g != given.end()) {
+      values[name] = g->second;  // given values are literal
+      return;
+    }
+    const ArgDecl& d = decls.at(name);
+    if (!d.has_default)
+      fail(source, "[args]", "argument '" + name + "' has no default: pass " + name + "=VALUE" +
+                                 (d.help.empty() ? "" : " (" + d.help + ")"));
+    chain.push_back(name);
+    const std::string v = substitute_text(
+        d.def,
+        [&](const std::string& ref) {
+          if (decls.count(ref) == 0)
+            fail(source, "[args] " + name, "undeclared argument '" + ref + "' (declared: " + names_of(decls) + ")");
+          resolve(ref);
+          return values.at(ref);
+        },
+        source, "[args] " + name);
+    chain.pop_back();
+    values[name] = v;
+  };
+  for (const auto& [n, d] : decls) {
+    (void)d;
+    resolve(n);
+  }
+  return values;
+}
+
+// Replaces ${name} in every string under `node`; `where` names it in messages (process[2].args[1]).
+void substitute_tree(toml::node& node, const std::map<std::string, std::string>& values, const std::string& source,
+                     const std::string& where) {
+  if (auto* s = node.as_string()) {
+    s->get() = substitute_text(
+        s->get(),
+        [&](const std::string& ref) {
+          const auto it = values.find(ref);
+          if (it == values.end()) {
+            std::string declared;
+            for (const auto& [n, v] : values) declared += (declared.empty() ? "" : ", ") + n;
+            fail(source, where, "undeclared argument '" + ref + "' in \"${" + ref + "}\" " +
+                                    (declared.empty() ? "(the file has no [args])" : "(declared: " + declared + ")"));
+          }
+          return it->second;
+        },
+        source, where);
+  } else if (auto* t = node.as_table()) {
+    for (auto&& [k, v] : *t) substitute_tree(v, values, source, where.empty() ? std::string(k.str()) : where + "." + std::string(k.str()));
+  } else if (auto* a = node.as_array()) {
+    for (size_t i = 0; i < a->size(); ++i) substitute_tree((*a)[i], values, source, where + "[" + std::to_string(i + 1) + "]");
+  }
+}
+
+struct Origin {
+  std::string source;
+  int index = 0;  // its place among its own file's [[process]] entries
+};
+
+struct Expanded {
+  toml::table root;                            // [launch], process, and the other tables
+  std::vector<Origin> origins;                 // per entry of root.process
+  std::map<std::string, std::string> arguments;
+  std::set<std::string> disabled;              // names of processes with enabled = false
+};
+
+// enabled = true | false | "true" | "false" (an argument's value).
+bool process_enabled(toml::table& p, const std::string& source, const std::string& where) {
+  const toml::node* n = p.get("enabled");
+  if (n == nullptr) return true;
+  bool on = true;
+  if (auto b = n->value_exact<bool>()) {
+    on = *b;
+  } else if (auto s = n->value_exact<std::string>()) {
+    if (*s == "true" || *s == "1" || *s == "yes" || *s == "on") on = true;
+    else if (*s == "false" || *s == "0" || *s == "no" || *s == "off") on = false;
+    else fail(source, where, "enabled = \"" + *s + "\": expected true or false");
+  } else {
+    fail(source, where, "enabled must be true or false (or an argument that is)");
+  }
+  p.erase("enabled");
+  return on;
+}
+
+Expanded expand(const std::string& text, const std::string& source, const LaunchArgs& given,
+                std::vector<std::string>& stack) {
+  toml::table root = parse_toml(text, source);
+  check_keys(root, {"launch", "process", "auth", "args", "include"}, source, "top level");
+  Expanded ex;
+  ex.arguments = resolve_args(parse_args_table(root, source), given, source);
+  root.erase("args");
+  for (auto&& [k, v] : root) substitute_tree(v, ex.arguments, source, std::string(k.str()));
+
+  // Includes first (in order), so this file's [launch] keys and tables override theirs.
+  toml::table launch, others;
+  toml::array processes;
+  if (const toml::node* inc = root.get("include")) {
+    const toml::array* list = inc->as_array();
+    if (list == nullptr) fail(source, "include", "include must be an array: include = [\"file.toml\"] or [[include]] tables");
+    for (size_t i = 0; i < list->size(); ++i) {
+      const std::string where = "include[" + std::to_string(i + 1) + "]";
+      const toml::node& el = (*list)[i];
+      std::string file;
+      LaunchArgs args;
+      if (auto s = el.value_exact<std::string>()) {
+        file = *s;
+      } else if (const toml::table* t = el.as_table()) {
+        check_keys(*t, {"file", "args"}, source, where);
+        file = get_string(*t, "file", source, where, true);
+        if (const toml::node* an = t->get("args")) {
+          const toml::table* at = an->as_table();
+          if (at == nullptr) fail(source, where, "args must be a table: { name = \"value\", ... }");
+          for (auto&& [k, v] : *at) {
+            std::string value;
+            if (!scalar_text(v, value)) fail(source, where, "args." + std::string(k.str()) + " must be a string");
+            args[std::string(k.str())] = value;
+          }
+        }
+      } else {
+        fail(source, where, "must be a file name or a table { file = \"...\", args = { ... } }");
+      }
+      if (file.empty()) fail(source, where, "file is empty");
+      std::filesystem::path path(file);
+      if (path.is_relative()) path = std::filesystem::path(source).parent_path() / path;
+      std::error_code ec;
+      if (!std::filesystem::is_regular_file(path, ec)) fail(source, "include '" + file + "'", "cannot read " + path.string());
+      const std::string canonical = std::filesystem::weakly_canonical(path, ec).string();
+      if (std::find(stack.begin(), stack.end(), canonical) != stack.end()) {
+        std::string loop;
+        for (const auto& s : stack) loop += s + " -> ";
+        fail(source, "include '" + file + "'", "include cycle: " + loop + canonical);
+      }
+      if (static_cast<int>(stack.size()) >= kMaxIncludeDepth)
+        fail(source, "include '" + file + "'", "includes nested deeper than " + std::to_string(kMaxIncludeDepth));
+      std::ifstream in(path);
+      std::stringstream ss;
+      ss << in.rdbuf();
+      stack.push_back(canonical);
+      Expanded child = expand(ss.str(), path.string(), args, stack);
+      stack.pop_back();
+      for (auto&& [k, v] : child.root) {
+        if (k.str() == "launch") {
+          for (auto&& [lk, lv] : *v.as_table()) lv.visit([&, key = lk](auto&& x) { launch.insert_or_assign(key, x); });
+        } else if (k.str() == "process") {
+          for (auto& p : *v.as_array()) p.visit([&](auto&& x) { processes.push_back(x); });
+        } else {
+          v.visit([&, key = k](auto&& x) { others.insert_or_assign(key, x); });
+        }
+      }
+      ex.origins.insert(ex.origins.end(), child.origins.begin(), child.origins.end());
+      ex.disabled.insert(child.disabled.begin(), child.disabled.end());
+    }
+    root.erase("include");
+  }
+
+  // This file's own.
+  if (const toml::node* ln = root.get("launch")) {
+    const toml::table* lt = ln->as_table();
+    if (lt == nullptr) fail(source, "[launch]", "must be a table");
+    for (const char* top : {"include", "args"})  // TOML puts a key written after [launch] into it
+      if (lt->get(top) != nullptr) fail(source, "[launch]", std::string(top) + " goes at the top of the file, before [launch]");
+    for (auto&& [k, v] : *lt) v.visit([&, key = k](auto&& x) { launch.insert_or_assign(key, x); });
+  }
+  if (const toml::node* pn = root.get("process")) {
+    toml::array* own = root.get("process")->as_array();
+    if (own == nullptr) fail(source, "top level", "process must be an array of tables: [[process]]");
+    (void)pn;
+    for (size_t i = 0; i < own->size(); ++i) {
+      toml::table* p = (*own)[i].as_table();
+      if (p == nullptr) {  // parse_process says what is wrong with it
+        (*own)[i].visit([&](auto&& x) { processes.push_back(x); });
+        ex.origins.push_back({source, static_cast<int>(i)});
+        continue;
+      }
+      if (!process_enabled(*p, source, "[[process]] #" + std::to_string(i + 1))) {
+        if (auto name = p->get("name") ? p->get("name")->value_exact<std::string>() : std::nullopt) ex.disabled.insert(*name);
+        continue;
+      }
+      processes.push_back(*p);
+      ex.origins.push_back({source, static_cast<int>(i)});
+    }
+  }
+  for (auto&& [k, v] : root)
+    if (k.str() != "launch" && k.str() != "process") v.visit([&, key = k](auto&& x) { others.insert_or_assign(key, x); });
+
+  // A disabled process is simply not there: the ones that come after it no longer wait for it.
+  for (auto& p : processes)
+    if (toml::table* t = p.as_table())
+      if (toml::array* after = t->get("after") ? t->get("after")->as_array() : nullptr)
+        for (size_t i = after->size(); i-- > 0;)
+          if (auto n = (*after)[i].value_exact<std::string>(); n && ex.disabled.count(*n) != 0) after->erase(after->begin() + static_cast<std::ptrdiff_t>(i));
+
+  ex.root = std::move(others);
+  if (!launch.empty() || root.get("launch") != nullptr) ex.root.insert_or_assign("launch", std::move(launch));
+  if (!processes.empty()) ex.root.insert_or_assign("process", std::move(processes));
+  return ex;
+}
+
 }  // namespace
 
-LaunchSpec parse_launch_text(const std::string& text, const std::string& source) {
-  const toml::table root = parse_toml(text, source);
+LaunchSpec parse_launch_text(const std::string& text, const std::string& source, const LaunchArgs& args) {
+  std::error_code ec;
+  std::vector<std::string> stack = {std::filesystem::weakly_canonical(source, ec).string()};
+  const Expanded ex = expand(text, source, args, stack);
+  const toml::table& root = ex.root;
+  if (root.get("process") == nullptr && !ex.disabled.empty())
+    fail(source, "[[process]]", "every process is disabled (enabled = false)");
   check_keys(root, {"launch", "process", "auth"}, source, "top level");
   LaunchSpec spec;
   spec.file = source;
+  spec.arguments = ex.arguments;
   parse_launch_table(root, source, spec);
 
   const toml::node* procs_node = root.get("process");
@@ -264,21 +576,32 @@ LaunchSpec parse_launch_text(const std::string& text, const std::string& source)
   if (procs == nullptr || procs->empty()) fail(source, "top level", "no [[process]] entries");
   std::vector<ProcessSpec> in_file;
   std::set<std::string> names;
-  for (const toml::node& pn : *procs)
-    in_file.push_back(parse_process(pn, static_cast<int>(in_file.size()), source, names));
+  for (size_t i = 0; i < procs->size(); ++i)  // each named by the file it came from
+    in_file.push_back(parse_process((*procs)[i], ex.origins.at(i).index, ex.origins.at(i).source, names));
   check_dependencies(in_file, names, source);
   spec.processes = start_order(in_file, source);
   parse_auth_table(root, source, spec);
   return spec;
 }
 
-LaunchSpec load_launch_file(const std::string& path) {
+LaunchSpec load_launch_file(const std::string& path, const LaunchArgs& args) {
   std::error_code ec;
   if (!std::filesystem::is_regular_file(path, ec)) throw LaunchError(path + ": cannot read launch file");
   std::ifstream in(path);
   std::stringstream ss;
   ss << in.rdbuf();
-  return parse_launch_text(ss.str(), path);
+  return parse_launch_text(ss.str(), path, args);
+}
+
+LaunchArgs parse_launch_args(const std::vector<std::string>& words) {
+  LaunchArgs args;
+  for (const auto& w : words) {
+    const auto eq = w.find('=');
+    if (eq == std::string::npos || eq == 0) throw LaunchError("argument '" + w + "': expected name=value");
+    if (!args.emplace(w.substr(0, eq), w.substr(eq + 1)).second)
+      throw LaunchError("argument '" + w.substr(0, eq) + "' given twice");
+  }
+  return args;
 }
 
 std::string resolve_command(const std::string& command, const std::string& bin_dir) {

@@ -19,7 +19,15 @@
 /// after = []                     # names started before this one
 /// ready_channel = "ARM_STATE"    # optional: dependents wait until this channel is heard
 /// ready_timeout_s = 30.0         # optional
+/// enabled = "${dry_run}"         # optional; false: the process is left out (and out of `after`)
 /// ```
+///
+/// Arguments and includes (docs/LAUNCH.md): `[args]` declares `name = "default"` (or
+/// `name = { default = "...", help = "..." }`, no default: required); `${name}` in any string
+/// of the file is replaced by its value (`$${` writes `${`); `gap-launch FILE name=value`
+/// overrides defaults. `include = ["other.toml"]` or `[[include]] file = ".." args = { .. }`
+/// merges other files' processes and [launch] keys (this file's win), paths relative to the
+/// including file.
 
 #include <map>
 #include <stdexcept>
@@ -48,8 +56,12 @@ struct ProcessSpec {
   double ready_timeout_s = 30.0;
 };
 
+/// Launch arguments: name -> value (`gap-launch FILE name=value ...`).
+using LaunchArgs = std::map<std::string, std::string>;
+
 struct LaunchSpec {
   std::string file;                ///< path it was read from
+  std::map<std::string, std::string> arguments;  ///< every declared argument's value (defaults filled in)
   std::string name;
   std::string lcm_url;             ///< empty: inherit the environment's
   std::string log_dir;             ///< empty: no per-process log files
@@ -60,11 +72,17 @@ struct LaunchSpec {
   std::vector<ProcessSpec> processes;  ///< in start order (dependencies first)
 };
 
-/// Parse and validate a launch file: unknown keys, wrong types, duplicate or unknown names,
-/// dependency cycles and out-of-range values are errors.
+/// Parse and validate a launch file with `args` for its [args]: unknown keys, wrong types,
+/// duplicate or unknown names, dependency cycles, out-of-range values, unknown or missing
+/// arguments, undeclared ${name}, unreadable or cyclic includes are errors.
 /// @throws LaunchError
-LaunchSpec load_launch_file(const std::string& path);
-LaunchSpec parse_launch_text(const std::string& text, const std::string& source_name);
+LaunchSpec load_launch_file(const std::string& path, const LaunchArgs& args = {});
+/// The same for text; includes are relative to `source_name`'s folder.
+LaunchSpec parse_launch_text(const std::string& text, const std::string& source_name, const LaunchArgs& args = {});
+
+/// `name=value` words (the command line after the file) as arguments.
+/// @throws LaunchError for a word without '=' or a name given twice
+LaunchArgs parse_launch_args(const std::vector<std::string>& words);
 
 const char* restart_policy_name(RestartPolicy policy) noexcept;
 
