@@ -380,6 +380,25 @@ TEST_CASE("can: config errors name the key", "[can][config]") {
   } catch (const ConfigError& e) {
     CHECK(e.key() == "joints.model");
   }
+  // Gravity compensation "on" needs inertias in the description.
+  const std::string bare = R"(<robot name="bare"><link name="a"/><link name="b"/>
+    <joint name="j" type="revolute"><parent link="a"/><child link="b"/><axis xyz="0 1 0"/>
+      <limit lower="-1" upper="1" velocity="1" effort="1"/></joint></robot>)";
+  const RobotModel weightless = RobotModel::from_urdf_string(bare, "a", "b");
+  CanDriverConfig w;
+  w.can_id = {1};
+  w.model = {"AK80-9"};
+  w.gravity.compensation = "on";
+  int sw[2];
+  REQUIRE(::socketpair(AF_UNIX, SOCK_SEQPACKET, 0, sw) == 0);
+  try {
+    make_can_driver(w, weightless, "x.toml", CanTransport::from_fd(sw[0], "p"));
+    FAIL("no error");
+  } catch (const ConfigError& e) {
+    CHECK(e.key() == "gravity.compensation");
+  }
+  w.gravity.compensation = "auto";  // auto: off without inertias
+  CHECK_FALSE(make_can_driver(w, weightless, "x.toml", CanTransport::from_fd(sw[1], "p"))->gravity_compensation());
   CHECK_THROWS_AS(CanTransport::open("can:nonexistent0"), TransportError);
   CHECK_THROWS_AS(CanTransport::open("bogus"), TransportError);
 }

@@ -197,6 +197,11 @@ TEST_CASE("serial: gap-driver-serial --help exits 0, bad config exits 2 naming t
   CHECK(bad.code == 2);
   CHECK_THAT(bad.output, Catch::Contains("servo.control"));
   CHECK(run_process(bin + " --config " + std::string(GAP_SOURCE_DIR) + "/config/driver-serial.toml --print-config").code == 0);
+  // Position control takes no torque: gravity compensation "on" there is a config error.
+  const auto grav = run_process(bin + " --config " + std::string(GAP_SOURCE_DIR) +
+                                "/config/driver-serial.toml --set gravity.compensation=\\\"on\\\"");
+  CHECK(grav.code == 2);
+  CHECK_THAT(grav.output, Catch::Contains("gravity.compensation"));
 }
 
 TEST_CASE("serial: an ESTOP release with nothing latched does not freeze the arm", "[serial][release]") {
