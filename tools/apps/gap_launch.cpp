@@ -13,7 +13,9 @@ int main(int argc, char** argv) {
                "gap-launch"};
   std::string file;
   bool check = false;
+  std::vector<std::string> words;
   app.add_option("file", file, "Launch file (TOML), e.g. launch/sim.toml")->required();
+  app.add_option("args", words, "Launch arguments name=value for the file's [args] (docs/LAUNCH.md)");
   app.add_flag("--check", check, "Validate the launch file and print the start order; start nothing");
   gap::tools::SupervisorOptions options;
   bool no_health = false;
@@ -24,7 +26,7 @@ int main(int argc, char** argv) {
   return gap::run_main(app, argc, argv, [&]() -> int {
     gap::tools::LaunchSpec spec;
     try {
-      spec = gap::tools::load_launch_file(file);
+      spec = gap::tools::load_launch_file(file, gap::tools::parse_launch_args(words));
     } catch (const gap::tools::LaunchError& e) {
       std::fprintf(stderr, "gap-launch: %s\n", e.what());
       return gap::kExitConfigError;
@@ -32,6 +34,11 @@ int main(int argc, char** argv) {
     const std::string bin_dir = std::filesystem::canonical("/proc/self/exe").parent_path().string();
     if (check) {
       int missing = 0;
+      if (!spec.arguments.empty()) {  // the values this run would use, defaults included
+        std::string text;
+        for (const auto& [name, value] : spec.arguments) text += " " + name + "=" + value;
+        std::printf("%s: arguments%s\n", file.c_str(), text.c_str());
+      }
       std::printf("%s: launch '%s', %zu processes, start order:\n", file.c_str(), spec.name.c_str(),
                   spec.processes.size());
       for (const auto& p : spec.processes) {
