@@ -234,7 +234,10 @@ int exec_sibling(const char* name, const std::vector<std::string>& command) {
 }
 
 void add_dataset_command(CLI::App& app, DatasetArgs& da, CLI::App*& cmd) {
-  cmd = app.add_subcommand("dataset", "Build a dataset from LCM logs (files or directories, recursive)");
+  cmd = app.add_subcommand(
+      "dataset",
+      "Build a dataset from LCM logs (files or directories, recursive): one episode per EPISODE start / stop "
+      "(docs/RECORDING.md); no episode: exit 1, nothing written");
   CLI::App* ds = cmd;
   ds->fallthrough();
   ds->add_option("--logs", da.logs, "Log files or directories")->required();
