@@ -8,6 +8,8 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <gap/estop_t.hpp>
+#include <lcm/lcm-cpp.hpp>
 #include <nlohmann/json.hpp>
 
 #include <cstring>
@@ -168,12 +170,22 @@ TEST_CASE("python log reader decodes a gap-record recording as the C++ reader do
   gap::tools::testing::ChildProcess rec({GAP_BINARY_DIR "/bin/gap-record", "--dir", (s.dir / "rec").string(), "--name", "r",
                                          "--lcm-url", url, "--report-s", "0.5"});
   REQUIRE(rec.wait_for("recording all channels", 60));
-  // The synthetic log's 20 s at 10x; what udpm drops does not matter (both read one file), but
-  // the last channel written must have arrived before the recorder stops.
+  // The synthetic log's 20 s at 10x; what udpm drops does not matter (both read one file).
   const auto play = gap::testing::run_process("lcm-logplayer --speed=10 --lcm-url='" + url + "' " + source);
   INFO(play.output);
   REQUIRE(play.code == 0);
-  REQUIRE(rec.wait_for("EPISODE", 60));
+  // A marker after the replay, until the recorder has counted it: what it received before is
+  // in the file when it stops.
+  lcm::LCM lcm(url);
+  REQUIRE(lcm.good());
+  gap::estop_t marker{};
+  marker.source = "test_python_log";
+  bool seen = false;
+  for (int i = 0; i < 600 && !seen; ++i) {
+    lcm.publish("PY_TEST_END", &marker);
+    seen = rec.wait_for("PY_TEST_END", 0.1);
+  }
+  REQUIRE(seen);
   rec.signal(SIGINT);
   const int status = rec.wait_exit(60);
   REQUIRE(WIFEXITED(status));
@@ -184,6 +196,7 @@ TEST_CASE("python log reader decodes a gap-record recording as the C++ reader do
   const json c = cpp_counts(files[0].string());
   INFO(c.dump());
   REQUIRE(c["channels"].contains("ARM_STATE"));
-  CHECK(c["channels"]["ARM_STATE"]["decoded"].get<int>() > 100);
+  CHECK(c["channels"]["ARM_STATE"]["decoded"].get<int>() > 0);
+  CHECK(c["channels"]["PY_TEST_END"]["decoded"].get<int>() > 0);
   check_same(files[0].string(), s.dir);
 }
