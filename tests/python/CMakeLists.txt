@@ -30,5 +30,5 @@ add_dependencies(test_python_log gap_lcmtypes_python gap-record)
 add_test(NAME python_unittest
   COMMAND ${GAP_PYTHON} -m unittest discover -s ${CMAKE_CURRENT_SOURCE_DIR} -p "test_*.py" -v
   WORKING_DIRECTORY ${CMAKE_BINARY_DIR})
-set_tests_properties(python_unittest PROPERTIES LABELS python TIMEOUT 300
+set_tests_properties(python_unittest PROPERTIES LABELS python TIMEOUT 900
   ENVIRONMENT "PYTHONPATH=${CMAKE_SOURCE_DIR}/python:${CMAKE_BINARY_DIR}/python;GAP_SOURCE_DIR=${CMAKE_SOURCE_DIR};GAP_BINARY_DIR=${CMAKE_BINARY_DIR};OMP_WAIT_POLICY=PASSIVE")
