@@ -29,7 +29,7 @@ class Listener {
   Listener(const std::string& url, const std::string& channel, Callback cb) : lcm_(url), cb_(std::move(cb)) {
     if (!lcm_.good()) throw std::runtime_error("cannot open LCM at " + url);
     sub_ = lcm_.subscribe(channel, &Listener::on_raw, this);
-    // LCM drops the newest messages when a subscription's queue is full: keep a second of 1 kHz traffic.
+    // LCM drops the newest messages when a subscription's queue is full: room for a few seconds of a stack.
     if (sub_ != nullptr) sub_->setQueueCapacity(5000);
   }
   ~Listener() {

@@ -323,3 +323,26 @@ TEST_CASE("health lines report a fault and its recovery and episode outcomes", "
   REQUIRE(changes_only.wait_exit(60) != -1);
   CHECK_THAT(changes_only.output(), !Catch::Contains("[health] health "));
 }
+
+TEST_CASE("a flapping servo does not flood the health lines", "[launch][process][health]") {
+  Subreaper subreaper;
+  const auto dir = temp_dir();
+  const std::string url = gap::tools::testing::unique_udpm_url(8);
+  const std::string file = write(dir, "[launch]\nname = \"f\"\nlcm_url = \"" + url + "\"\nstop_timeout_s = 2\n"
+                                      "[[process]]\nname = \"sleeper\"\ncommand = \"sleep\"\nargs = [\"300\"]\n");
+  ChildProcess launch({kLaunch, "--health-interval", "0", file});
+  REQUIRE(launch.wait_for("started sleeper", 30));
+  lcm::LCM lcm(url);
+  REQUIRE(lcm.good());
+  for (int i = 0; i < 25; ++i) {  // 50 state changes in about 5 s
+    play_servo(lcm, gap::servo_status_t::STATE_FAULT, 0, 0.1);
+    play_servo(lcm, gap::servo_status_t::STATE_TRACKING, 0, 0.1);
+  }
+  // The budget (20 per 10 s) held the rest back and says how many, once the 10 s are over.
+  CHECK(launch.wait_for("more state changes in the last 10 s not shown", 30));
+  launch.signal(SIGTERM);
+  REQUIRE(launch.wait_exit(60) != -1);
+  const std::string out = launch.output();
+  INFO(out);
+  CHECK(launch.occurrences("[health] servo:") <= 40);  // at most two budgets' worth
+}

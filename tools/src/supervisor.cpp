@@ -74,6 +74,32 @@ struct Supervisor::Impl {
   int64_t next_health_us = 0;
   int64_t next_summary_us = 0;
   static constexpr int64_t kHealthPeriodUs = 250000;
+  // A flapping process (a servo on an overloaded PC) must not flood the output: at most
+  // kHealthBudget change lines per kHealthBudgetUs, then one line saying how many were held back.
+  static constexpr int kHealthBudget = 20;
+  static constexpr int64_t kHealthBudgetUs = 10000000;
+  int64_t budget_start_us = 0;
+  int budget_used = 0;
+  int budget_held = 0;
+
+  void roll_budget(int64_t t) {
+    if (t - budget_start_us < kHealthBudgetUs) return;
+    if (budget_held > 0)
+      say_as("health", "%d more state changes in the last %.0f s not shown (gap-top shows them live)", budget_held,
+             static_cast<double>(kHealthBudgetUs) * 1e-6);
+    budget_start_us = t;
+    budget_used = budget_held = 0;
+  }
+
+  void health_change(const std::string& line, int64_t t) {
+    roll_budget(t);
+    if (budget_used < kHealthBudget) {
+      ++budget_used;
+      say_as("health", "%s", line.c_str());
+    } else {
+      ++budget_held;
+    }
+  }
 
   void say(const char* fmt, ...) __attribute__((format(printf, 2, 3))) {
     char text[1024];
@@ -115,9 +141,10 @@ struct Supervisor::Impl {
     if (t < next_health_us) return;
     next_health_us = t + kHealthPeriodUs;
     try {
-      for (const auto& line : bus->take_events()) say_as("health", "%s", line.c_str());
+      roll_budget(t);
+      for (const auto& line : bus->take_events()) health_change(line, t);
       const monitor::Snapshot snap = bus->snapshot(t);
-      for (const auto& line : watch.update(snap)) say_as("health", "%s", line.c_str());
+      for (const auto& line : watch.update(snap)) health_change(line, t);
       if (options.health_interval_s > 0 && t >= next_summary_us) {
         next_summary_us = t + static_cast<int64_t>(options.health_interval_s * 1e6);
         say_as("health", "%s", monitor::summary_line(snap).c_str());
@@ -141,20 +168,26 @@ struct Supervisor::Impl {
     signal_fd = signalfd(-1, &mask, SFD_CLOEXEC | SFD_NONBLOCK);
     if (signal_fd < 0) throw LaunchError(std::string("signalfd: ") + std::strerror(errno));
 
-    bool need_lcm = options.health;
+    bool need_lcm = false;
     for (const auto& p : spec.processes) need_lcm = need_lcm || !p.ready_channel.empty();
-    if (need_lcm) {
+    if (need_lcm || options.health) {
       // The children's URL: the launch file's, else what they resolve themselves.
       const std::string url = !spec.lcm_url.empty() ? spec.lcm_url : resolve_lcm_url("");
       lcm = lcm_create(url.c_str());
-      if (lcm == nullptr) throw LaunchError("cannot open LCM at " + url);
+      if (lcm == nullptr && need_lcm) throw LaunchError("cannot open LCM at " + url);
+    }
+    if (lcm == nullptr && options.health) {
+      // Only the watch wanted LCM: a stack that needs no bus still starts.
+      say_as("health", "no health watch: cannot open LCM at %s", spec.lcm_url.empty() ? "the default URL" : spec.lcm_url.c_str());
+    }
+    if (lcm != nullptr) {
       for (const auto& p : spec.processes)
         if (!p.ready_channel.empty())
           subs.push_back(lcm_subscribe(lcm, p.ready_channel.c_str(), &Impl::on_ready_message, this));
       if (options.health) {
         bus = std::make_unique<monitor::BusMonitor>(monitor::MonitorOptions{}, now_us());
         lcm_subscription_t* all = lcm_subscribe(lcm, ".*", &Impl::on_bus_message, this);
-        // Room for a second of 1 kHz traffic: LCM drops the newest when a queue is full.
+        // A few seconds of a stack's ~2000 messages/s: LCM drops the newest when a queue is full.
         if (all != nullptr) lcm_subscription_set_queue_capacity(all, 5000);
         subs.push_back(all);
         next_summary_us = now_us() + static_cast<int64_t>(options.health_interval_s * 1e6);
