@@ -112,6 +112,9 @@ struct Monitor::RestCheck {
   std::string source, fault;
   double down_s = 0, expiry_s = 0, deadline_s = 0;
   bool up = false;
+  bool restarts = false;       // killed / terminated: a new instance shows itself in its messages
+  int64_t session = 0;         // expert: the session of its newest chunk at the stop
+  int64_t command_seq = -1;    // servo: the seq of its newest command at the stop
   bool at_rest = false;
   double candidate_s = -1;
   std::vector<double> candidate_cmd;
@@ -175,7 +178,7 @@ Monitor::Ages Monitor::ages() {
   return a;
 }
 
-void Monitor::source_down(const std::string& source, const std::string& fault) {
+void Monitor::source_down(const std::string& source, const std::string& fault, bool restarts) {
   std::lock_guard<std::mutex> lock(mutex_);
   if (check_) finish_check_locked("superseded");
   if (last_state_utime_ < 0) return;
@@ -184,6 +187,9 @@ void Monitor::source_down(const std::string& source, const std::string& fault) {
   RestCheck& c = *check_;
   c.source = source;
   c.fault = fault;
+  c.restarts = restarts;
+  c.session = templates_.have_chunk ? templates_.chunk.session : 0;
+  c.command_seq = templates_.have_command ? templates_.command.seq : -1;
   c.down_s = static_cast<double>(last_state_utime_) * 1e-6;
   // The servo executes the last chunk to its end (minus chunk.expiry_margin_ms) before it
   // decelerates; without the servo, gap-sim holds after its own command timeout.
@@ -350,6 +356,9 @@ void Monitor::on_command(const gap::arm_command_t& c) {
   }
   if (!std::isfinite(c.gripper) || c.gripper < -kTol || c.gripper > 1 + kTol) bad("gripper", -1, c.gripper, 1);
   const bool positional = c.mode == gap::arm_command_t::MODE_POSITION || c.mode == gap::arm_command_t::MODE_IMPEDANCE;
+  if (check_ && check_->restarts && check_->source == "servo" && c.seq <= check_->command_seq) {
+    check_->up = true;  // a new gap-servo (its seq starts again): the next chunk is fresh
+  }
   if (check_ && all_finite(c.q) && all_finite(c.dq)) {
     RestCheck& r = *check_;
     const double v = max_abs(c.dq);
@@ -382,6 +391,9 @@ void Monitor::on_chunk(const gap::action_chunk_t& c, int64_t now) {
   last_chunk_end_s_ = end_s;
   if (!check_) return;
   RestCheck& r = *check_;
+  // A new gap-expert shows itself by a new session: its first chunk is fresh, whenever
+  // gap-launch's "started" line reaches gap-soak.
+  if (r.restarts && r.source == "expert" && c.session != r.session) r.up = true;
   if (!r.up) {
     // Published before the source stopped (still in flight): the servo may execute it too.
     if (r.source == "expert" && r.resets == 0 && end_s - params_.expiry_margin_s > r.expiry_s) {

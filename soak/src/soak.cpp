@@ -154,6 +154,10 @@ struct RecorderLife {
   bool frozen = false, killed = false, termed = false;
 };
 
+// Messages lost while the recorder itself was frozen (and in the burst right after) are the
+// attack's doing; a gap is excused when the events around it straddle such a window.
+constexpr int64_t kThawGraceUs = 2'000'000;
+
 }  // namespace
 
 std::vector<Fault> soak_schedule(const SoakOptions& o) {
@@ -231,9 +235,13 @@ int run_soak(const SoakOptions& o) {
   std::map<std::string, uint64_t> faults_by_kind, faults_by_target;
   nlohmann::json executed = nlohmann::json::array();
   std::vector<RecorderLife> lives;
+  std::vector<std::pair<int64_t, int64_t>> record_freezes;  // [wall us] SIGSTOP .. SIGCONT of gap-record
   auto record_life = [&]() -> RecorderLife& {
     const auto files = watch.record_files();
-    while (lives.size() < files.size()) lives.push_back({files[lives.size()]});
+    while (lives.size() < files.size()) {
+      lives.emplace_back();
+      lives.back().file = files[lives.size() - 1];
+    }
     if (lives.empty()) lives.push_back({});
     return lives.back();
   };
@@ -290,7 +298,7 @@ int run_soak(const SoakOptions& o) {
       case FaultKind::kTerm: {
         const int starts = watch.starts(f.target);
         if (f.target == "record") (f.kind == FaultKind::kKill ? record_life().killed : record_life().termed) = true;
-        if (!target_down.empty()) monitor.source_down(target_down, what);
+        if (!target_down.empty()) monitor.source_down(target_down, what, true);
         kill(pid, f.kind == FaultKind::kKill ? SIGKILL : SIGTERM);
         const double until = now_s() + o.recovery_timeout_s;
         while (watch.starts(f.target) == starts && now_s() < until && launch->poll() < 0) sleep_s(0.02);
@@ -298,13 +306,19 @@ int run_soak(const SoakOptions& o) {
         break;
       }
       case FaultKind::kFreeze:
-        if (f.target == "record") record_life().frozen = true;
-        if (!target_down.empty()) monitor.source_down(target_down, what);
+      {
+        if (!target_down.empty()) monitor.source_down(target_down, what, false);
+        const int64_t stopped_at = gap::wall_us();
         kill(-pid, SIGSTOP);  // its process group: gap-record with its lcm-logger
         sleep_s(f.duration_s);
         kill(-pid, SIGCONT);
+        if (f.target == "record") {
+          record_life().frozen = true;
+          record_freezes.emplace_back(stopped_at, gap::wall_us());
+        }
         if (!target_down.empty()) monitor.source_up();
         break;
+      }
       case FaultKind::kFlood: {
         Rng rng(f.seed);
         Templates t = monitor.templates();
@@ -373,7 +387,7 @@ int run_soak(const SoakOptions& o) {
   record_life();
 
   // The recordings: readable to the last complete event; every message of each channel's
-  // seq runs present when the recorder was not the one attacked.
+  // seq runs present, except those lost while the recorder itself was frozen.
   nlohmann::json logs = nlohmann::json::array();
   std::map<std::string, uint64_t> recorded_by_channel, published_by_channel, missing_by_channel;
   for (const RecorderLife& life : lives) {
@@ -383,6 +397,9 @@ int run_soak(const SoakOptions& o) {
     try {
       gap::trainer::LogReader reader_log(life.file);
       std::map<std::string, SeqCounter> seqs;
+      std::map<std::string, int64_t> last_ts;
+      std::map<std::string, uint64_t> excused, unexcused;
+      std::map<std::string, nlohmann::json> first_unexcused;
       std::map<std::string, uint64_t> injected_in_log;
       gap::trainer::LogEvent ev;
       while (reader_log.next(&ev)) {
@@ -392,25 +409,37 @@ int run_soak(const SoakOptions& o) {
           continue;
         }
         const int64_t seq = message_seq(ch, ev.data, ev.size);
-        if (seq >= 0) seqs[ch].add(seq);
+        if (seq < 0) continue;
+        const int64_t prev_seq = seqs[ch].last;
+        const uint64_t lost = seqs[ch].add(seq);
+        if (lost > 0) {
+          const int64_t from = last_ts[ch], to = ev.timestamp;
+          bool during_freeze = false;
+          for (const auto& [a, b] : record_freezes) during_freeze = during_freeze || (from <= b + kThawGraceUs && to >= a);
+          (during_freeze ? excused : unexcused)[ch] += lost;
+          if (!during_freeze && first_unexcused.count(ch) == 0)
+            first_unexcused[ch] = {{"after_seq", prev_seq}, {"next_seq", seq}, {"lost", lost}, {"log_timestamp_us", to}};
+        }
+        last_ts[ch] = ev.timestamp;
       }
       const auto& st = reader_log.stats();
-      const bool attacked = life.frozen || life.killed;
       nlohmann::json chj = nlohmann::json::object();
-      uint64_t missing = 0;
-      for (const auto& [ch, s] : seqs) {
-        chj[ch] = {{"recorded", s.messages}, {"published_by_seq", s.published()}, {"missing", s.missing}, {"seq_runs", s.runs}};
-        missing += s.missing;
-        if (!attacked) {
-          recorded_by_channel[ch] += s.messages;
-          published_by_channel[ch] += s.published();
-          missing_by_channel[ch] += s.missing;
-        }
-        if (!attacked && s.missing > 0)
+      uint64_t missing = 0, missing_unexcused = 0;
+      for (const auto& [ch, sc] : seqs) {
+        chj[ch] = {{"recorded", sc.messages}, {"published_by_seq", sc.published()}, {"missing", sc.missing},
+                   {"missing_while_recorder_frozen", excused[ch]}, {"seq_runs", sc.runs}};
+        missing += sc.missing;
+        missing_unexcused += unexcused[ch];
+        recorded_by_channel[ch] += sc.messages;
+        published_by_channel[ch] += sc.published() - excused[ch];
+        missing_by_channel[ch] += unexcused[ch];
+        if (unexcused[ch] > 0)
           monitor.add_violation("recorded_less_than_published",
-                                {{"file", life.file}, {"channel", ch}, {"recorded", s.messages}, {"published", s.published()},
-                                 {"first_gap_after_seq", s.first_gap_after}});
+                                {{"file", life.file}, {"channel", ch}, {"recorded", sc.messages},
+                                 {"published_by_seq", sc.published()}, {"missing_outside_recorder_freezes", unexcused[ch]},
+                                 {"first_gap", first_unexcused[ch]}});
       }
+      lj["missing_outside_recorder_freezes"] = missing_unexcused;
       lj["events"] = st.events;
       lj["truncated_tail"] = st.truncated_tail;
       lj["corrupt_regions"] = st.corrupt_regions;

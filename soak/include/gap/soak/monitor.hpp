@@ -78,8 +78,11 @@ class Monitor {
 
   /// The command path stops: `source` is "expert" (chunks stop; the servo may finish the
   /// last one) or "servo" (commands stop; gap-sim holds after its command timeout).
-  void source_down(const std::string& source, const std::string& fault);
-  /// The source is back (SIGCONT) or restarted: the next real chunk after this is fresh.
+  /// `restarts`: killed or terminated (a new instance will come), not frozen.
+  void source_down(const std::string& source, const std::string& fault, bool restarts);
+  /// The source is back (SIGCONT) or restarted: the next real chunk after this is fresh. (A
+  /// restarted source is also recognised from its messages: a new chunk session, a new servo
+  /// seq run.)
   void source_up();
 
   /// Publishes hostile bytes, remembered so that the checks and the log check skip them.
