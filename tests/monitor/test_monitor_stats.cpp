@@ -4,6 +4,10 @@
 #include <catch2/catch.hpp>
 
 #include <gap/arm_state_t.hpp>
+#include <gap/camera_status_t.hpp>
+#include <gap/driver_status_t.hpp>
+#include <gap/estop_t.hpp>
+#include <gap/infer_status_t.hpp>
 #include <gap/episode_t.hpp>
 #include <gap/image_t.hpp>
 #include <gap/servo_status_t.hpp>
@@ -348,4 +352,56 @@ TEST_CASE("the dashboard text names every row and tells what to check when quiet
   for (const auto& l : lines) all += l + "\n";
   CHECK_THAT(all, Catch::Contains("SERVO_STATUS") && Catch::Contains("servo") && Catch::Contains("BAD") &&
                       Catch::Contains("\033[1;31m"));
+}
+
+TEST_CASE("driver camera infer and estop rows judge their own status", "[monitor]") {
+  BusMonitor m(MonitorOptions{}, 0);
+  auto send = [&](const char* channel, const auto& msg, int64_t t) {
+    const auto b = encode(msg);
+    m.on_message(channel, b.data(), static_cast<int>(b.size()), t);
+  };
+  gap::driver_status_t d{};
+  d.driver = "can";
+  d.bus = "can0";
+  d.state = gap::driver_status_t::STATE_ENABLED;
+  send("DRIVER_STATUS", d, 1000);
+  gap::camera_status_t c{};
+  c.camera = "wrist";
+  c.channel = "CAMERA_WRIST";
+  c.state = gap::camera_status_t::STATE_STREAMING;
+  send("CAMERA_STATUS", c, 1000);
+  gap::infer_status_t inf{};
+  inf.model_id = "gap-1";
+  inf.device = "cpu";
+  send("INFER_STATUS", inf, 1000);
+  Snapshot s = m.snapshot(2000);
+  CHECK(row(s, "driver:can")->health == Health::kOk);
+  CHECK(row(s, "camera:wrist")->health == Health::kOk);
+  CHECK(row(s, "infer")->health == Health::kOk);
+  CHECK(row(s, "infer")->state == "gap-1 on cpu");
+
+  d.state = gap::driver_status_t::STATE_FAULT;
+  d.fault_flags = gap::arm_state_t::FAULT_MISSING_REPLY;
+  send("DRIVER_STATUS", d, 100'000);
+  c.state = gap::camera_status_t::STATE_BACKOFF;
+  c.last_error = "VIDIOC_DQBUF: No such device";
+  send("CAMERA_STATUS", c, 100'000);
+  gap::estop_t e{};
+  e.engage = 1;
+  e.source = "teleop";
+  send("ESTOP", e, 100'000);
+  s = m.snapshot(200'000);
+  CHECK(row(s, "driver:can")->health == Health::kBad);
+  CHECK(row(s, "driver:can")->faults == std::vector<std::string>{"MISSING_REPLY"});
+  CHECK(row(s, "camera:wrist")->health == Health::kBad);
+  CHECK_THAT(row(s, "camera:wrist")->reason, Catch::Contains("No such device"));
+  CHECK(row(s, "estop")->health == Health::kBad);
+  CHECK(row(s, "estop")->state == "ENGAGED");
+  // INFER_STATUS went quiet for more than 1 s.
+  s = m.snapshot(1'500'000);
+  CHECK(row(s, "infer")->health == Health::kBad);
+  CHECK_THAT(row(s, "infer")->reason, Catch::Contains("no INFER_STATUS"));
+  const auto events = m.take_events();
+  CHECK(events == std::vector<std::string>{"driver:can: ENABLED -> FAULT (MISSING_REPLY)", "camera:wrist: STREAMING -> BACKOFF"});
+  CHECK(s.overall == Health::kBad);
 }
