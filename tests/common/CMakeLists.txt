@@ -12,3 +12,5 @@ gap_add_test(test_common_plot SOURCES test_plot.cpp LIBS gap::plot)
 gap_add_test(test_common_child_process SOURCES test_child_process.cpp LIBS gap::common)
 gap_add_test(test_common_gravity SOURCES test_gravity.cpp LIBS gap::common mujoco::mujoco LABELS gravity)
 gap_add_test(test_common_auth SOURCES test_auth.cpp LIBS gap::common)
+# Own binary: it replaces the global allocation functions.
+gap_add_test(test_common_auth_alloc SOURCES test_auth_alloc.cpp LIBS gap::controller gap_alloc_counter LABELS auth)
