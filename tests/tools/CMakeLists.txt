@@ -4,6 +4,8 @@ set_target_properties(gap-test-ping PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_
 
 gap_add_test(test_tools_launch SOURCES test_launch.cpp LIBS gap::tools TIMEOUT 120)
 add_dependencies(test_tools_launch gap-launch gap-test-ping)
+gap_add_test(test_tools_launch_args SOURCES test_launch_args.cpp LIBS gap::tools TIMEOUT 120)
+add_dependencies(test_tools_launch_args gap-launch)
 gap_add_test(test_tools_record SOURCES test_record.cpp LIBS gap::tools TIMEOUT 120)
 add_dependencies(test_tools_record gap-record gap-test-ping)
 gap_add_test(test_tools_lcm_spy SOURCES test_lcm_spy.cpp LIBS gap::common TIMEOUT 120)
