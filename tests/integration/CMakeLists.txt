@@ -47,3 +47,13 @@ if(TARGET gap_sim_bridge AND TARGET gap-teleop)
     TIMEOUT 240)
   add_dependencies(test_live_sim_recording gap-sim gap-servo gap-teleop gap-expert gap-record gap-train)
 endif()
+
+# Authenticated traffic through stock tools: lcm-logger, gap-train dataset, the Java types lcm-spy uses.
+if(TARGET gap_trainer_data)
+  gap_add_test(test_auth_tools
+    SOURCES test_auth_tools.cpp
+    LIBS gap::trainer_data
+    LABELS integration auth
+    TIMEOUT 120)
+  add_dependencies(test_auth_tools gap_lcmtypes_jar)
+endif()
