@@ -87,14 +87,19 @@ TEST_CASE("gap-launch@.service passes systemd-analyze verify and its ExecStart i
   const fs::path etc = fs::temp_directory_path() / ("gap-test-systemd-" + std::to_string(getpid()));
   fs::remove_all(etc);
   fs::create_directories(etc);
-  fs::copy_file(std::string(GAP_SOURCE_DIR) + "/launch/sim.toml", etc / "sim.toml");
+  // The instance's file as docs/ROBOT-PC.md suggests: the shipped one included, an argument set
+  // through GAP_LAUNCH_ARGS (/etc/gap-stack/sim.env).
+  std::ofstream(etc / "sim.toml") << "[args]\nstack = \"sim\"\n[[include]]\nfile = \"" << GAP_SOURCE_DIR
+                                  << "/launch/sim.toml\"\n[launch]\nname = \"${stack}\"\n";
+  const std::string launch_args = "stack=gap-test-systemd";
   const std::string unit = localised(gap::testing::read_file(kUnit), etc.string());
   const auto u = parse_unit(unit);
 
-  // ExecStart for instance "sim", $GAP_LAUNCH_ARGS empty (no env file), with --check: validates
-  // the file and resolves every command, starting nothing. Run where the unit runs it.
+  // ExecStart for instance "sim" with --check: validates the file and resolves every command,
+  // starting nothing. Run where the unit runs it; systemd splits $GAP_LAUNCH_ARGS at spaces.
   std::string exec = replace_all(one(u, "Service.ExecStart"), "%i", "sim");
-  exec = replace_all(exec, " $GAP_LAUNCH_ARGS", "");
+  REQUIRE_THAT(exec, Catch::EndsWith(" $GAP_LAUNCH_ARGS"));
+  exec = replace_all(exec, "$GAP_LAUNCH_ARGS", launch_args);
   std::stringstream words(exec);
   std::string program, rest, w;
   words >> program;
@@ -104,7 +109,7 @@ TEST_CASE("gap-launch@.service passes systemd-analyze verify and its ExecStart i
                                                sh_quote(program) + " --check" + rest);
   INFO(check.output);
   CHECK(check.code == 0);
-  CHECK_THAT(check.output, Catch::Contains("start order"));
+  CHECK_THAT(check.output, Catch::Contains("launch 'gap-test-systemd'") && Catch::Contains("start order"));
 
   const auto which = gap::testing::run_process("command -v systemd-analyze");
   if (which.code != 0) {
