@@ -284,7 +284,6 @@ int run_soak(const SoakOptions& o) {
   std::string last_fault = "start";
   for (size_t i = 0; i < schedule.size() && !broken && !gap::stop_requested(); ++i) {
     const Fault& f = schedule[i];
-    const double recovered_at = now_s();
     sleep_s(std::min(f.gap_s, std::max(0.0, end_faults - now_s())));
     if (now_s() + std::max(1.0, f.duration_s) > end_faults) break;
     const double fault_start = now_s();
@@ -356,7 +355,6 @@ int run_soak(const SoakOptions& o) {
     max_recovery_s = std::max(max_recovery_s, recovery);
     executed.push_back({{"fault", what}, {"at_s", fault_start - t0}, {"recovered_after_s", recovery}});
     last_fault = what;
-    (void)recovered_at;
   }
   // The quiet tail: the stack runs on unharmed until the end.
   while (!broken && !gap::stop_requested() && now_s() < t0 + o.duration_s && launch->poll() < 0) sleep_s(0.1);
@@ -384,7 +382,8 @@ int run_soak(const SoakOptions& o) {
   launch.reset();
   reader.join();
   monitor.stop();
-  record_life();
+  // SIGKILL to gap-launch kills gap-record too (PR_SET_PDEATHSIG): its last file may end cut.
+  if (o.kill_launch_at_end) record_life().killed = true;
 
   // The recordings: readable to the last complete event; every message of each channel's
   // seq runs present, except those lost while the recorder itself was frozen.

@@ -158,3 +158,18 @@ TEST_CASE("two minutes of chaos on the live stack without a violation", "[soak][
   CHECK(report["recordings"].size() >= 1);
   fs::remove_all(out);
 }
+
+TEST_CASE("gap-launch killed with SIGKILL leaves no process of the stack behind", "[soak][process]") {
+  const fs::path out = fs::temp_directory_path() / ("gap_soak_kill_test_" + std::to_string(getpid()));
+  fs::remove_all(out);
+  const auto r = gap::testing::run_process(std::string(GAP_BINARY_DIR) + "/bin/gap-soak --out " + out.string() +
+                                           " --duration-s 15 --max-faults 0 --kill-launch-at-end");
+  INFO(r.output);
+  const auto report = nlohmann::json::parse(gap::testing::read_file((out / "report.json").string()));
+  INFO("violations: " << report["violations"].dump(2));
+  CHECK(report["stop"]["signal"] == "SIGKILL");
+  CHECK(report["stop"]["orphans"] == 0);
+  CHECK(report["violations"]["count"] == 0);
+  CHECK(r.code == 0);
+  fs::remove_all(out);
+}
