@@ -88,9 +88,11 @@ void ServoNode::publish_status(int64_t utime) noexcept {
   status_.period_us_p99 = period_stats_.percentile(0.99);
   status_.period_us_max = period_stats_.max();
   status_.overruns = overruns_;
-  // Undecodable chunks count as rejected; LCM-side keep-latest replacements as dropped.
-  status_.chunks_rejected += static_cast<int64_t>(chunk_sub_.counters().decode_failures);
-  status_.chunks_received += static_cast<int64_t>(chunk_sub_.counters().decode_failures);
+  // Undecodable chunks and, with authentication on, chunks without a valid MAC (docs/auth.md)
+  // count as rejected; LCM-side keep-latest replacements as dropped.
+  const auto& cc = chunk_sub_.counters();
+  status_.chunks_rejected += static_cast<int64_t>(cc.decode_failures + cc.auth_rejected);
+  status_.chunks_received += static_cast<int64_t>(cc.decode_failures + cc.auth_rejected);
   compute_stats_.reset();
   period_stats_.reset();
   status_pub_.publish(&status_);

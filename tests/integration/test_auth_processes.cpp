@@ -238,6 +238,7 @@ TEST_CASE("processes: with [auth] only keyed senders move the arm or release an 
   CHECK(servo_auth.messages_verified >= 10);
   CHECK(servo_auth.messages_signed > 1000);  // ARM_COMMAND at the sim's rate
   CHECK(servo_auth.key_id == 1);
+  CHECK(servo_status.latest()->chunks_rejected >= 10);  // SERVO_STATUS shows them too
   CHECK(launch.stop(SIGTERM, 20.0) == 0);
   std::ifstream log(dir.file("launch.log"));
   const std::string log_text((std::istreambuf_iterator<char>(log)), std::istreambuf_iterator<char>());
