@@ -2,7 +2,9 @@
 
 #include <csignal>
 #include <cstdio>
+#include <cstring>
 #include <exception>
+#include <string>
 
 #include "gap/common/log.hpp"
 
@@ -36,25 +38,97 @@ bool apply_standard_options(const StandardOptions& options, ConfigSchema& schema
   return true;
 }
 
+namespace {
+
+/// The command line's first "--name" that the (sub)command it appears in does not know, or "".
+/// CLI11 reports a missing required option or positional before an unknown one ("--data is
+/// required" for a typo), so a parse error is checked for this first. `where` gets the
+/// command's name with its subcommands ("gap-train policy"). Options after "--" or after a
+/// prefix command (whose arguments belong to another program) are not looked at.
+std::string unknown_flag(CLI::App& app, int argc, char** argv, std::string* where) {
+  CLI::App* current = &app;
+  *where = app.get_name();
+  for (int i = 1; i < argc; ++i) {
+    const std::string arg = argv[i];
+    if (arg == "--" || current->get_prefix_command()) break;
+    if (arg.size() > 2 && arg.compare(0, 2, "--") == 0) {
+      const std::string name = arg.substr(0, arg.find('='));
+      bool known = false;
+      for (CLI::App* a = current; a != nullptr && !known; a = a->get_parent())
+        known = a->get_option_no_throw(name) != nullptr;
+      if (!known) return name;
+      continue;
+    }
+    for (CLI::App* sub : current->get_subcommands([](CLI::App* s) { return !s->get_name().empty(); })) {
+      if (sub->check_name(arg)) {
+        current = sub;
+        *where += " " + sub->get_name();
+        break;
+      }
+    }
+  }
+  return {};
+}
+
+/// --print-config prints the configuration and exits: it needs none of a run's inputs, so
+/// when it is given, options that a run requires (--data, --out) are not required.
+void relax_required_for_print_config(CLI::App& app, int argc, char** argv) {
+  bool asked = false;
+  for (int i = 1; i < argc && std::strcmp(argv[i], "--") != 0; ++i) asked = asked || std::strcmp(argv[i], "--print-config") == 0;
+  if (!asked) return;
+  const std::function<void(CLI::App*)> relax = [&](CLI::App* a) {
+    for (CLI::Option* o : a->get_options()) o->required(false);
+    for (CLI::App* sub : a->get_subcommands(nullptr)) relax(sub);
+  };
+  relax(&app);
+}
+
+/// One line: a library's backtrace (libtorch's c10::Error appends "Exception raised from ...
+/// frame #0 ...") is cut, and line breaks in the rest become "; ".
+std::string one_line(const char* what) {
+  std::string s = what;
+  const size_t bt = s.find("\nException raised from");
+  if (bt != std::string::npos) s.resize(bt);
+  while (!s.empty() && (s.back() == '\n' || s.back() == ' ')) s.pop_back();
+  for (size_t p = s.find('\n'); p != std::string::npos; p = s.find('\n', p)) s.replace(p, 1, "; ");
+  return s;
+}
+
+}  // namespace
+
 int run_main(CLI::App& app, int argc, char** argv, const std::function<int()>& body) {
   static std::string tag;
+  if (app.get_name().empty() && argc > 0) {  // CLI11 would take the whole argv[0] path
+    const char* slash = std::strrchr(argv[0], '/');
+    app.name(slash != nullptr ? slash + 1 : argv[0]);
+  }
   tag = app.get_name();
   set_log_tag(tag.c_str());
+  relax_required_for_print_config(app, argc, argv);
   try {
     app.parse(argc, argv);
   } catch (const CLI::Success& e) {
     return app.exit(e);  // --help
   } catch (const CLI::ParseError& e) {
-    app.exit(e);
+    std::string where;
+    const std::string unknown = unknown_flag(app, argc, argv, &where);
+    if (!unknown.empty())
+      std::fprintf(stderr, "%s: unknown option %s (%s --help lists the options)\n", where.c_str(), unknown.c_str(),
+                   where.c_str());
+    else
+      std::fprintf(stderr, "%s: %s (%s --help for usage)\n", where.c_str(), one_line(e.what()).c_str(), where.c_str());
     return kExitConfigError;
   }
   try {
     return body();
   } catch (const ConfigError& e) {
-    std::fprintf(stderr, "%s: configuration error: %s\n", tag.c_str(), e.what());
+    std::fprintf(stderr, "%s: configuration error: %s\n", tag.c_str(), one_line(e.what()).c_str());
+    return kExitConfigError;
+  } catch (const CLI::ParseError& e) {  // a second parse in the body (a config file, then the flags again)
+    std::fprintf(stderr, "%s: %s (%s --help for usage)\n", tag.c_str(), one_line(e.what()).c_str(), tag.c_str());
     return kExitConfigError;
   } catch (const std::exception& e) {
-    std::fprintf(stderr, "%s: error: %s\n", tag.c_str(), e.what());
+    std::fprintf(stderr, "%s: error: %s\n", tag.c_str(), one_line(e.what()).c_str());
     return 1;
   }
 }
