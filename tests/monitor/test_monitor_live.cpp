@@ -157,22 +157,38 @@ TEST_CASE("gap-top on a live sim stack matches the recorded rates and sees a fro
   CHECK(servo_in_json);
 
   // Freeze the sim: the servo row turns BAD within 1 s.
-  REQUIRE(servo_row_is(tmux.capture(), "ok"));
+  // Start from a healthy servo (on an overloaded machine it may be timing out now and then).
+  bool ok_before = false;
+  for (int i = 0; i < 600 && !ok_before; ++i) {
+    ok_before = servo_row_is(tmux.capture(), "ok");
+    if (!ok_before) std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  REQUIRE(ok_before);
   const auto frozen = std::chrono::steady_clock::now();
+  const int64_t frozen_wall_us = wall_now_us();
   REQUIRE(kill(sim, SIGSTOP) == 0);
-  double seen_after_s = -1;
+  // Judged by the screen's own "updated" stamp: when gap-top drew the BAD row. The capture
+  // (a tmux client per poll) adds its own delay on a loaded machine, reported beside it.
+  double seen_after_s = -1, captured_after_s = -1;
   while (std::chrono::steady_clock::now() - frozen < std::chrono::seconds(10)) {
-    if (servo_row_is(tmux.capture(), "BAD")) {
-      seen_after_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - frozen).count();
+    const std::string now_screen = tmux.capture();
+    if (servo_row_is(now_screen, "BAD")) {
+      captured_after_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - frozen).count();
+      seen_after_s = static_cast<double>(screen_time_us(now_screen) - frozen_wall_us) * 1e-6;
       break;
     }
     std::this_thread::sleep_for(std::chrono::milliseconds(20));
   }
+  // ...and stays BAD while the sim is frozen (so it was the freeze, not a passing hiccup).
+  std::this_thread::sleep_until(frozen + std::chrono::milliseconds(1500));
+  const bool still_bad = servo_row_is(tmux.capture(), "BAD");
   const bool launch_saw_fault = launch.wait_for("[health] servo: BAD", 10);
   REQUIRE(kill(sim, SIGCONT) == 0);
-  std::printf("gap-top: servo BAD %.3f s after SIGSTOP of gap-sim\n", seen_after_s);
+  std::printf("gap-top: servo BAD on a screen drawn %.3f s after SIGSTOP of gap-sim (captured after %.3f s)\n",
+              seen_after_s, captured_after_s);
   CHECK(seen_after_s >= 0);
   CHECK(seen_after_s < 1.0);
+  CHECK(still_bad);
   CHECK(launch_saw_fault);
   CHECK(launch.wait_for("[health] servo: recovered", 30));
   bool back = false;
