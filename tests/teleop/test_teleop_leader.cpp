@@ -133,7 +133,9 @@ TEST_CASE("MarksFrom: motion from the leader, episode marks from a keyboard") {
   OperatorCommand cmd;
   REQUIRE(::write(master, "bwy", 3) == 3);  // begin, a motion key (not taken), success
   int64_t now = 0;
-  for (int i = 0; i < 500 && cmd.num_episode_requests < 2; ++i) {
+  // Until both have spoken: the keys are there at once, the leader's first complete reading
+  // takes a few bus round trips (longer on a loaded machine).
+  for (int i = 0; i < 2500 && (cmd.num_episode_requests < 2 || cmd.num_joints != 6); ++i) {
     now += 10'000;
     both.poll(now, &cmd);
     std::this_thread::sleep_for(std::chrono::milliseconds(2));
