@@ -17,6 +17,12 @@ int main(int argc, char** argv) {
         "Two lockstep runs with the same seeds print the same line.\n");
     return argc < 2 ? 2 : 0;
   }
+  for (int i = 1; i < argc; ++i) {
+    if (argv[i][0] == '-') {  // it takes no options: a typo, not a log to report unreadable
+      std::fprintf(stderr, "gap-log-digest: unknown option %s (gap-log-digest --help for usage)\n", argv[i]);
+      return 2;
+    }
+  }
   int rc = 0;
   for (int i = 1; i < argc; ++i) {
     const auto d = gap::testing::log_digest(argv[i]);
