@@ -31,6 +31,7 @@ int main(int argc, char** argv) {
     gap::LcmNode node(options.lcm_url);
     gap::rt_log_start();
     gap::controller::ServoNode servo(node, robot, config);
+    servo.guard_stalls(true);  // a stalled servo skips the ARM_STATEs queued meanwhile
     if (realtime || config.realtime) {
       gap::RealtimeOptions rt;
       rt.enable = true;

@@ -50,6 +50,28 @@ ServoNode::~ServoNode() = default;
 void ServoNode::on_state(const gap::arm_state_t& msg) noexcept {
   const int64_t t0 = mono_ns();
   const int64_t arrival_us = t0 / 1000;
+  if (guard_stalls_) {
+    if (draining_) {  // part of the backlog: poll() answers only the newest (state_sub_.latest())
+      last_arrival_us_ = arrival_us;
+      return;
+    }
+    if (have_state_ && !timed_out_ && arrival_us - last_arrival_us_ > watchdog_us_) {
+      ++stalls_;
+      timed_out_ = true;
+      core_->on_state_timeout();
+      rt_log(LogLevel::kWarn,
+             "servo: stalled for %lld ms with ARM_STATE queued: fault, skipping the backlog, re-sync on the newest",
+             static_cast<long long>((arrival_us - last_arrival_us_) / 1000));
+      last_arrival_us_ = arrival_us;
+      draining_ = true;
+      return;
+    }
+  }
+  tick(msg, t0);
+}
+
+void ServoNode::tick(const gap::arm_state_t& msg, int64_t t0_ns) noexcept {
+  const int64_t arrival_us = t0_ns / 1000;
   if (have_state_ && !timed_out_) period_stats_.add(static_cast<double>(arrival_us - last_arrival_us_));
   last_arrival_us_ = arrival_us;
   have_state_ = true;
@@ -59,7 +81,7 @@ void ServoNode::on_state(const gap::arm_state_t& msg) noexcept {
   core_->tick(msg, &cmd_);
   cmd_pub_.publish(&cmd_);
 
-  const double compute_us = static_cast<double>(mono_ns() - t0) * 1e-3;
+  const double compute_us = static_cast<double>(mono_ns() - t0_ns) * 1e-3;
   compute_stats_.add(compute_us);
   if (compute_us > config_.tick_budget_us) ++overruns_;
   if (last_status_utime_ == INT64_MIN || msg.utime - last_status_utime_ >= status_period_us_ ||
@@ -101,6 +123,11 @@ void ServoNode::publish_status(int64_t utime) noexcept {
 }
 
 void ServoNode::poll(int64_t now_monotonic_us) {
+  if (draining_) {
+    draining_ = false;
+    if (const gap::arm_state_t* newest = state_sub_.latest()) tick(*newest, mono_ns());
+    return;
+  }
   if (have_state_ && !timed_out_ && now_monotonic_us - last_arrival_us_ > watchdog_us_) {
     timed_out_ = true;
     core_->on_state_timeout();

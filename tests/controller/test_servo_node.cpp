@@ -2,7 +2,10 @@
 // the watchdog through poll(), ESTOP over LCM, and garbage bytes on every input channel.
 #include <catch2/catch.hpp>
 
+#include <chrono>
+#include <cmath>
 #include <cstring>
+#include <thread>
 
 #include "gap/common/channels.hpp"
 #include "gap/common/lcm_node.hpp"
@@ -21,14 +24,14 @@ const Eigen::Quaterniond kDown =
     Eigen::Quaterniond(gap::controller::testing::fk(gap::controller::testing::gap6(), {0, 0, 0, 0, 0, 0}).linear());
 
 struct NodeRig {
-  NodeRig()
+  explicit NodeRig(const gap::controller::ServoConfig& config = gap::controller::testing::default_config())
       : model(gap::controller::testing::gap6()),
         node("memq://"),
-        servo(node, model, gap::controller::testing::default_config()),
+        servo(node, model, config),
         state_pub(node, gap::channels::kArmState),
         chunk_pub(node, gap::channels::kPolicyAction, 16384),
         estop_pub(node, gap::channels::kEstop),
-        cmds(node, gap::channels::kArmCommand, 64),
+        cmds(node, gap::channels::kArmCommand, 1024),
         statuses(node, gap::channels::kServoStatus, 256),
         arm(model) {
     arm.state.utime = 1000000;
@@ -159,4 +162,81 @@ TEST_CASE("node: garbage bytes on every input channel are counted, never fatal",
   for (int k = 0; k < 200; ++k) r.tick();
   CHECK(r.servo.status().chunks_rejected >= static_cast<int64_t>(junk.size()) + 1);
   for (double q : r.last.q) CHECK(std::isfinite(q));
+}
+
+namespace {
+/// Track a chunk that moves the tool, then stall this thread for longer than the watchdog
+/// while `backlog` ARM_STATEs queue up (memq delivers them on the next handle), as a
+/// SIGSTOPped gap-servo finds its socket after SIGCONT. The arm (a perfect one) held its last
+/// command meanwhile, as gap-sim and the drivers do. Returns the commands that answered the
+/// backlog, after one poll().
+std::vector<gap::arm_command_t> stall_with_backlog(NodeRig& r, int backlog, int64_t watchdog_ms) {
+  auto chunk = gap::controller::testing::ee_chunk(r.arm.state.utime, 1, Eigen::Vector3d(0.30, 0.10, 0.25), kDown);
+  r.tick();
+  chunk.obs_utime = r.arm.state.utime;
+  r.chunk_pub.publish(&chunk);
+  for (int k = 0; k < 300; ++k) r.tick();
+  REQUIRE(r.servo.core().state() == kTracking);  // moving when the stall comes
+  std::this_thread::sleep_for(std::chrono::milliseconds(2 * watchdog_ms));
+  for (int k = 0; k < backlog; ++k) {
+    r.arm.state.utime += 1000;
+    ++r.arm.state.seq;
+    r.state_pub.publish(&r.arm.state);
+  }
+  r.node.handle_pending();  // the whole backlog reaches the servo
+  r.servo.poll(gap::monotonic_us());
+  r.node.handle_pending();  // its answers reach us
+  std::vector<gap::arm_command_t> out;
+  gap::arm_command_t c{};
+  while (r.cmds.pop_into(&c)) out.push_back(c);
+  return out;
+}
+
+gap::controller::ServoConfig long_watchdog_config(int64_t watchdog_ms) {
+  // Long enough that this test's own scheduling hiccups before the stall never trip it.
+  auto c = gap::controller::testing::default_config();
+  c.watchdog_ms = static_cast<double>(watchdog_ms);
+  return c;
+}
+}  // namespace
+
+TEST_CASE("node: a stalled servo skips the queued ARM_STATEs and holds where the arm is", "[node][watchdog][stall]") {
+  constexpr int64_t kWatchdogMs = 1000;
+  NodeRig r(long_watchdog_config(kWatchdogMs));
+  r.servo.guard_stalls(true);
+  const std::vector<gap::arm_command_t> answers = stall_with_backlog(r, 500, kWatchdogMs);
+  // One answer, to the newest state, holding its measured position: nothing replayed.
+  REQUIRE(answers.size() == 1);
+  CHECK(answers[0].state_seq == r.arm.state.seq);
+  for (size_t i = 0; i < r.arm.state.q.size(); ++i) {
+    CHECK(answers[0].q[i] == Approx(r.arm.state.q[i]).margin(1e-12));
+    CHECK(answers[0].dq[i] == 0.0);
+  }
+  CHECK(r.servo.stalls() == 1);
+  CHECK(r.servo.status().state_timeouts == 1);
+  // No motion until a fresh chunk: a second of ticks stays where the stall found the arm.
+  r.arm.next(answers[0]);
+  const std::vector<double> q_hold = r.arm.state.q;
+  for (int k = 0; k < 1000; ++k) REQUIRE(r.tick() == 1);
+  for (size_t i = 0; i < q_hold.size(); ++i) CHECK(r.arm.state.q[i] == Approx(q_hold[i]).margin(1e-12));
+  CHECK(r.servo.core().state() == kHolding);
+  // A fresh chunk moves it again.
+  auto fresh = gap::controller::testing::ee_chunk(r.arm.state.utime, 2, Eigen::Vector3d(0.35, 0.0, 0.30), kDown);
+  r.chunk_pub.publish(&fresh);
+  for (int k = 0; k < 50; ++k) r.tick();
+  CHECK(r.servo.core().state() == kTracking);
+}
+
+TEST_CASE("node: without the stall guard (lockstep) every queued ARM_STATE is answered", "[node][watchdog][stall]") {
+  // What gap-servo did before the guard, and still what lockstep needs: one answer per state.
+  // In real time these answers replay the stall's trajectory within milliseconds.
+  constexpr int64_t kWatchdogMs = 1000;
+  NodeRig r(long_watchdog_config(kWatchdogMs));
+  const std::vector<gap::arm_command_t> answers = stall_with_backlog(r, 500, kWatchdogMs);
+  REQUIRE(answers.size() == 500);
+  double moved = 0.0;
+  for (size_t i = 0; i < answers.front().q.size(); ++i)
+    moved = std::max(moved, std::fabs(answers.back().q[i] - answers.front().q[i]));
+  CHECK(moved > 1e-3);  // the backlog's answers move the arm
+  CHECK(r.servo.stalls() == 0);
 }
