@@ -53,10 +53,11 @@ fs::path scratch(const std::string& name) {
   return p;
 }
 
-// A port of its own per variant and process: ttl=0 keeps it on this host; the 8 MB buffer
-// keeps camera frames and EPISODE datagrams from being dropped under load.
+// A port of its own per variant and process (8900-9099: no other test uses them); ttl=0 keeps
+// it on this host; the 8 MB buffer keeps camera frames and EPISODE datagrams from being
+// dropped under load.
 std::string url(int variant) {
-  return "udpm://239.255.76.67:" + std::to_string(8600 + (::getpid() % 100) * 2 + variant) +
+  return "udpm://239.255.76.67:" + std::to_string(8900 + (::getpid() % 100) * 2 + variant) +
          "?ttl=0&recv_buf_size=8388608";
 }
 
