@@ -197,6 +197,11 @@ void Monitor::source_down(const std::string& source, const std::string& fault, b
   c.deadline_s = c.expiry_s + params_.deadline_s;
 }
 
+void Monitor::set_quiet(bool quiet) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  quiet_ = quiet;
+}
+
 void Monitor::source_up() {
   std::lock_guard<std::mutex> lock(mutex_);
   if (check_) check_->up = true;
@@ -278,7 +283,14 @@ void Monitor::on_message(const lcm::ReceiveBuffer* rbuf, const std::string& chan
 }
 
 void Monitor::on_state(const gap::arm_state_t& s, int64_t now) {
-  if (last_state_wall_ > 0) max_state_gap_wall_s_ = std::max(max_state_gap_wall_s_, static_cast<double>(now - last_state_wall_) * 1e-6);
+  if (last_state_wall_ > 0) {
+    const double gap = static_cast<double>(now - last_state_wall_) * 1e-6;
+    max_state_gap_wall_s_ = std::max(max_state_gap_wall_s_, gap);
+    if (quiet_) {
+      max_quiet_state_gap_wall_s_ = std::max(max_quiet_state_gap_wall_s_, gap);
+      if (gap > 0.02) ++quiet_stalls_;
+    }
+  }
   last_state_wall_ = now;
   templates_.state = s;
   templates_.have_state = true;
@@ -434,6 +446,8 @@ nlohmann::json Monitor::report() {
                                   {"motion_velocity", params_.motion_velocity}, {"motion_drift", params_.motion_drift},
                                   {"expiry_margin_s", params_.expiry_margin_s}}}};
   j["listener_max_arm_state_gap_wall_s"] = max_state_gap_wall_s_;
+  // Between faults the stack is whole: a long ARM_STATE silence there is the machine stalling.
+  j["stalls_between_faults"] = {{"max_arm_state_gap_wall_s", max_quiet_state_gap_wall_s_}, {"gaps_over_20ms", quiet_stalls_}};
   j["violations"] = {{"count", violation_count_}, {"by_kind", violations_by_kind_}, {"details", violation_details_}};
   return j;
 }

@@ -284,7 +284,9 @@ int run_soak(const SoakOptions& o) {
   std::string last_fault = "start";
   for (size_t i = 0; i < schedule.size() && !broken && !gap::stop_requested(); ++i) {
     const Fault& f = schedule[i];
+    monitor.set_quiet(true);
     sleep_s(std::min(f.gap_s, std::max(0.0, end_faults - now_s())));
+    monitor.set_quiet(false);
     if (now_s() + std::max(1.0, f.duration_s) > end_faults) break;
     const double fault_start = now_s();
     std::string target_down;  // a command path source whose stop starts an at-rest check
@@ -382,8 +384,10 @@ int run_soak(const SoakOptions& o) {
   launch.reset();
   reader.join();
   monitor.stop();
-  // SIGKILL to gap-launch kills gap-record too (PR_SET_PDEATHSIG): its last file may end cut.
-  if (o.kill_launch_at_end) record_life().killed = true;
+  // Every file gap-record announced; SIGKILL to gap-launch kills gap-record too
+  // (PR_SET_PDEATHSIG): then its last file may end cut.
+  RecorderLife& last_life = record_life();
+  if (o.kill_launch_at_end) last_life.killed = true;
 
   // The recordings: readable to the last complete event; every message of each channel's
   // seq runs present, except those lost while the recorder itself was frozen.

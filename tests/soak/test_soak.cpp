@@ -168,6 +168,7 @@ TEST_CASE("gap-launch killed with SIGKILL leaves no process of the stack behind"
   const auto report = nlohmann::json::parse(gap::testing::read_file((out / "report.json").string()));
   INFO("violations: " << report["violations"].dump(2));
   CHECK(report["stop"]["signal"] == "SIGKILL");
+  CHECK(report["recordings"].size() == 1);
   CHECK(report["stop"]["orphans"] == 0);
   CHECK(report["violations"]["count"] == 0);
   CHECK(r.code == 0);

@@ -85,6 +85,9 @@ class Monitor {
   /// seq run.)
   void source_up();
 
+  /// Between faults, on a healthy stack: ARM_STATE silences then measure machine stalls.
+  void set_quiet(bool quiet);
+
   /// Publishes hostile bytes, remembered so that the checks and the log check skip them.
   void inject(const Garbage& g);
   Templates templates();
@@ -128,6 +131,9 @@ class Monitor {
   int64_t last_state_wall_ = 0, last_command_wall_ = 0, last_chunk_wall_ = 0;
   int64_t last_state_utime_ = -1;
   double max_state_gap_wall_s_ = 0.0;   // listener-side stall indicator
+  bool quiet_ = false;
+  double max_quiet_state_gap_wall_s_ = 0.0;  // the same, only between faults
+  uint64_t quiet_stalls_ = 0;                // ARM_STATE silences > 20 ms between faults
   double last_chunk_end_s_ = 0.0;       // [s] sim time the newest real chunk covers to
   std::vector<double> last_cmd_q_;
   uint64_t commands_checked_ = 0, command_violations_ = 0;
