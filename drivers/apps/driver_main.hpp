@@ -60,6 +60,11 @@ int driver_main(int argc, char** argv, const DriverMain<Config>& d) {
   app.footer("Configuration keys (--config FILE, --set key=value):\n" + schema.describe());
   return run_main(app, argc, argv, [&]() {
     if (realtime) options.overrides.push_back("realtime.enable=true");
+    // Bus ids, models and directions belong to one arm: defaults would be a guess, so say what
+    // is missing instead of the first key the defaults leave empty (--print-config shows them).
+    if (options.config_file.empty() && !options.print_config)
+      throw ConfigError("command line", "", "--config is required: a driver has no safe default (e.g. config/" +
+                                                  std::string(d.name).substr(4) + ".toml)");
     if (!apply_standard_options(options, schema)) return 0;
     const std::string source = options.config_file.empty() ? "defaults" : options.config_file;
     const RobotModel model = load_robot(config.robot, schema.base_dir());
