@@ -112,7 +112,7 @@ void add_reliance_command(CLI::App& app, RelianceCommand& r) {
       "tool-down; 1 cm position noise: how far does it move?), per phase. Writes DIR/reliance.json, DIR/reliance.md "
       "and prints one line");
   CLI::App* c = r.cmd;
-  c->add_option("--policy", r.opt.policy, "Checkpoint (gap-train policy)")->required();
+  c->add_option("--policy", r.opt.policy, "Checkpoint (gap-train policy)")->required()->check(CLI::ExistingFile);
   c->add_option("--data", r.opt.data, "Dataset with the policy's cameras and horizon")->required();
   c->add_option("--pairs", r.opt.pairs, "Ordered episode pairs (from the val split; all episodes if it has < 2)")
       ->check(CLI::Range(1, 1000000))
@@ -166,7 +166,7 @@ void add_probe_command(CLI::App& app, ProbeCommand& p) {
       "itself. Writes DIR/probe.json and prints a table");
   CLI::App* c = p.cmd;
   ProbeOptions& o = p.opt;
-  c->add_option("--policy", o.policy, "Checkpoint (gap-train policy)")->required();
+  c->add_option("--policy", o.policy, "Checkpoint (gap-train policy)")->required()->check(CLI::ExistingFile);
   c->add_option("--data", o.data, "Dataset (normally the policy's own: train split trains, val split evaluates)")
       ->required();
   c->add_option("--epochs", o.epochs, "Probe training epochs")->check(CLI::Range(1, 100000))->capture_default_str();
@@ -256,8 +256,8 @@ void add_intervention_command(CLI::App& app, InterventionCommand& c) {
                              "The paper's intervention experiment: run --base; replace its actions by --switch's "
                              "for one --window-step window; success vs window position, with a PNG plot");
   CLI::App* s = c.cmd;
-  s->add_option("--base", c.base, "Base policy checkpoint (e.g. vision-only)")->required();
-  s->add_option("--switch", c.other, "Policy whose actions replace the base's in the window")->required();
+  s->add_option("--base", c.base, "Base policy checkpoint (e.g. vision-only)")->required()->check(CLI::ExistingFile);
+  s->add_option("--switch", c.other, "Policy whose actions replace the base's in the window")->required()->check(CLI::ExistingFile);
   s->add_option("--window", c.window, "Window length [policy steps]")->check(CLI::Range(1, 1000))->capture_default_str();
   s->add_option("--stride", c.stride, "Distance between window starts")->check(CLI::Range(1, 1000))->capture_default_str();
   s->add_option("--max-start", c.max_start, "Last window start")->check(CLI::Range(0, 100000))->capture_default_str();
@@ -272,6 +272,7 @@ struct Progress {
 };
 
 void write_table(const EvalCommand& e, const std::vector<RolloutResult>& all, const std::string& table) {
+  fs::create_directories(e.out);
   write_results_json(e.out + "/results.json", all);
   std::ofstream(e.out + "/results.md") << table;
 }
@@ -325,6 +326,7 @@ int run_intervention(const EvalCommand& e, const InterventionCommand& c, Evaluat
     j["windows"].push_back({{"start", start}, {"success_percent", rate}});
     all.insert(all.end(), r.begin(), r.end());
   }
+  fs::create_directories(e.out);
   write_results_json(e.out + "/results.json", all);
   std::ofstream(e.out + "/intervention.json") << j.dump(2) << "\n";
   plot_intervention(e.out + "/intervention.png", starts, rates, base_success,
@@ -362,9 +364,13 @@ int run_eval(EvalCommand& e, const InterventionCommand& inter) {
   servo.bind(schema);
   infer.bind(schema);
   if (!gap::apply_standard_options(e.options, schema)) return 0;
-  fs::create_directories(e.out);
+  // A missing checkpoint is a usage error, reported before anything is written (DIR is
+  // created when there are results to put in it, or a live stack's files).
+  for (const auto& spec : split(e.policies))
+    if (spec != "expert" && !fs::is_regular_file(spec)) throw gap::ConfigError("--policy", "policy", "no such checkpoint: " + spec);
   if (e.live) {
     if (*inter.cmd) throw gap::ConfigError("--live", "intervention", "the intervention experiment runs in lockstep only");
+    fs::create_directories(e.out);
     return run_live_eval(e);
   }
   const auto robot = gap::RobotModel::load(servo.robot);
