@@ -240,7 +240,7 @@ void add_dataset_command(CLI::App& app, DatasetArgs& da, CLI::App*& cmd) {
       "(docs/RECORDING.md); no episode: exit 1, nothing written");
   CLI::App* ds = cmd;
   ds->fallthrough();
-  ds->add_option("--logs", da.logs, "Log files or directories")->required();
+  ds->add_option("--logs", da.logs, "Log files or directories")->required()->check(CLI::ExistingPath);  // a typo: exit 2
   ds->add_option("--out", da.out, "Output dataset directory")->required();
   ds->add_flag("--all", da.all, "Keep unsuccessful episodes too");
   ds->add_option("--cameras", da.cameras, "NAME=CHANNEL per camera (default wrist=CAMERA_WRIST front=CAMERA_FRONT)");
