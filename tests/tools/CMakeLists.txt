@@ -23,3 +23,6 @@ add_dependencies(test_tools_bench_cli gap-bench)
 foreach(b ${gap_bench_names})
   add_dependencies(test_tools_bench_cli gap-bench-${b})
 endforeach()
+# The command-line contract of every gap-* in build/bin (found at test time): --help, an
+# unknown option, a bad number, --print-config; docs/DEVELOPING.md "Command-line contract".
+gap_add_test(test_tools_cli_contract SOURCES test_cli_contract.cpp LIBS gap::common gap_test_support LABELS tools TIMEOUT 900)

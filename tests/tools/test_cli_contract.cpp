@@ -1,0 +1,333 @@
+// The command-line contract of every executable (docs/DEVELOPING.md, "Command-line contract"):
+// each gap-* in build/bin, found at test time so a new one is covered without editing this
+// file, and each of its subcommands (from its --help), run in an empty working directory
+// (also its $HOME and $TMPDIR) on an LCM URL of its own:
+//   --help                    exit 0, prints a usage, writes nothing, returns at once (no work);
+//   an unknown option         exit 2, one line on stderr naming it (first, before "X is required");
+//   a bad numeric value       exit 2, one line; the output paths it was given are not created;
+//   --print-config (if any)   exit 0 without the run's required inputs, writes nothing.
+// Then the edges issue 19 found, one by one.
+#include <catch2/catch.hpp>
+
+#include <signal.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <chrono>
+#include <filesystem>
+#include <regex>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "gap/common/child_process.hpp"
+#include "run_process.hpp"
+
+extern char** environ;
+
+namespace fs = std::filesystem;
+
+namespace {
+
+const fs::path kBin = fs::path(GAP_BINARY_DIR) / "bin";
+
+// Executables that cannot follow the walk, each with why. Keep it empty where possible.
+const std::vector<std::string> kSkip = {};
+
+// Seconds a --help or a usage error may take: a torch-linked binary loads ~300 MB of
+// libraries, which a loaded 2-core VM can stretch to seconds; work (a benchmark, a driver
+// waiting for its bus) takes far longer or never ends.
+constexpr double kQuickS = 30.0;
+
+struct Run {
+  int code = -1;
+  bool timed_out = false;
+  double seconds = 0;
+  std::string out, err;
+  std::vector<std::string> left_behind;  ///< what the run left in its empty working directory
+};
+
+/// A fresh empty directory per run, and a scratch one beside it for the captured output.
+class Sandbox {
+ public:
+  Sandbox() {
+    root_ = fs::temp_directory_path() / ("gap_cli_contract_" + std::to_string(getpid()));
+    fs::create_directories(root_);
+  }
+  ~Sandbox() {
+    std::error_code ec;
+    fs::remove_all(root_, ec);
+  }
+  Sandbox(const Sandbox&) = delete;
+  Sandbox& operator=(const Sandbox&) = delete;
+
+  /// `argv` in a new empty directory, which is also its cwd, $HOME and $TMPDIR; stdin from
+  /// /dev/null; killed (its whole group) after `limit_s`. `{dir}` in an argument is replaced
+  /// by that directory.
+  Run run(std::vector<std::string> argv, double limit_s = kQuickS) {
+    const fs::path dir = root_ / ("run" + std::to_string(++n_));
+    const fs::path out = root_ / ("out" + std::to_string(n_)), err = root_ / ("err" + std::to_string(n_));
+    fs::create_directories(dir);
+    for (auto& a : argv)
+      for (size_t p = a.find("{dir}"); p != std::string::npos; p = a.find("{dir}")) a.replace(p, 5, dir.string());
+    gap::ChildSpec spec;
+    // ChildSpec sends stdout and stderr to one file; the shell splits stderr off and enters the directory.
+    spec.argv = {"/bin/sh", "-c", "cd \"$1\" || exit 126; e=$2; shift 2; exec \"$@\" 2>\"$e\"", "sh", dir.string(),
+                 err.string()};
+    spec.argv.insert(spec.argv.end(), argv.begin(), argv.end());
+    for (char** e = environ; *e != nullptr; ++e) {
+      const std::string kv = *e;
+      if (kv.rfind("HOME=", 0) != 0 && kv.rfind("TMPDIR=", 0) != 0 && kv.rfind("LCM_DEFAULT_URL=", 0) != 0)
+        spec.env.push_back(kv);
+    }
+    spec.env.push_back("HOME=" + dir.string());
+    spec.env.push_back("TMPDIR=" + dir.string());
+    // In-process only: nothing here needs the bus, and a process that wrongly starts work
+    // then disturbs no one (and waits, which the time limit catches).
+    spec.env.push_back("LCM_DEFAULT_URL=memq://");
+    spec.own_group = true;
+    spec.death_signal = SIGKILL;
+    spec.output = out.string();
+    spec.stdin_null = true;
+    Run r;
+    const auto t0 = std::chrono::steady_clock::now();
+    {
+      gap::ChildProcess child(spec);
+      const auto deadline = t0 + std::chrono::duration<double>(limit_s);
+      while (child.poll() < 0 && std::chrono::steady_clock::now() < deadline)
+        std::this_thread::sleep_for(std::chrono::milliseconds(10));
+      r.timed_out = child.poll() < 0;
+      r.code = r.timed_out ? child.stop(SIGKILL, 5.0) : child.poll();
+    }
+    r.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    r.out = gap::testing::read_file(out.string());
+    r.err = gap::testing::read_file(err.string());
+    for (const auto& e : fs::recursive_directory_iterator(dir)) r.left_behind.push_back(e.path().string());
+    return r;
+  }
+
+ private:
+  fs::path root_;
+  int n_ = 0;
+};
+
+std::string join(const std::vector<std::string>& v) {
+  std::string s;
+  for (const auto& a : v) s += (s.empty() ? "" : " ") + a;
+  return s;
+}
+
+/// One command to walk: an executable, or an executable and one of its subcommands.
+struct Command {
+  std::vector<std::string> argv;  ///< full path of the executable, then the subcommand
+  std::string help;               ///< its --help
+  std::string name() const {
+    std::vector<std::string> v = argv;
+    v[0] = fs::path(v[0]).filename().string();
+    return join(v);
+  }
+};
+
+/// Subcommand names from CLI11's "Subcommands:" section (two-space indent, then the name).
+std::vector<std::string> subcommands_in(const std::string& help) {
+  std::vector<std::string> names;
+  std::istringstream in(help);
+  bool inside = false;
+  static const std::regex entry(R"(^  ([a-z][a-z0-9_-]*)(\s{2,}.*)?$)");
+  for (std::string line; std::getline(in, line);) {
+    if (line == "Subcommands:") {
+      inside = true;
+      continue;
+    }
+    if (!inside) continue;
+    if (line.empty() || line[0] != ' ') break;
+    std::smatch m;
+    if (std::regex_match(line, m, entry)) names.push_back(m[1]);
+  }
+  return names;
+}
+
+/// Every gap-* executable in build/bin, and their subcommands, each with its --help.
+std::vector<Command> commands(Sandbox& box) {
+  std::vector<std::string> exes;
+  for (const auto& e : fs::directory_iterator(kBin)) {
+    const std::string name = e.path().filename().string();
+    if (name.rfind("gap-", 0) != 0 || !e.is_regular_file() || access(e.path().c_str(), X_OK) != 0) continue;
+    if (std::find(kSkip.begin(), kSkip.end(), name) != kSkip.end()) continue;
+    exes.push_back(e.path().string());
+  }
+  std::sort(exes.begin(), exes.end());
+  std::vector<Command> all;
+  for (const auto& exe : exes) {
+    Command c{{exe}, box.run({exe, "--help"}).out};
+    const auto subs = subcommands_in(c.help);
+    all.push_back(c);
+    for (const auto& sub : subs) all.push_back({{exe, sub}, box.run({exe, sub, "--help"}).out});
+  }
+  return all;
+}
+
+std::vector<std::string> with(std::vector<std::string> argv, const std::vector<std::string>& more) {
+  argv.insert(argv.end(), more.begin(), more.end());
+  return argv;
+}
+
+/// stderr is one non-empty line.
+bool one_line(const std::string& err) {
+  std::string s = err;
+  while (!s.empty() && s.back() == '\n') s.pop_back();
+  return !s.empty() && s.find('\n') == std::string::npos;
+}
+
+/// The first option whose help shows a number (CLI11: "--epochs INT", "--rate FLOAT=30").
+std::string numeric_option(const std::string& help) {
+  static const std::regex opt(R"(^\s+(?:-\w,)?(--[a-z0-9][a-z0-9_-]*) (INT|UINT|FLOAT|NUMBER)\b.*)");
+  std::istringstream in(help);
+  for (std::string line; std::getline(in, line);) {
+    std::smatch m;
+    if (std::regex_match(line, m, opt)) return m[1];
+  }
+  return {};
+}
+
+/// The options that name something a run writes (--out, --dir, --record, --plot-out, ...).
+std::vector<std::string> output_options(const std::string& help) {
+  static const std::regex opt(R"(^\s+(?:-\w,)?(--(?:out|output|dir|record|[a-z-]*-out|out-[a-z-]*)) TEXT\b.*)");
+  std::vector<std::string> found;
+  std::istringstream in(help);
+  for (std::string line; std::getline(in, line);) {
+    std::smatch m;
+    if (std::regex_match(line, m, opt)) found.push_back(m[1]);
+  }
+  return found;
+}
+
+bool lists(const std::string& help, const std::string& flag) {
+  return help.find("  " + flag + " ") != std::string::npos || help.find("  " + flag + "\n") != std::string::npos;
+}
+
+/// The report of one run, for INFO.
+std::string report(const std::string& what, const Run& r) {
+  std::ostringstream s;
+  s << what << ": exit " << r.code << (r.timed_out ? " (killed: too slow)" : "") << " after " << r.seconds
+    << " s\n--- stdout (" << r.out.size() << " bytes):\n"
+    << r.out.substr(0, 600) << "\n--- stderr:\n"
+    << r.err.substr(0, 1200) << "\n--- left behind: " << join(r.left_behind);
+  return s.str();
+}
+
+void check_usage_error(const std::string& what, const Run& r, const std::string& names) {
+  INFO(report(what, r));
+  CHECK_FALSE(r.timed_out);
+  CHECK(r.code == 2);
+  CHECK(one_line(r.err));
+  CHECK_THAT(r.err, Catch::Contains(names));
+  CHECK_THAT(r.err, !Catch::Contains("frame #") && !Catch::Contains("Exception raised from"));
+  CHECK(r.left_behind.empty());
+}
+
+}  // namespace
+
+TEST_CASE("every executable prints its usage for --help and exits 0 at once without writing anything", "[tools][cli]") {
+  Sandbox box;
+  const auto cmds = commands(box);
+  REQUIRE(cmds.size() >= 20);  // build/bin was found and filled
+  for (const auto& c : cmds) {
+    const Run r = box.run(with(c.argv, {"--help"}));
+    INFO(report(c.name() + " --help", r));
+    CHECK_FALSE(r.timed_out);
+    CHECK(r.code == 0);
+    std::string lower = r.out;
+    std::transform(lower.begin(), lower.end(), lower.begin(), [](unsigned char ch) { return std::tolower(ch); });
+    CHECK_THAT(lower, Catch::Contains("usage"));
+    CHECK(r.left_behind.empty());
+  }
+}
+
+TEST_CASE("every executable exits 2 on an unknown option with one line naming it", "[tools][cli]") {
+  Sandbox box;
+  for (const auto& c : commands(box)) {
+    const Run r = box.run(with(c.argv, {"--no-such-option-19"}));
+    check_usage_error(c.name() + " --no-such-option-19", r, "--no-such-option-19");
+    CHECK(r.out.empty());
+  }
+}
+
+TEST_CASE("every executable exits 2 on a bad numeric value and creates none of its output paths", "[tools][cli]") {
+  Sandbox box;
+  int checked = 0;
+  for (const auto& c : commands(box)) {
+    const std::string opt = numeric_option(c.help);
+    if (opt.empty()) continue;  // it takes no number
+    std::vector<std::string> argv = c.argv;
+    // Output paths first, inside the (empty) working directory: a run that starts anyway
+    // would create them there.
+    for (const auto& out : output_options(c.help)) argv = with(argv, {out, "{dir}/made-by" + out});
+    argv = with(argv, {opt, "x19"});
+    const Run r = box.run(argv);
+    check_usage_error(c.name() + " ... " + opt + " x19", r, opt);
+    ++checked;
+  }
+  CHECK(checked >= 20);
+}
+
+TEST_CASE("every executable with --print-config prints the configuration without the run's required inputs and writes nothing", "[tools][cli]") {
+  Sandbox box;
+  int checked = 0;
+  for (const auto& c : commands(box)) {
+    // A command that must be given a subcommand prints its configuration through one.
+    const bool needs_sub = c.help.find(" SUBCOMMAND") != std::string::npos && c.help.find("[SUBCOMMAND]") == std::string::npos;
+    if (!lists(c.help, "--print-config") || needs_sub) continue;
+    const Run r = box.run(with(c.argv, {"--print-config"}));
+    INFO(report(c.name() + " --print-config", r));
+    CHECK_FALSE(r.timed_out);
+    CHECK(r.code == 0);
+    CHECK_FALSE(r.out.empty());
+    CHECK(r.left_behind.empty());
+    ++checked;
+  }
+  CHECK(checked >= 10);
+}
+
+// The edges issue 19 listed, each as it was found.
+TEST_CASE("an unknown option is reported before a missing required one", "[tools][cli]") {
+  Sandbox box;
+  const std::vector<std::vector<std::string>> cases = {
+      {"gap-train", "policy", "--bogus"}, {"gap-train-policy", "--bogus"}, {"gap-echo", "--bogus"}};
+  for (const auto& args : cases) {
+    const Run r = box.run(with({(kBin / args[0]).string()}, {args.begin() + 1, args.end()}));
+    check_usage_error(join(args), r, "unknown option --bogus");
+  }
+  const Run epochs = box.run({(kBin / "gap-train").string(), "policy", "--epochs", "x"});
+  check_usage_error("gap-train policy --epochs x", epochs, "--epochs");
+}
+
+TEST_CASE("a missing checkpoint is one line and exit 2 in gap-eval and gap-infer and leaves no output", "[tools][cli]") {
+  Sandbox box;
+  const Run eval = box.run({(kBin / "gap-eval").string(), "--policy", "{dir}/missing.ckpt", "--episodes", "1", "--out", "{dir}/eval"});
+  check_usage_error("gap-eval --policy missing.ckpt", eval, "missing.ckpt");
+  const Run infer = box.run({(kBin / "gap-infer").string(), "--checkpoint", "{dir}/missing.ckpt"});
+  check_usage_error("gap-infer --checkpoint missing.ckpt", infer, "missing.ckpt");
+}
+
+TEST_CASE("gap-train dataset on a missing log path exits 2 and writes no dataset", "[tools][cli]") {
+  Sandbox box;
+  const Run r = box.run({(kBin / "gap-train").string(), "dataset", "--logs", "{dir}/nope", "--out", "{dir}/ds"});
+  check_usage_error("gap-train dataset --logs nope", r, "nope");
+}
+
+TEST_CASE("gap-record on a directory it cannot create exits 2 with one line", "[tools][cli]") {
+  Sandbox box;
+  const Run r = box.run({(kBin / "gap-record").string(), "--dir", "/proc/nope", "--duration-s", "1"});
+  check_usage_error("gap-record --dir /proc/nope", r, "/proc/nope");
+}
+
+TEST_CASE("a driver without --config says that it needs one", "[tools][cli]") {
+  Sandbox box;
+  for (const char* driver : {"gap-driver-can", "gap-driver-serial"}) {
+    const Run r = box.run({(kBin / driver).string()});
+    check_usage_error(driver, r, "--config is required");
+  }
+}
