@@ -156,7 +156,7 @@ TEST_CASE("two minutes of chaos on the live stack without a violation", "[soak][
   CHECK(report["rest_checks"]["started"].get<int>() >= 1);
   CHECK(report["stop"]["orphans"] == 0);
   CHECK(report["recordings"].size() >= 1);
-  fs::remove_all(out);
+  if (report["violations"]["count"] == 0) fs::remove_all(out);  // else kept: the evidence
 }
 
 TEST_CASE("gap-launch killed with SIGKILL leaves no process of the stack behind", "[soak][process]") {
