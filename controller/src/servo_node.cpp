@@ -62,6 +62,10 @@ void ServoNode::on_state(const gap::arm_state_t& msg) noexcept {
       rt_log(LogLevel::kWarn,
              "servo: stalled for %lld ms with ARM_STATE queued: fault, skipping the backlog, re-sync on the newest",
              static_cast<long long>((arrival_us - last_arrival_us_) / 1000));
+    }
+    if (timed_out_) {
+      // After a stall, or a watchdog timeout that poll() saw first (the servo stopped between
+      // two polls), whatever queued meanwhile is old: re-sync on the newest state only.
       last_arrival_us_ = arrival_us;
       draining_ = true;
       return;

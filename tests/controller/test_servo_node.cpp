@@ -170,7 +170,8 @@ namespace {
 /// SIGSTOPped gap-servo finds its socket after SIGCONT. The arm (a perfect one) held its last
 /// command meanwhile, as gap-sim and the drivers do. Returns the commands that answered the
 /// backlog, after one poll().
-std::vector<gap::arm_command_t> stall_with_backlog(NodeRig& r, int backlog, int64_t watchdog_ms) {
+std::vector<gap::arm_command_t> stall_with_backlog(NodeRig& r, int backlog, int64_t watchdog_ms,
+                                                   bool poll_first = false) {
   auto chunk = gap::controller::testing::ee_chunk(r.arm.state.utime, 1, Eigen::Vector3d(0.30, 0.10, 0.25), kDown);
   r.tick();
   chunk.obs_utime = r.arm.state.utime;
@@ -182,7 +183,13 @@ std::vector<gap::arm_command_t> stall_with_backlog(NodeRig& r, int backlog, int6
     r.arm.state.utime += 1000;
     ++r.arm.state.seq;
     r.state_pub.publish(&r.arm.state);
+    if (k == backlog / 2) {  // the policy went on meanwhile: a chunk from the stall's middle, queued too
+      auto stale = gap::controller::testing::ee_chunk(r.arm.state.utime, 2, Eigen::Vector3d(0.40, -0.10, 0.35), kDown);
+      r.chunk_pub.publish(&stale);
+    }
   }
+  // The servo stopped just before its poll(): on waking, the watchdog fires first.
+  if (poll_first) r.servo.poll(gap::monotonic_us());
   r.node.handle_pending();  // the whole backlog reaches the servo
   r.servo.poll(gap::monotonic_us());
   r.node.handle_pending();  // its answers reach us
@@ -204,7 +211,9 @@ TEST_CASE("node: a stalled servo skips the queued ARM_STATEs and holds where the
   constexpr int64_t kWatchdogMs = 1000;
   NodeRig r(long_watchdog_config(kWatchdogMs));
   r.servo.guard_stalls(true);
-  const std::vector<gap::arm_command_t> answers = stall_with_backlog(r, 500, kWatchdogMs);
+  const bool poll_first = GENERATE(false, true);
+  CAPTURE(poll_first);
+  const std::vector<gap::arm_command_t> answers = stall_with_backlog(r, 500, kWatchdogMs, poll_first);
   // One answer, to the newest state, holding its measured position: nothing replayed.
   REQUIRE(answers.size() == 1);
   CHECK(answers[0].state_seq == r.arm.state.seq);
@@ -212,16 +221,17 @@ TEST_CASE("node: a stalled servo skips the queued ARM_STATEs and holds where the
     CHECK(answers[0].q[i] == Approx(r.arm.state.q[i]).margin(1e-12));
     CHECK(answers[0].dq[i] == 0.0);
   }
-  CHECK(r.servo.stalls() == 1);
+  CHECK(r.servo.stalls() == (poll_first ? 0 : 1));  // else the watchdog counted it
   CHECK(r.servo.status().state_timeouts == 1);
-  // No motion until a fresh chunk: a second of ticks stays where the stall found the arm.
+  // No motion until a fresh chunk (the one queued during the stall is not): a second of
+  // ticks stays where the stall found the arm.
   r.arm.next(answers[0]);
   const std::vector<double> q_hold = r.arm.state.q;
   for (int k = 0; k < 1000; ++k) REQUIRE(r.tick() == 1);
   for (size_t i = 0; i < q_hold.size(); ++i) CHECK(r.arm.state.q[i] == Approx(q_hold[i]).margin(1e-12));
   CHECK(r.servo.core().state() == kHolding);
   // A fresh chunk moves it again.
-  auto fresh = gap::controller::testing::ee_chunk(r.arm.state.utime, 2, Eigen::Vector3d(0.35, 0.0, 0.30), kDown);
+  auto fresh = gap::controller::testing::ee_chunk(r.arm.state.utime, 3, Eigen::Vector3d(0.35, 0.0, 0.30), kDown);
   r.chunk_pub.publish(&fresh);
   for (int k = 0; k < 50; ++k) r.tick();
   CHECK(r.servo.core().state() == kTracking);
