@@ -122,7 +122,8 @@ std::string join(const std::vector<std::string>& v) {
 /// One command to walk: an executable, or an executable and one of its subcommands.
 struct Command {
   std::vector<std::string> argv;  ///< full path of the executable, then the subcommand
-  std::string help;               ///< its --help
+  Run help_run;                   ///< its --help, run in a sandbox
+  std::string help;               ///< what that printed
   std::string name() const {
     std::vector<std::string> v = argv;
     v[0] = fs::path(v[0]).filename().string();
@@ -161,10 +162,13 @@ std::vector<Command> commands(Sandbox& box) {
   std::sort(exes.begin(), exes.end());
   std::vector<Command> all;
   for (const auto& exe : exes) {
-    Command c{{exe}, box.run({exe, "--help"}).out};
-    const auto subs = subcommands_in(c.help);
-    all.push_back(c);
-    for (const auto& sub : subs) all.push_back({{exe, sub}, box.run({exe, sub, "--help"}).out});
+    Run top = box.run({exe, "--help"});
+    const auto subs = subcommands_in(top.out);
+    all.push_back({{exe}, top, top.out});
+    for (const auto& sub : subs) {
+      Run r = box.run({exe, sub, "--help"});
+      all.push_back({{exe, sub}, r, r.out});
+    }
   }
   return all;
 }
@@ -235,7 +239,7 @@ TEST_CASE("every executable prints its usage for --help and exits 0 at once with
   const auto cmds = commands(box);
   REQUIRE(cmds.size() >= 20);  // build/bin was found and filled
   for (const auto& c : cmds) {
-    const Run r = box.run(with(c.argv, {"--help"}));
+    const Run& r = c.help_run;
     INFO(report(c.name() + " --help", r));
     CHECK_FALSE(r.timed_out);
     CHECK(r.code == 0);
