@@ -521,10 +521,9 @@ Expanded expand(const std::string& text, const std::string& source, const Launch
       if (lt->get(top) != nullptr) fail(source, "[launch]", std::string(top) + " goes at the top of the file, before [launch]");
     for (auto&& [k, v] : *lt) v.visit([&, key = k](auto&& x) { launch.insert_or_assign(key, x); });
   }
-  if (const toml::node* pn = root.get("process")) {
-    toml::array* own = root.get("process")->as_array();
+  if (toml::node* pn = root.get("process")) {
+    toml::array* own = pn->as_array();
     if (own == nullptr) fail(source, "top level", "process must be an array of tables: [[process]]");
-    (void)pn;
     for (size_t i = 0; i < own->size(); ++i) {
       toml::table* p = (*own)[i].as_table();
       if (p == nullptr) {  // parse_process says what is wrong with it
