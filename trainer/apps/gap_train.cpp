@@ -78,6 +78,10 @@ int run_dataset(const DatasetArgs& a) {
   o.source_prefix = a.source_prefix;
   o.val_fraction = a.val_fraction;
   o.split_seed = static_cast<uint64_t>(a.split_seed);
+  // A path that does not exist is a typo (exit 2), not an unreadable log; checked after the
+  // configuration so that its errors come first.
+  for (const auto& p : a.logs)
+    if (!fs::exists(p)) throw gap::ConfigError("--logs", "logs", "no such file or directory: " + p);
   const auto files = expand_log_paths(a.logs);
   if (files.empty()) throw gap::ConfigError("--logs", "logs", "no log files found");
   Progress progress(!a.no_progress);
@@ -240,7 +244,7 @@ void add_dataset_command(CLI::App& app, DatasetArgs& da, CLI::App*& cmd) {
       "(docs/RECORDING.md); no episode: exit 1, nothing written");
   CLI::App* ds = cmd;
   ds->fallthrough();
-  ds->add_option("--logs", da.logs, "Log files or directories")->required()->check(CLI::ExistingPath);  // a typo: exit 2
+  ds->add_option("--logs", da.logs, "Log files or directories")->required();
   ds->add_option("--out", da.out, "Output dataset directory")->required();
   ds->add_flag("--all", da.all, "Keep unsuccessful episodes too");
   ds->add_option("--cameras", da.cameras, "NAME=CHANNEL per camera (default wrist=CAMERA_WRIST front=CAMERA_FRONT)");
