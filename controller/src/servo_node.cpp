@@ -50,28 +50,40 @@ ServoNode::~ServoNode() = default;
 void ServoNode::on_state(const gap::arm_state_t& msg) noexcept {
   const int64_t t0 = mono_ns();
   const int64_t arrival_us = t0 / 1000;
-  if (guard_stalls_) {
-    if (draining_) {  // part of the backlog: poll() answers only the newest (state_sub_.latest())
-      last_arrival_us_ = arrival_us;
-      return;
-    }
+  if (guard_stalls_ && !admit_after_stall(msg, arrival_us)) return;
+  tick(msg, t0);
+}
+
+bool ServoNode::admit_after_stall(const gap::arm_state_t& msg, int64_t arrival_us) noexcept {
+  if (!draining_) {
     if (have_state_ && !timed_out_ && arrival_us - last_arrival_us_ > watchdog_us_) {
       ++stalls_;
       timed_out_ = true;
       core_->on_state_timeout();
-      rt_log(LogLevel::kWarn,
-             "servo: stalled for %lld ms with ARM_STATE queued: fault, skipping the backlog, re-sync on the newest",
+      rt_log(LogLevel::kWarn, "servo: stalled for %lld ms with ARM_STATE queued: fault, skipping the backlog",
              static_cast<long long>((arrival_us - last_arrival_us_) / 1000));
     }
-    if (timed_out_) {
-      // After a stall, or a watchdog timeout that poll() saw first (the servo stopped between
-      // two polls), whatever queued meanwhile is old: re-sync on the newest state only.
-      last_arrival_us_ = arrival_us;
-      draining_ = true;
-      return;
-    }
+    if (!timed_out_) return true;
+    // After a stall, or a watchdog timeout that poll() saw first (the servo stopped between
+    // two polls), what queued meanwhile is old, and LCM's receive thread may still be
+    // handing it over: answer nothing until states arrive live again.
+    draining_ = true;
+    live_pairs_ = 0;
+    drain_start_us_ = arrival_us;
+  } else {
+    // A backlog arrives microseconds apart while its stamps advance a period each; live
+    // states arrive about as far apart as their stamps are.
+    const int64_t d_arrival = arrival_us - drain_prev_arrival_us_;
+    const int64_t d_stamp = msg.utime - drain_prev_utime_;
+    live_pairs_ = (d_stamp > 0 && 2 * d_arrival >= d_stamp) ? live_pairs_ + 1 : 0;
   }
-  tick(msg, t0);
+  drain_prev_arrival_us_ = arrival_us;
+  drain_prev_utime_ = msg.utime;
+  last_arrival_us_ = arrival_us;
+  if (live_pairs_ < kLivePairs && arrival_us - drain_start_us_ < kMaxDrainUs) return false;
+  // Live again (or draining for too long to be a backlog): the core re-syncs on this state.
+  draining_ = false;
+  return true;
 }
 
 void ServoNode::tick(const gap::arm_state_t& msg, int64_t t0_ns) noexcept {
@@ -127,11 +139,6 @@ void ServoNode::publish_status(int64_t utime) noexcept {
 }
 
 void ServoNode::poll(int64_t now_monotonic_us) {
-  if (draining_) {
-    draining_ = false;
-    if (const gap::arm_state_t* newest = state_sub_.latest()) tick(*newest, mono_ns());
-    return;
-  }
   if (have_state_ && !timed_out_ && now_monotonic_us - last_arrival_us_ > watchdog_us_) {
     timed_out_ = true;
     core_->on_state_timeout();

@@ -166,10 +166,10 @@ TEST_CASE("node: garbage bytes on every input channel are counted, never fatal",
 
 namespace {
 /// Track a chunk that moves the tool, then stall this thread for longer than the watchdog
-/// while `backlog` ARM_STATEs queue up (memq delivers them on the next handle), as a
-/// SIGSTOPped gap-servo finds its socket after SIGCONT. The arm (a perfect one) held its last
-/// command meanwhile, as gap-sim and the drivers do. Returns the commands that answered the
-/// backlog, after one poll().
+/// while `backlog` ARM_STATEs (and a chunk from the stall's middle) queue up (memq delivers
+/// them on the next handle), as a SIGSTOPped gap-servo finds its socket after SIGCONT. The
+/// arm (a perfect one) held its last command meanwhile, as gap-sim and the drivers do.
+/// Returns the commands that answered the backlog.
 std::vector<gap::arm_command_t> stall_with_backlog(NodeRig& r, int backlog, int64_t watchdog_ms,
                                                    bool poll_first = false) {
   auto chunk = gap::controller::testing::ee_chunk(r.arm.state.utime, 1, Eigen::Vector3d(0.30, 0.10, 0.25), kDown);
@@ -183,7 +183,7 @@ std::vector<gap::arm_command_t> stall_with_backlog(NodeRig& r, int backlog, int6
     r.arm.state.utime += 1000;
     ++r.arm.state.seq;
     r.state_pub.publish(&r.arm.state);
-    if (k == backlog / 2) {  // the policy went on meanwhile: a chunk from the stall's middle, queued too
+    if (k == backlog / 2) {  // the policy went on meanwhile: its chunk is queued too
       auto stale = gap::controller::testing::ee_chunk(r.arm.state.utime, 2, Eigen::Vector3d(0.40, -0.10, 0.35), kDown);
       r.chunk_pub.publish(&stale);
     }
@@ -213,28 +213,60 @@ TEST_CASE("node: a stalled servo skips the queued ARM_STATEs and holds where the
   r.servo.guard_stalls(true);
   const bool poll_first = GENERATE(false, true);
   CAPTURE(poll_first);
-  const std::vector<gap::arm_command_t> answers = stall_with_backlog(r, 500, kWatchdogMs, poll_first);
-  // One answer, to the newest state, holding its measured position: nothing replayed.
-  REQUIRE(answers.size() == 1);
-  CHECK(answers[0].state_seq == r.arm.state.seq);
-  for (size_t i = 0; i < r.arm.state.q.size(); ++i) {
-    CHECK(answers[0].q[i] == Approx(r.arm.state.q[i]).margin(1e-12));
-    CHECK(answers[0].dq[i] == 0.0);
-  }
+  CHECK(stall_with_backlog(r, 500, kWatchdogMs, poll_first).empty());  // nothing replayed
   CHECK(r.servo.stalls() == (poll_first ? 0 : 1));  // else the watchdog counted it
   CHECK(r.servo.status().state_timeouts == 1);
+  CHECK(r.servo.core().state() == kFault);
+  // States arriving live again (at least a period apart: sleep_for never wakes early): the
+  // first two are not answered yet, the third re-syncs where the arm is.
+  const std::vector<double> q_stall = r.arm.state.q;
+  r.arm.state.utime += 1000;  // the sim's next state (the last one of the backlog went out already)
+  ++r.arm.state.seq;
+  int answered = 0;
+  for (int k = 0; k < 3; ++k) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(2));
+    answered = r.tick();
+    CHECK(answered == (k == 2 ? 1 : 0));
+  }
+  REQUIRE(answered == 1);
+  CHECK(r.last.state_seq == r.arm.state.seq - 1);  // answered, and applied by the fake arm
+  for (size_t i = 0; i < q_stall.size(); ++i) {
+    CHECK(r.last.q[i] == Approx(q_stall[i]).margin(1e-12));
+    CHECK(r.last.dq[i] == 0.0);
+  }
   // No motion until a fresh chunk (the one queued during the stall is not): a second of
   // ticks stays where the stall found the arm.
-  r.arm.next(answers[0]);
-  const std::vector<double> q_hold = r.arm.state.q;
   for (int k = 0; k < 1000; ++k) REQUIRE(r.tick() == 1);
-  for (size_t i = 0; i < q_hold.size(); ++i) CHECK(r.arm.state.q[i] == Approx(q_hold[i]).margin(1e-12));
+  for (size_t i = 0; i < q_stall.size(); ++i) CHECK(r.arm.state.q[i] == Approx(q_stall[i]).margin(1e-12));
   CHECK(r.servo.core().state() == kHolding);
   // A fresh chunk moves it again.
   auto fresh = gap::controller::testing::ee_chunk(r.arm.state.utime, 3, Eigen::Vector3d(0.35, 0.0, 0.30), kDown);
   r.chunk_pub.publish(&fresh);
   for (int k = 0; k < 50; ++k) r.tick();
   CHECK(r.servo.core().state() == kTracking);
+}
+
+TEST_CASE("node: a stall guard keeps draining a backlog that arrives in bursts", "[node][watchdog][stall]") {
+  // LCM's receive thread may hand a backlog over in several batches: states that arrive
+  // faster than their stamps advance are never answered, however many batches.
+  constexpr int64_t kWatchdogMs = 1000;
+  NodeRig r(long_watchdog_config(kWatchdogMs));
+  r.servo.guard_stalls(true);
+  CHECK(stall_with_backlog(r, 200, kWatchdogMs).empty());
+  for (int batch = 0; batch < 5; ++batch) {
+    for (int k = 0; k < 100; ++k) {
+      r.arm.state.utime += 1000;
+      ++r.arm.state.seq;
+      r.state_pub.publish(&r.arm.state);
+    }
+    r.node.handle_pending();
+    r.servo.poll(gap::monotonic_us());
+    r.node.handle_pending();
+    gap::arm_command_t c{};
+    int answers = 0;
+    while (r.cmds.pop_into(&c)) ++answers;
+    CHECK(answers == 0);
+  }
 }
 
 TEST_CASE("node: without the stall guard (lockstep) every queued ARM_STATE is answered", "[node][watchdog][stall]") {

@@ -37,16 +37,17 @@ class ServoNode {
   ServoNode& operator=(const ServoNode&) = delete;
 
   /// Housekeeping outside the tick (watchdog on missing ARM_STATE, status while no state
-  /// arrives, the tick after a stall's backlog): call regularly with monotonic time, e.g.
-  /// after each node.handle_for(timeout), which drains everything queued.
+  /// arrives): call regularly with monotonic time, e.g. after each node.handle_for(timeout).
   void poll(int64_t now_monotonic_us);
 
   /// Real time only (gap-servo's loop, never lockstep): when this process itself was stalled
   /// for longer than the watchdog (SIGSTOP, a starved VM) while ARM_STATEs queued up,
   /// answering each of them now would replay the stall's stretch of trajectory within
   /// milliseconds: motion without a fresh chunk. With the guard on, the first state after
-  /// such a gap faults like a state timeout (chunks dropped), the backlog goes unanswered,
-  /// and the next poll() ticks once on the newest state: a re-sync, holding where the arm is.
+  /// such a gap (or after a watchdog timeout) faults like a state timeout (chunks dropped),
+  /// states are not answered until they arrive live again (kLivePairs in a row about as far
+  /// apart in arrival as in stamp, or kMaxDrainUs), and the first live one re-syncs: holding
+  /// where the arm is, until a chunk computed after it arrives.
   /// Off by default: in lockstep a gap in wall time is only the machine being slow.
   void guard_stalls(bool on) noexcept { guard_stalls_ = on; }
   /// Stalls the guard caught (each also counts as a state timeout).
@@ -62,6 +63,7 @@ class ServoNode {
  private:
   void on_state(const gap::arm_state_t& msg) noexcept;
   void tick(const gap::arm_state_t& msg, int64_t t0_ns) noexcept;
+  bool admit_after_stall(const gap::arm_state_t& msg, int64_t arrival_us) noexcept;
   void on_chunk(const gap::action_chunk_t& msg) noexcept;
   void on_estop(const gap::estop_t& msg) noexcept;
   void publish_status(int64_t utime) noexcept;
@@ -86,7 +88,13 @@ class ServoNode {
   bool have_state_ = false;
   bool timed_out_ = false;
   bool guard_stalls_ = false;
-  bool draining_ = false;  // a stall's backlog is being read; poll() ticks on the newest
+  static constexpr int kLivePairs = 3;
+  static constexpr int64_t kMaxDrainUs = 1000000;
+  bool draining_ = false;  // after a stall: states are not answered until they arrive live
+  int live_pairs_ = 0;
+  int64_t drain_start_us_ = 0;
+  int64_t drain_prev_arrival_us_ = 0;
+  int64_t drain_prev_utime_ = 0;
   int64_t stalls_ = 0;
   int64_t watchdog_us_ = 50000;
   int64_t status_period_us_ = 100000;
