@@ -1,6 +1,8 @@
 // gap-collect: scripted demonstrations in lockstep (sim + servo + expert in one process over
 // memq://), one LCM log per episode plus summary.json.
 #include <cstdio>
+#include <filesystem>
+#include <system_error>
 
 #include "gap/common/app.hpp"
 #include "gap/common/log.hpp"
@@ -45,6 +47,10 @@ struct CollectFlags {
     if (no_cameras) sim->camera.enabled = false;
     if (gap::sim_bridge::find_task(collect->task) == nullptr)
       throw gap::ConfigError("--task", "collect.task", "unknown task '" + collect->task + "'");
+    // A directory it cannot make is a usage error in one line, not a filesystem_error later.
+    std::error_code ec;
+    if (!collect->out_dir.empty()) std::filesystem::create_directories(collect->out_dir, ec);
+    if (ec) throw gap::ConfigError("--out", "collect.out_dir", "cannot create '" + collect->out_dir + "': " + ec.message());
   }
 };
 
