@@ -16,7 +16,7 @@ int main(int argc, char** argv) {
                "object position and the expert phase; R^2 on the validation split as JSON",
                "gap-train-probe"};
   ProbeOptions o;
-  app.add_option("--policy", o.policy, "checkpoint (gap-train-policy --out)")->required();
+  app.add_option("--policy", o.policy, "checkpoint (gap-train-policy --out)")->required()->check(CLI::ExistingFile);
   app.add_option("--data", o.data, "dataset (gap-train dataset) the policy can read")->required();
   app.add_option("--fit-split", o.fit_split, "split the ridge is fitted on")->capture_default_str();
   app.add_option("--eval-split", o.eval_split, "split R^2 is reported on")->capture_default_str();
