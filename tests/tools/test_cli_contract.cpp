@@ -308,12 +308,14 @@ TEST_CASE("an unknown option is reported before a missing required one", "[tools
   check_usage_error("gap-train policy --epochs x", epochs, "--epochs");
 }
 
-TEST_CASE("a missing checkpoint is one line and exit 2 in gap-eval and gap-infer and leaves no output", "[tools][cli]") {
+TEST_CASE("a missing checkpoint is one line and exit 2 in gap-eval and gap-infer and gap-train probe and leaves no output", "[tools][cli]") {
   Sandbox box;
   const Run eval = box.run({(kBin / "gap-eval").string(), "--policy", "{dir}/missing.ckpt", "--episodes", "1", "--out", "{dir}/eval"});
   check_usage_error("gap-eval --policy missing.ckpt", eval, "missing.ckpt");
   const Run infer = box.run({(kBin / "gap-infer").string(), "--checkpoint", "{dir}/missing.ckpt"});
   check_usage_error("gap-infer --checkpoint missing.ckpt", infer, "missing.ckpt");
+  const Run probe = box.run({(kBin / "gap-train").string(), "probe", "--policy", "{dir}/missing.ckpt", "--data", "{dir}"});
+  check_usage_error("gap-train probe --policy missing.ckpt", probe, "missing.ckpt");
 }
 
 TEST_CASE("gap-train dataset on a missing log path exits 2 and writes no dataset", "[tools][cli]") {
@@ -322,10 +324,12 @@ TEST_CASE("gap-train dataset on a missing log path exits 2 and writes no dataset
   check_usage_error("gap-train dataset --logs nope", r, "nope");
 }
 
-TEST_CASE("gap-record on a directory it cannot create exits 2 with one line", "[tools][cli]") {
+TEST_CASE("gap-record and gap-collect on a directory they cannot create exit 2 with one line", "[tools][cli]") {
   Sandbox box;
-  const Run r = box.run({(kBin / "gap-record").string(), "--dir", "/proc/nope", "--duration-s", "1"});
-  check_usage_error("gap-record --dir /proc/nope", r, "/proc/nope");
+  const Run record = box.run({(kBin / "gap-record").string(), "--dir", "/proc/nope", "--duration-s", "1"});
+  check_usage_error("gap-record --dir /proc/nope", record, "/proc/nope");
+  const Run collect = box.run({(kBin / "gap-collect").string(), "--episodes", "1", "--out", "/proc/nope"});
+  check_usage_error("gap-collect --out /proc/nope", collect, "/proc/nope");
 }
 
 TEST_CASE("a driver without --config says that it needs one", "[tools][cli]") {
