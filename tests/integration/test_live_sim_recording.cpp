@@ -223,17 +223,17 @@ std::vector<gap::episode_t> logged_episodes(const fs::path& logs) {
   return v;
 }
 
-/// Whether the recorder wrote every EPISODE event the test received. A recorder starved by a
-/// loaded machine can drop messages, an EPISODE event too (lcm-logger keeps LCM's default
-/// queue of 30 messages, ~30 ms of ARM_STATE). The dataset then follows the log, not the
-/// session, and the episode counts below cannot be checked (the pairing still is).
+/// Whether the recorder wrote every EPISODE event the test received. lcm-logger (LCM's default
+/// queue of 30 messages, ~30 ms of ARM_STATE) lost some on a loaded machine; gap-record's own
+/// writer queues 262144 messages, so a lost marker is now a failure (a lost episode in a
+/// user's data), not a reason to skip the episode counts.
 bool recorder_lost_none(const std::vector<int>& published, const fs::path& logs) {
   std::vector<int> logged;
   for (const auto& e : logged_episodes(logs)) logged.push_back(e.event);
   // Events after the test stopped listening may follow in the log.
   if (logged.size() >= published.size() && std::equal(published.begin(), published.end(), logged.begin())) return true;
-  WARN("the recorder lost " << published.size() - std::min(published.size(), logged.size())
-                            << " EPISODE event(s) under load; episode counts not checked");
+  FAIL_CHECK("the recorder lost " << published.size() - std::min(published.size(), logged.size())
+                                  << " EPISODE event(s)");
   return false;
 }
 
