@@ -40,34 +40,44 @@ bool apply_standard_options(const StandardOptions& options, ConfigSchema& schema
 
 namespace {
 
-/// The command line's first "--name" that the (sub)command it appears in does not know, or "".
+/// What a command line that CLI11 refused asks for, read without CLI11.
+struct Scan {
+  CLI::App* command = nullptr;  ///< the (sub)command it selects
+  std::string where;            ///< its name with its subcommands ("gap-train policy")
+  std::string unknown;          ///< the first "--name" that command does not know, or ""
+  bool help = false;            ///< -h / --help given
+};
+
 /// CLI11 reports a missing required option or positional before an unknown one ("--data is
-/// required" for a typo), so a parse error is checked for this first. `where` gets the
-/// command's name with its subcommands ("gap-train policy"). Options after "--" or after a
-/// prefix command (whose arguments belong to another program) are not looked at.
-std::string unknown_flag(CLI::App& app, int argc, char** argv, std::string* where) {
-  CLI::App* current = &app;
-  *where = app.get_name();
+/// required" for a typo), and runs validators (a file that must exist) before --help, so a
+/// parse error is checked for these first. Options after "--" or after a prefix command
+/// (whose arguments belong to another program) are not looked at.
+Scan scan(CLI::App& app, int argc, char** argv) {
+  Scan r{&app, app.get_name(), {}, false};
   for (int i = 1; i < argc; ++i) {
     const std::string arg = argv[i];
-    if (arg == "--" || current->get_prefix_command()) break;
+    if (arg == "--" || r.command->get_prefix_command()) break;
+    if (arg == "-h" || arg == "--help") {
+      r.help = r.help || r.command->get_help_ptr() != nullptr;
+      continue;
+    }
     if (arg.size() > 2 && arg.compare(0, 2, "--") == 0) {
       const std::string name = arg.substr(0, arg.find('='));
       bool known = false;
-      for (CLI::App* a = current; a != nullptr && !known; a = a->get_parent())
+      for (CLI::App* a = r.command; a != nullptr && !known; a = a->get_parent())
         known = a->get_option_no_throw(name) != nullptr;
-      if (!known) return name;
+      if (!known && r.unknown.empty()) r.unknown = name;
       continue;
     }
-    for (CLI::App* sub : current->get_subcommands([](CLI::App* s) { return !s->get_name().empty(); })) {
+    for (CLI::App* sub : r.command->get_subcommands([](CLI::App* s) { return !s->get_name().empty(); })) {
       if (sub->check_name(arg)) {
-        current = sub;
-        *where += " " + sub->get_name();
+        r.command = sub;
+        r.where += " " + sub->get_name();
         break;
       }
     }
   }
-  return {};
+  return r;
 }
 
 /// --print-config prints the configuration and exits: it needs none of a run's inputs, so
@@ -110,13 +120,17 @@ int run_main(CLI::App& app, int argc, char** argv, const std::function<int()>& b
   } catch (const CLI::Success& e) {
     return app.exit(e);  // --help
   } catch (const CLI::ParseError& e) {
-    std::string where;
-    const std::string unknown = unknown_flag(app, argc, argv, &where);
-    if (!unknown.empty())
-      std::fprintf(stderr, "%s: unknown option %s (%s --help lists the options)\n", where.c_str(), unknown.c_str(),
-                   where.c_str());
+    const Scan s = scan(app, argc, argv);
+    if (s.help) {  // --help wins over any other mistake on the line, and runs nothing
+      const std::string parents = s.command == &app ? "" : s.where.substr(0, s.where.rfind(' '));
+      std::fputs(s.command->help(parents).c_str(), stdout);
+      return 0;
+    }
+    if (!s.unknown.empty())
+      std::fprintf(stderr, "%s: unknown option %s (%s --help lists the options)\n", s.where.c_str(), s.unknown.c_str(),
+                   s.where.c_str());
     else
-      std::fprintf(stderr, "%s: %s (%s --help for usage)\n", where.c_str(), one_line(e.what()).c_str(), where.c_str());
+      std::fprintf(stderr, "%s: %s (%s --help for usage)\n", s.where.c_str(), one_line(e.what()).c_str(), s.where.c_str());
     return kExitConfigError;
   }
   try {
