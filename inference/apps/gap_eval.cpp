@@ -367,7 +367,7 @@ int run_eval(EvalCommand& e, const InterventionCommand& inter) {
   // A missing checkpoint is a usage error, reported before anything is written (DIR is
   // created when there are results to put in it, or a live stack's files).
   for (const auto& spec : split(e.policies))
-    if (spec != "expert" && !fs::is_regular_file(spec)) throw gap::ConfigError("--policy", "policy", "no such checkpoint: " + spec);
+    if (spec != "expert" && !fs::is_regular_file(spec)) throw gap::ConfigError("--policy", "policy", "no checkpoint file: " + spec);
   if (e.live) {
     if (*inter.cmd) throw gap::ConfigError("--live", "intervention", "the intervention experiment runs in lockstep only");
     fs::create_directories(e.out);

@@ -136,6 +136,6 @@ TEST_CASE("gap-eval --live: a checkpoint gap-infer cannot load stops the stack w
   CHECK(processes_mentioning("239.255.76.67:" + port).empty());
   // A missing checkpoint is refused before anything starts.
   const Exit m = gap_eval("--live --policy " + (test_dir() / "nope.ckpt").string() + " --out " + out.string());
-  CHECK(m.code == 1);
+  CHECK(m.code == 2);  // a usage error (docs/DEVELOPING.md, "Command-line contract")
   CHECK(m.err.find("no checkpoint file") != std::string::npos);
 }

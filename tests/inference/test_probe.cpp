@@ -164,8 +164,8 @@ TEST_CASE("gap-eval probe: bad checkpoints and datasets are clear errors, not cr
   SECTION("missing checkpoint") {
     const auto e = gap_eval("probe --policy " + (f.dir / "nope.ckpt").string() + " --data " + f.data + " --out " + out.string());
     CHECK_FALSE(e.signaled);
-    CHECK(e.code == 1);
-    CHECK(e.err.find("cannot load policy") != std::string::npos);
+    CHECK(e.code == 2);  // a usage error, like every missing input file (docs/DEVELOPING.md)
+    CHECK(e.err.find("nope.ckpt") != std::string::npos);
   }
   SECTION("garbage file") {
     const fs::path bad = f.dir / "garbage.ckpt";
@@ -186,7 +186,7 @@ TEST_CASE("gap-eval probe: bad checkpoints and datasets are clear errors, not cr
   SECTION("a checkpoint file that is a directory") {
     const auto e = gap_eval("probe --policy " + f.dir.string() + " --data " + f.data + " --out " + out.string());
     CHECK_FALSE(e.signaled);
-    CHECK(e.code == 1);
+    CHECK(e.code == 2);  // not a file: a usage error
   }
   SECTION("missing dataset") {
     const auto e = gap_eval("probe --policy " + f.ckpt + " --data " + (f.dir / "nodata").string() + " --out " + out.string());

@@ -214,8 +214,8 @@ TEST_CASE("gap-eval reliance: bad inputs are one-line errors with the right exit
   SECTION("missing checkpoint") {
     const auto e = gap_eval("reliance --policy " + (scratch() / "nope.ckpt").string() + " --data " + data + " --out " + out.string());
     CHECK_FALSE(e.signaled);
-    CHECK(e.code == 1);
-    CHECK(e.err.find("cannot load policy") != std::string::npos);
+    CHECK(e.code == 2);  // a usage error, like every missing input file (docs/DEVELOPING.md)
+    CHECK(e.err.find("nope.ckpt") != std::string::npos);
     CHECK(std::count(e.err.begin(), e.err.end(), '\n') == 1);
   }
   SECTION("a dataset with other cameras") {
