@@ -259,7 +259,7 @@ TEST_CASE("every executable exits 2 on an unknown option with one line naming it
   }
 }
 
-TEST_CASE("every executable exits 2 on a bad numeric value and creates none of its output paths", "[tools][cli]") {
+TEST_CASE("every executable exits 2 on a bad numeric value and creates none of its output paths unless --help is given too", "[tools][cli]") {
   Sandbox box;
   int checked = 0;
   for (const auto& c : commands(box)) {
@@ -272,6 +272,11 @@ TEST_CASE("every executable exits 2 on a bad numeric value and creates none of i
     argv = with(argv, {opt, "x19"});
     const Run r = box.run(argv);
     check_usage_error(c.name() + " ... " + opt + " x19", r, opt);
+    // --help wins over the mistake (CLI11 alone runs validators first) and still writes nothing.
+    const Run help = box.run(with(argv, {"--help"}));
+    INFO(report(c.name() + " ... " + opt + " x19 --help", help));
+    CHECK(help.code == 0);
+    CHECK(help.left_behind.empty());
     ++checked;
   }
   CHECK(checked >= 20);
@@ -316,6 +321,10 @@ TEST_CASE("a missing checkpoint is one line and exit 2 in gap-eval and gap-infer
   check_usage_error("gap-infer --checkpoint missing.ckpt", infer, "missing.ckpt");
   const Run probe = box.run({(kBin / "gap-train").string(), "probe", "--policy", "{dir}/missing.ckpt", "--data", "{dir}"});
   check_usage_error("gap-train probe --policy missing.ckpt", probe, "missing.ckpt");
+  const Run help = box.run({(kBin / "gap-eval").string(), "reliance", "--policy", "{dir}/missing.ckpt", "--help"});
+  INFO(report("gap-eval reliance --policy missing.ckpt --help", help));
+  CHECK(help.code == 0);  // --help wins over a file that must exist
+  CHECK_THAT(help.out, Catch::Contains("Usage: gap-eval reliance"));
 }
 
 TEST_CASE("gap-train dataset on a missing log path exits 2 and writes no dataset", "[tools][cli]") {
