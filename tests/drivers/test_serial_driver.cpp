@@ -193,7 +193,9 @@ TEST_CASE("serial: gap-driver-serial --help exits 0, bad config exits 2 naming t
   using gap::testing::run_process;
   const std::string bin = std::string(GAP_BINARY_DIR) + "/bin/gap-driver-serial";
   CHECK(run_process(bin + " --help").code == 0);
-  const auto bad = run_process(bin + " --set servo.control=\\\"torque\\\"");
+  // With a config (a driver without one is refused before any key is read: test_tools_cli_contract).
+  const auto bad = run_process(bin + " --config " + std::string(GAP_SOURCE_DIR) +
+                               "/config/driver-serial.toml --set servo.control=\\\"torque\\\"");
   CHECK(bad.code == 2);
   CHECK_THAT(bad.output, Catch::Contains("servo.control"));
   CHECK(run_process(bin + " --config " + std::string(GAP_SOURCE_DIR) + "/config/driver-serial.toml --print-config").code == 0);
