@@ -2,6 +2,7 @@
 gap_add_library(common
   SOURCES
     src/app.cpp
+    src/atomic_file.cpp
     src/child_process.cpp
     src/clock.cpp
     src/config.cpp

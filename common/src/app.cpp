@@ -1,10 +1,16 @@
 #include "gap/common/app.hpp"
 
+#include <unistd.h>
+
+#include <algorithm>
 #include <csignal>
 #include <cstdio>
 #include <cstring>
+#include <cstdlib>
 #include <exception>
+#include <filesystem>
 #include <string>
+#include <system_error>
 
 #include "gap/common/log.hpp"
 
@@ -145,6 +151,58 @@ int run_main(CLI::App& app, int argc, char** argv, const std::function<int()>& b
     std::fprintf(stderr, "%s: error: %s\n", tag.c_str(), one_line(e.what()).c_str());
     return 1;
   }
+}
+
+namespace {
+
+/// The option's configuration key, for ConfigError: "--data" -> "data".
+std::string key_of(const std::string& option) {
+  size_t i = 0;
+  while (i < option.size() && option[i] == '-') ++i;
+  return option.substr(i);
+}
+
+}  // namespace
+
+void require_file(const std::string& option, const std::string& path) {
+  namespace fs = std::filesystem;
+  std::error_code ec;
+  if (path.empty()) throw ConfigError(option, key_of(option), "no file given");
+  const fs::file_status st = fs::status(path, ec);
+  if (!fs::exists(st)) throw ConfigError(option, key_of(option), "no such file: " + path);
+  if (!fs::is_regular_file(st)) throw ConfigError(option, key_of(option), "not a file: " + path);
+}
+
+void require_directory(const std::string& option, const std::string& path, const std::string& must_contain) {
+  namespace fs = std::filesystem;
+  std::error_code ec;
+  if (path.empty()) throw ConfigError(option, key_of(option), "no directory given");
+  const fs::file_status st = fs::status(path, ec);
+  if (!fs::exists(st)) throw ConfigError(option, key_of(option), "no such directory: " + path);
+  if (!fs::is_directory(st)) throw ConfigError(option, key_of(option), "not a directory: " + path);
+  if (!must_contain.empty() && !fs::exists(fs::path(path) / must_contain, ec))
+    throw ConfigError(option, key_of(option), "no " + must_contain + " in " + path);
+}
+
+void require_executable(const std::string& option, const std::string& program) {
+  if (program.empty()) throw ConfigError(option, key_of(option), "no program given");
+  const auto runnable = [](const std::string& p) {
+    std::error_code ec;
+    return std::filesystem::is_regular_file(p, ec) && ::access(p.c_str(), X_OK) == 0;
+  };
+  if (program.find('/') != std::string::npos) {
+    if (!runnable(program)) throw ConfigError(option, key_of(option), "no executable file: " + program);
+    return;
+  }
+  const char* path = std::getenv("PATH");
+  const std::string dirs = path != nullptr ? path : "/usr/local/bin:/usr/bin:/bin";
+  for (size_t begin = 0; begin <= dirs.size();) {
+    const size_t end = std::min(dirs.find(':', begin), dirs.size());
+    const std::string dir = end > begin ? dirs.substr(begin, end - begin) : ".";
+    if (runnable(dir + "/" + program)) return;
+    begin = end + 1;
+  }
+  throw ConfigError(option, key_of(option), "'" + program + "' is not in $PATH");
 }
 
 void install_stop_signal_handlers() noexcept {
