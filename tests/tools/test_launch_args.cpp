@@ -1,6 +1,7 @@
 // gap-launch arguments and includes: [args] with defaults, ${name} in strings, name=value on
 // the command line, processes enabled by an argument, [[include]] with its own arguments;
-// every mistake a LaunchError (exit 2) naming the file and the argument.
+// choices, conditionals ({ if, then, else } in values, arrays and defaults); every mistake a
+// LaunchError (exit 2) naming the file and the argument.
 #include <catch2/catch.hpp>
 
 #include <algorithm>
@@ -41,6 +42,15 @@ const gap::tools::ProcessSpec& process(const LaunchSpec& s, const std::string& n
   throw std::logic_error("unreachable");
 }
 
+std::string error_of_file(const std::string& file, const LaunchArgs& args) {
+  try {
+    gap::tools::load_launch_file(file, args);
+  } catch (const LaunchError& e) {
+    return e.what();
+  }
+  return "(no error)";
+}
+
 std::string error_of(const std::string& text, const LaunchArgs& args = {}) {
   try {
     parse_launch_text(text, "t.toml", args);
@@ -60,7 +70,7 @@ name = "can"
 checkpoint = { help = "the policy to run" }
 
 [launch]
-name = "robot-${name}"
+name = "arm-${name}"
 log_dir = "logs/${name}"
 
 [[process]]
@@ -87,7 +97,7 @@ after = ["driver"]
 
 TEST_CASE("launch args: defaults fill ${name} in strings and name=value overrides them", "[launch-args]") {
   const LaunchSpec dry = parse_launch_text(kRobot, "robot.toml", {{"checkpoint", "out/demo/gap.ckpt"}});
-  CHECK(dry.name == "robot-can");
+  CHECK(dry.name == "arm-can");
   CHECK(dry.log_dir == "logs/can");
   REQUIRE(dry.processes.size() == 3);
   CHECK(process(dry, "emulator").args.at(1) == "/tmp/gap-emu-can.sock");
@@ -133,6 +143,96 @@ TEST_CASE("launch args: unknown or missing arguments and bad references are erro
   CHECK_THROWS_WITH(gap::tools::parse_launch_args({"novalue"}), Catch::Contains("'novalue'") && Catch::Contains("name=value"));
   CHECK_THROWS_WITH(gap::tools::parse_launch_args({"a=1", "a=2"}), Catch::Contains("'a' given twice"));
   CHECK_THROWS_WITH(gap::tools::parse_launch_args({"=1"}), Catch::Contains("name=value"));
+}
+
+TEST_CASE("launch args: choices refuse any other value from the command line or the file", "[launch-args]") {
+  const std::string text = R"(
+[args]
+arm = { default = "can", choices = ["can", "serial"], help = "the arm's bus" }
+dry_run = { default = true, choices = [true, false] }
+[launch]
+name = "c-${arm}"
+[[process]]
+name = "a"
+command = "true"
+enabled = "${dry_run}"
+[[process]]
+name = "b"
+command = "true"
+)";
+  CHECK(parse_launch_text(text, "t.toml").name == "c-can");
+  CHECK(parse_launch_text(text, "t.toml", {{"arm", "serial"}, {"dry_run", "false"}}).processes.size() == 1);
+  CHECK_THAT(error_of(text, {{"arm", "foo"}}),
+             Catch::Contains("t.toml") && Catch::Contains("arm=foo") && Catch::Contains("expected one of can, serial"));
+  CHECK_THAT(error_of(text, {{"dry_run", "yes"}}), Catch::Contains("dry_run=yes: expected one of true, false"));
+  // A default outside its own choices is the file's mistake, said as such.
+  CHECK_THAT(error_of("[args]\na = { default = \"x\", choices = [\"y\"] }\n[launch]\nname = \"n\"\n[[process]]\nname = \"p\"\ncommand = \"true\"\n"),
+             Catch::Contains("[args] a") && Catch::Contains("a=x: expected one of y"));
+  CHECK_THAT(error_of("[args]\na = { default = \"x\", choices = [] }\n"), Catch::Contains("choices must be a non-empty array"));
+  CHECK_THAT(error_of("[args]\na = { default = \"x\", choices = [[1]] }\n"), Catch::Contains("choices must be strings"));
+}
+
+TEST_CASE("launch conditionals: if then else picks values and spliced words and defaults", "[launch-args]") {
+  // One driver for the dry run and the arm: the words of the branch taken, the rest as written.
+  const std::string text = R"(
+[args]
+dry_run = { default = true, choices = [true, false] }
+realtime = false
+bus = { default = { if = "${dry_run}", then = "/tmp/emu" }, help = "the arm's CAN interface" }
+device = { default = { if = "${dry_run}", then = "script.txt", else = "/dev/input/pad" } }
+
+[launch]
+name = "c"
+log_dir = { if = "${dry_run}", then = "logs/dry" }
+
+[[process]]
+name = "driver"
+command = "gap-driver-can"
+args = ["--config", "d.toml",
+        { if = "${dry_run}", then = ["--set", "bus.transport=unix:${bus}",
+                                     "--set", "safety.command_expiry_ms=500"], else = ["--set", "bus.transport=can:${bus}"] },
+        { if = "${realtime}", then = "--realtime" },
+        { if = "${dry_run}", then = { if = "${realtime}", then = "--both", else = ["--dry", "--slow"] } }]
+restart = { if = "${dry_run}", then = "never", else = "on-failure" }
+env = { if = "${dry_run}", then = { DRY = "1" } }
+
+[[process]]
+name = "teleop"
+command = "gap-teleop"
+args = ["--device", "${device}"]
+after = ["driver"]
+)";
+  const LaunchSpec dry = parse_launch_text(text, "t.toml");
+  CHECK(dry.log_dir == "logs/dry");
+  CHECK(process(dry, "driver").args ==
+        std::vector<std::string>{"--config", "d.toml", "--set", "bus.transport=unix:/tmp/emu", "--set",
+                                 "safety.command_expiry_ms=500", "--dry", "--slow"});
+  CHECK(process(dry, "driver").restart == gap::tools::RestartPolicy::kNever);
+  CHECK(process(dry, "driver").env.at("DRY") == "1");
+  CHECK(process(dry, "teleop").args.at(1) == "script.txt");
+  CHECK(dry.arguments.at("bus") == "/tmp/emu");
+
+  const LaunchSpec arm = parse_launch_text(text, "t.toml", {{"dry_run", "false"}, {"realtime", "true"}, {"bus", "can0"}});
+  CHECK(arm.log_dir.empty());  // no branch: the key is left out, as if not written
+  CHECK(process(arm, "driver").args ==
+        std::vector<std::string>{"--config", "d.toml", "--set", "bus.transport=can:can0", "--realtime"});
+  CHECK(process(arm, "driver").restart == gap::tools::RestartPolicy::kOnFailure);
+  CHECK(process(arm, "driver").env.empty());
+  CHECK(process(arm, "teleop").args.at(1) == "/dev/input/pad");
+
+  // A default with no branch for this case makes the argument required, said with the condition.
+  CHECK_THAT(error_of(text, {{"dry_run", "false"}}),
+             Catch::Contains("argument 'bus' is required when dry_run=false") && Catch::Contains("pass bus=VALUE") &&
+                 Catch::Contains("the arm's CAN interface"));
+
+  const std::string one = "[launch]\nname = \"x\"\n[[process]]\nname = \"a\"\ncommand = \"true\"\n";
+  CHECK_THAT(error_of(one + "args = [{ if = \"maybe\", then = \"x\" }]\n"),
+             Catch::Contains("process[1].args[1]") && Catch::Contains("if = \"maybe\": expected true or false"));
+  CHECK_THAT(error_of(one + "args = [{ if = true, than = \"x\" }]\n"), Catch::Contains("unknown key 'than'"));
+  CHECK_THAT(error_of(one + "args = [{ if = true }]\n"), Catch::Contains("needs then or else"));
+  CHECK_THAT(error_of("[args]\na = { default = { then = \"x\" } }\n" + one), Catch::Contains("[args] a") && Catch::Contains("needs if"));
+  CHECK_THAT(error_of("[args]\na = { default = { if = \"${b}\", then = \"x\" } }\nb = \"perhaps\"\n" + one),
+             Catch::Contains("[args] a") && Catch::Contains("expected true or false"));
 }
 
 TEST_CASE("launch includes: processes and [launch] merge and each include gets its own arguments", "[launch-args]") {
@@ -186,6 +286,23 @@ after = ["servo", "camera-wrist"]
   CHECK(process(s, "camera-wrist").args.at(1) == "camera.wrist.rate=10");
   CHECK(process(s, "camera-front").args.at(1) == "camera.front.rate=30");
   CHECK(s.processes.back().name == "infer");
+
+  // An include chosen by an argument: its file name, or whether it is there at all.
+  const std::string chosen = write(dir / "chosen.toml", R"(
+[args]
+which = "servo"
+extra = false
+[launch]
+name = "chosen"
+[[include]]
+file = "parts/${which}.toml"
+[[include]]
+if = "${extra}"
+then = { file = "parts/camera.toml", args = { which = "wrist" } }
+)");
+  CHECK(gap::tools::load_launch_file(chosen).processes.size() == 1);
+  CHECK(gap::tools::load_launch_file(chosen, {{"extra", "true"}}).processes.size() == 2);
+  CHECK_THAT(error_of_file(chosen, {{"which", "none"}}), Catch::Contains("parts/none.toml") && Catch::Contains("cannot read"));
 
   // The simple form: a list of files (relative to the including file).
   const std::string simple = write(dir / "simple.toml", "include = [\"parts/servo.toml\"]\n[launch]\nname = \"s\"\n");

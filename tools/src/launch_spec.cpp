@@ -283,10 +283,41 @@ bool scalar_text(const toml::node& n, std::string& out) {
   return true;
 }
 
+// true / false (and 1 / 0, yes / no, on / off), as `enabled` and `if` take them.
+bool parse_bool_text(const std::string& s, bool& out) {
+  if (s == "true" || s == "1" || s == "yes" || s == "on") out = true;
+  else if (s == "false" || s == "0" || s == "no" || s == "off") out = false;
+  else return false;
+  return true;
+}
+
+// A default that depends on another argument: { if = "${dry_run}", then = "x", else = "y" }.
+struct CondDefault {
+  std::string cond;
+  bool has_then = false, has_else = false;
+  std::string then_text, else_text;
+};
+
+// "dry_run=false" for if = "${dry_run}", otherwise `if = "..." is false`.
+std::string condition_text(const std::string& cond, const std::string& value) {
+  if (cond.size() > 3 && cond.compare(0, 2, "${") == 0 && cond.back() == '}' && cond.find_first_of("${}", 2) == cond.size() - 1)
+    return cond.substr(2, cond.size() - 3) + "=" + value;
+  return "if = \"" + cond + "\" is " + value;
+}
+
 struct ArgDecl {
   bool has_default = false;
+  bool conditional = false;  // the default is `cond`'s branch (none: required)
   std::string def, help;
+  CondDefault cond;
+  std::vector<std::string> choices;  // empty: any value
 };
+
+std::string joined(const std::vector<std::string>& items) {
+  std::string list;
+  for (const auto& i : items) list += (list.empty() ? "" : ", ") + i;
+  return list;
+}
 
 std::string names_of(const std::map<std::string, ArgDecl>& decls) {
   std::string list;
@@ -304,13 +335,39 @@ std::map<std::string, ArgDecl> parse_args_table(const toml::table& root, const s
     const std::string name(k.str());
     if (!valid_arg_name(name)) fail(source, "[args]", "argument name '" + name + "': letters, digits and _ only, not starting with a digit");
     ArgDecl d;
+    const std::string where = "[args] " + name;
     if (const toml::table* dt = v.as_table()) {
-      check_keys(*dt, {"default", "help"}, source, "[args] " + name);
+      check_keys(*dt, {"default", "help", "choices"}, source, where);
       if (const toml::node* dn = dt->get("default")) {
-        if (!scalar_text(*dn, d.def)) fail(source, "[args] " + name, "default must be a string, number or boolean");
+        if (const toml::table* ct = dn->as_table()) {  // { if = ..., then = ..., else = ... }
+          check_keys(*ct, {"if", "then", "else"}, source, where + " default");
+          const toml::node* cn = ct->get("if");
+          if (cn == nullptr || !scalar_text(*cn, d.cond.cond))
+            fail(source, where + " default", "a conditional default needs if = \"${argument}\" (true or false)");
+          if (const toml::node* tn = ct->get("then")) {
+            if (!scalar_text(*tn, d.cond.then_text)) fail(source, where + " default", "then must be a string, number or boolean");
+            d.cond.has_then = true;
+          }
+          if (const toml::node* en = ct->get("else")) {
+            if (!scalar_text(*en, d.cond.else_text)) fail(source, where + " default", "else must be a string, number or boolean");
+            d.cond.has_else = true;
+          }
+          d.conditional = true;
+        } else if (!scalar_text(*dn, d.def)) {
+          fail(source, where, "default must be a string, number, boolean or { if = ..., then = ..., else = ... }");
+        }
         d.has_default = true;
       }
-      d.help = get_string(*dt, "help", source, "[args] " + name, false);
+      d.help = get_string(*dt, "help", source, where, false);
+      if (const toml::node* chn = dt->get("choices")) {
+        const toml::array* ca = chn->as_array();
+        if (ca == nullptr || ca->empty()) fail(source, where, "choices must be a non-empty array of values");
+        for (const toml::node& c : *ca) {
+          std::string text;
+          if (!scalar_text(c, text)) fail(source, where, "choices must be strings, numbers or booleans");
+          d.choices.push_back(text);
+        }
+      }
     } else if (scalar_text(v, d.def)) {
       d.has_default = true;
     } else {
@@ -359,25 +416,43 @@ std::map<std::string, std::string> resolve_args(const std::map<std::string, ArgD
       for (const auto& c : chain) loop += c + " -> ";
       fail(source, "[args]", "arguments refer to each other: " + loop + name);
     }
+    const ArgDecl& d = decls.at(name);
+    // A value outside `choices` is refused where it came from: the command line or the file.
+    auto checked = [&](const std::string& value, const std::string& where) {
+      if (!d.choices.empty() && std::find(d.choices.begin(), d.choices.end(), value) == d.choices.end())
+        fail(source, where, "argument " + name + "=" + value + ": expected one of " + joined(d.choices));
+      return value;
+    };
     const auto g = given.find(name);
     if (g != given.end()) {
-      values[name] = g->second;  // given values are literal
+      values[name] = checked(g->second, "arguments");  // given values are literal
       return;
     }
-    const ArgDecl& d = decls.at(name);
-    if (!d.has_default)
-      fail(source, "[args]", "argument '" + name + "' has no default: pass " + name + "=VALUE" +
-                                 (d.help.empty() ? "" : " (" + d.help + ")"));
+    const std::string required = "pass " + name + "=VALUE" + (d.help.empty() ? "" : " (" + d.help + ")");
+    if (!d.has_default) fail(source, "[args]", "argument '" + name + "' has no default: " + required);
     chain.push_back(name);
-    const std::string v = substitute_text(
-        d.def,
-        [&](const std::string& ref) {
-          if (decls.count(ref) == 0)
-            fail(source, "[args] " + name, "undeclared argument '" + ref + "' (declared: " + names_of(decls) + ")");
-          resolve(ref);
-          return values.at(ref);
-        },
-        source, "[args] " + name);
+    auto expand_text = [&](const std::string& text) {
+      return substitute_text(
+          text,
+          [&](const std::string& ref) {
+            if (decls.count(ref) == 0)
+              fail(source, "[args] " + name, "undeclared argument '" + ref + "' (declared: " + names_of(decls) + ")");
+            resolve(ref);
+            return values.at(ref);
+          },
+          source, "[args] " + name);
+    };
+    std::string text = d.def;
+    if (d.conditional) {
+      const std::string cond = expand_text(d.cond.cond);
+      bool on = false;
+      if (!parse_bool_text(cond, on))
+        fail(source, "[args] " + name, "default if = \"" + d.cond.cond + "\" is \"" + cond + "\": expected true or false");
+      if (!(on ? d.cond.has_then : d.cond.has_else))
+        fail(source, "[args]", "argument '" + name + "' is required when " + condition_text(d.cond.cond, cond) + ": " + required);
+      text = on ? d.cond.then_text : d.cond.else_text;
+    }
+    const std::string v = checked(expand_text(text), "[args] " + name);
     chain.pop_back();
     values[name] = v;
   };
@@ -412,6 +487,71 @@ void substitute_tree(toml::node& node, const std::map<std::string, std::string>&
   }
 }
 
+// { if = "...", then = X, else = Y } (after substitution) -> X or Y: the branch taken, or
+// nullptr when it has none. A table with an `if` key is a conditional and nothing else.
+const toml::table* conditional_of(const toml::node& n) {
+  const toml::table* t = n.as_table();
+  return t != nullptr && t->get("if") != nullptr ? t : nullptr;
+}
+
+const toml::node* branch_of(const toml::table& c, const std::string& source, const std::string& where) {
+  check_keys(c, {"if", "then", "else"}, source, where);
+  std::string text;
+  bool on = false;
+  if (!scalar_text(*c.get("if"), text) || !parse_bool_text(text, on))
+    fail(source, where, "if = \"" + text + "\": expected true or false (or an argument that is)");
+  if (c.get("then") == nullptr && c.get("else") == nullptr) fail(source, where, "a conditional needs then or else");
+  return c.get(on ? "then" : "else");
+}
+
+// Replaces every conditional under `node` by its branch: in a table the key takes the branch's
+// value (no branch: the key is left out, as if not written); in an array a branch that is an
+// array is spliced in (no branch: nothing). Branches may hold conditionals themselves.
+void resolve_conditionals(toml::node& node, const std::string& source, const std::string& where);
+
+void append_resolved(toml::array& out, const toml::node& el, const std::string& source, const std::string& where) {
+  if (const toml::table* c = conditional_of(el)) {
+    const toml::node* b = branch_of(*c, source, where);
+    if (b == nullptr) return;
+    if (const toml::array* ba = b->as_array()) {
+      for (const toml::node& sub : *ba) append_resolved(out, sub, source, where);
+    } else {
+      append_resolved(out, *b, source, where);
+    }
+    return;
+  }
+  el.visit([&](auto&& x) { out.push_back(x); });
+  resolve_conditionals(out.back(), source, where);
+}
+
+void resolve_conditionals(toml::node& node, const std::string& source, const std::string& where) {
+  if (toml::table* t = node.as_table()) {
+    std::vector<std::string> keys;
+    for (auto&& [k, v] : *t) keys.emplace_back(k.str());
+    for (const auto& k : keys) {
+      const std::string at = where.empty() ? k : where + "." + k;
+      toml::node& v = *t->get(k);
+      if (conditional_of(v) != nullptr) {
+        const toml::node* b = &v;  // a branch may be a conditional itself
+        while (b != nullptr && conditional_of(*b) != nullptr) b = branch_of(*conditional_of(*b), source, at);
+        toml::array holder;  // the branch copied out before its conditional is erased
+        if (b != nullptr) b->visit([&](auto&& x) { holder.push_back(x); });
+        t->erase(k);
+        if (!holder.empty()) {
+          resolve_conditionals(holder[0], source, at);
+          holder[0].visit([&, key = k](auto&& x) { t->insert_or_assign(key, x); });
+        }
+      } else {
+        resolve_conditionals(v, source, at);
+      }
+    }
+  } else if (toml::array* a = node.as_array()) {
+    toml::array out;
+    for (size_t i = 0; i < a->size(); ++i) append_resolved(out, (*a)[i], source, where + "[" + std::to_string(i + 1) + "]");
+    *a = std::move(out);
+  }
+}
+
 struct Origin {
   std::string source;
   int index = 0;  // its place among its own file's [[process]] entries
@@ -432,9 +572,7 @@ bool process_enabled(toml::table& p, const std::string& source, const std::strin
   if (auto b = n->value_exact<bool>()) {
     on = *b;
   } else if (auto s = n->value_exact<std::string>()) {
-    if (*s == "true" || *s == "1" || *s == "yes" || *s == "on") on = true;
-    else if (*s == "false" || *s == "0" || *s == "no" || *s == "off") on = false;
-    else fail(source, where, "enabled = \"" + *s + "\": expected true or false");
+    if (!parse_bool_text(*s, on)) fail(source, where, "enabled = \"" + *s + "\": expected true or false");
   } else {
     fail(source, where, "enabled must be true or false (or an argument that is)");
   }
@@ -450,6 +588,7 @@ Expanded expand(const std::string& text, const std::string& source, const Launch
   ex.arguments = resolve_args(parse_args_table(root, source), given, source);
   root.erase("args");
   for (auto&& [k, v] : root) substitute_tree(v, ex.arguments, source, std::string(k.str()));
+  resolve_conditionals(root, source, "");  // after substitution: `if` holds the arguments' values
 
   // Includes first (in order), so this file's [launch] keys and tables override theirs.
   toml::table launch, others;

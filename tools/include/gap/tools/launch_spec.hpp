@@ -27,7 +27,9 @@
 /// of the file is replaced by its value (`$${` writes `${`); `gap-launch FILE name=value`
 /// overrides defaults. `include = ["other.toml"]` or `[[include]] file = ".." args = { .. }`
 /// merges other files' processes and [launch] keys (this file's win), paths relative to the
-/// including file.
+/// including file. `choices = [...]` limits an argument's values; `{ if = "${x}", then = A,
+/// else = B }` anywhere in the file (an array splices an array branch; no branch: left out)
+/// and as a default (no branch: the argument is required) picks by a true / false value.
 
 #include <map>
 #include <stdexcept>
