@@ -10,6 +10,8 @@ void ServoConfig::bind(gap::ConfigSchema& s) {
         "reject chunks whose observation is further in the future than this [ms]");
   s.add("servo.chunk.expiry_margin_ms", &expiry_margin_ms, 0.0, 1000.0,
         "a chunk must cover now + this, else decelerate to a hold [ms]");
+  s.add("servo.chunk.source_timeout_ms", &source_timeout_ms, 0.0, 10000.0,
+        "no accepted chunk for this long while tracking: decelerate to a hold (0: follow the last chunk to its end) [ms]");
   s.add("servo.chunk.smoothing_ms", &smoothing_ms, 0.0, 200.0,
         "reference = the chunk's piecewise-linear path averaged over +-this window (0: cubic Hermite) [ms]");
   s.add("servo.chunk.ensemble", &ensemble, "ACT-style temporal ensembling over overlapping chunks");

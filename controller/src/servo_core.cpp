@@ -101,6 +101,7 @@ ServoCore::ServoCore(const RobotModel& robot, const ServoConfig& config)
   a_ang_max_ = c.max_angular_acceleration * config.cartesian_scale;
   gripper_rate_ = config.gripper_rate > 0.0 ? config.gripper_rate : robot.gripper().max_rate;
   expiry_margin_us_ = static_cast<int64_t>(config.expiry_margin_ms * 1e3);
+  source_timeout_us_ = static_cast<int64_t>(config.source_timeout_ms * 1e3);
   lookahead_us_ = static_cast<int64_t>(config.lookahead_ms * 1e3);
   max_gap_us_ = static_cast<int64_t>(config.max_state_gap_ms * 1e3);
   last_q_.setZero(n_);
@@ -191,7 +192,9 @@ ChunkResult ServoCore::on_chunk(const gap::action_chunk_t& chunk) noexcept {
     chunks_.clear();
     return r;
   }
-  return chunks_.offer(chunk, now_us_ == INT64_MIN ? 0 : now_us_);
+  const ChunkResult r = chunks_.offer(chunk, now_us_ == INT64_MIN ? 0 : now_us_);
+  if (r == ChunkResult::kAccepted) last_chunk_us_ = now_us_;
+  return r;
 }
 
 Anchor ServoCore::make_anchor() const noexcept {
@@ -401,7 +404,12 @@ void ServoCore::tick(const gap::arm_state_t& state, gap::arm_command_t* cmd) noe
         state_ = gap::servo_status_t::STATE_TRACKING;
       }
     }
-    if (state_ == gap::servo_status_t::STATE_TRACKING && !chunks_.covers(now_us_ + expiry_margin_us_)) {
+    // A chunk runs up to a second ahead; a dead policy must not keep the arm on it that long.
+    const bool tracking = state_ == gap::servo_status_t::STATE_TRACKING;
+    const bool source_gone = tracking && source_timeout_us_ > 0 && last_chunk_us_ != INT64_MIN &&
+                             now_us_ - last_chunk_us_ > source_timeout_us_;
+    if (tracking && (source_gone || !chunks_.covers(now_us_ + expiry_margin_us_))) {
+      if (source_gone) ++counters_.source_timeouts;
       chunks_.clear();
       chunks_.set_guard(now_us_);
       ++counters_.expiries;

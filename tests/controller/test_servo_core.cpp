@@ -45,6 +45,13 @@ struct Rig {
   gap::arm_command_t cmd{};
 };
 
+/// One chunk followed to its end: these tests send no second one (the source timeout has its own tests).
+gap::controller::ServoConfig single_chunk_config() {
+  auto cfg = gap::controller::testing::default_config();
+  cfg.source_timeout_ms = 0.0;
+  return cfg;
+}
+
 const Eigen::Quaterniond kDown = Eigen::Quaterniond(gap::controller::testing::fk(gap::controller::testing::gap6(), {0, 0, 0, 0, 0, 0}).linear());
 
 }  // namespace
@@ -59,7 +66,7 @@ TEST_CASE("first state initialises to a hold at the measured position", "[servo]
 }
 
 TEST_CASE("tracks an end-effector chunk to a reachable target", "[servo]") {
-  Rig r;
+  Rig r(single_chunk_config());
   const Eigen::Vector3d target(0.35, 0.05, 0.30);
   auto c = gap::controller::testing::ee_chunk(r.arm.state.utime, 1, target, kDown, 0.2);
   REQUIRE(r.core.on_chunk(c) == ChunkResult::kAccepted);
@@ -110,6 +117,63 @@ TEST_CASE("expiry decelerates within limits to a hold and only a fresh chunk res
   CHECK(r.check.worst_v <= 1.0 + 1e-9);
   CHECK(r.check.worst_a <= 1.0 + 1e-9);
   CHECK(r.check.worst_j <= 1.0 + 1e-9);
+}
+
+TEST_CASE("a chunk source that goes silent stops the arm before its last chunk ends", "[servo][watchdog]") {
+  // The expert's chunks reach 0.9 s ahead: after 300 ms without a new one the servo gives up
+  // on the rest of the last chunk and decelerates, instead of moving for most of a second more.
+  Rig r;
+  const Eigen::Vector3d far(0.45, 0.2, 0.25);
+  REQUIRE(r.core.on_chunk(gap::controller::testing::ee_chunk(r.arm.state.utime, 1, far, kDown)) == ChunkResult::kAccepted);
+  r.run(295);
+  CHECK(r.core.state() == kTracking);
+  r.run(10);
+  CHECK(r.core.state() == kDecelerating);
+  CHECK(r.core.counters().source_timeouts == 1);
+  CHECK(r.core.counters().expiries == 1);
+  r.run(400);
+  CHECK(r.core.state() == kHolding);
+  const auto held = r.cmd.q;
+  r.run(500);
+  CHECK(r.cmd.q == held);
+  CHECK(r.check.hard_violations == 0);
+  CHECK(r.check.worst_v <= 1.0 + 1e-9);
+  CHECK(r.check.worst_a <= 1.0 + 1e-9);
+  CHECK(r.check.worst_j <= 1.0 + 1e-9);
+}
+
+TEST_CASE("a chunk source at 10 Hz never trips the source timeout and 0 disables it", "[servo][watchdog]") {
+  const Eigen::Vector3d far(0.45, 0.2, 0.25);
+  SECTION("fresh chunks every 100 ms keep tracking") {
+    Rig r;
+    for (int k = 0; k < 20; ++k) {
+      REQUIRE(r.core.on_chunk(gap::controller::testing::ee_chunk(r.arm.state.utime, k + 1, far, kDown)) == ChunkResult::kAccepted);
+      r.run(100);
+      CHECK(r.core.state() == kTracking);
+    }
+    CHECK(r.core.counters().source_timeouts == 0);
+    CHECK(r.core.counters().expiries == 0);
+  }
+  SECTION("a late chunk (250 ms) does not stop the arm") {
+    Rig r;
+    REQUIRE(r.core.on_chunk(gap::controller::testing::ee_chunk(r.arm.state.utime, 1, far, kDown)) == ChunkResult::kAccepted);
+    r.run(250);
+    REQUIRE(r.core.on_chunk(gap::controller::testing::ee_chunk(r.arm.state.utime, 2, far, kDown)) == ChunkResult::kAccepted);
+    r.run(250);
+    CHECK(r.core.state() == kTracking);
+    CHECK(r.core.counters().source_timeouts == 0);
+  }
+  SECTION("source_timeout_ms = 0 follows the last chunk to its end") {
+    auto cfg = gap::controller::testing::default_config();
+    cfg.source_timeout_ms = 0.0;
+    Rig r(cfg);
+    REQUIRE(r.core.on_chunk(gap::controller::testing::ee_chunk(r.arm.state.utime, 1, far, kDown)) == ChunkResult::kAccepted);
+    r.run(850);
+    CHECK(r.core.state() == kTracking);
+    r.run(100);
+    CHECK(r.core.state() != kTracking);
+    CHECK(r.core.counters().source_timeouts == 0);
+  }
 }
 
 TEST_CASE("start guard: chunks computed before the servo started are ignored", "[servo][watchdog]") {
@@ -270,7 +334,7 @@ TEST_CASE("a large utime gap re-syncs instead of integrating over it", "[servo][
 }
 
 TEST_CASE("joint-space chunks bypass IK", "[servo]") {
-  Rig r;
+  Rig r(single_chunk_config());
   gap::action_chunk_t c = gap::controller::testing::ee_chunk(r.arm.state.utime, 1, Eigen::Vector3d::Zero(), kDown);
   c.kind = gap::action_chunk_t::KIND_JOINT;
   c.position.clear();
@@ -297,7 +361,7 @@ TEST_CASE("impedance mode carries kp and kd from the configuration", "[servo]") 
 }
 
 TEST_CASE("gripper follows with its own rate limit", "[servo]") {
-  Rig r;
+  Rig r(single_chunk_config());
   auto c = gap::controller::testing::ee_chunk(r.arm.state.utime, 1, Eigen::Vector3d(0.30, 0.0, 0.35), kDown, 0.0);
   REQUIRE(r.core.on_chunk(c) == ChunkResult::kAccepted);
   double prev = 1.0, worst = 0.0;

@@ -31,6 +31,8 @@ struct ServoConfig {
   double chunk_max_age_ms = 500.0;       ///< reject chunks whose observation is older than this
   double chunk_future_tolerance_ms = 20.0;  ///< reject chunks stamped further in the future
   double expiry_margin_ms = 0.0;         ///< chunk must cover now + margin, else decelerate to hold
+  double source_timeout_ms = 300.0;      ///< no accepted chunk for this long while tracking: the policy is
+                                         ///< gone, decelerate to hold (0: follow the last chunk to its end)
   double smoothing_ms = 40.0;            ///< reference = chunk path averaged over +-this (0: cubic Hermite)
   bool ensemble = false;                 ///< ACT-style temporal ensembling over overlapping chunks
   double ensemble_k = 0.5;               ///< ACT weight exp(-k i), i = 0 for the oldest chunk covering a time

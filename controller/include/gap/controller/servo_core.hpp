@@ -40,6 +40,7 @@ struct ServoCounters {
   uint64_t state_gaps = 0;           ///< utime gaps beyond max_state_gap_ms (re-synced)
   uint64_t state_timeouts = 0;       ///< watchdog expiries reported through on_state_timeout()
   uint64_t expiries = 0;             ///< TRACKING -> DECELERATING transitions
+  uint64_t source_timeouts = 0;      ///< of those: no accepted chunk within source_timeout_ms
   uint64_t estops = 0;               ///< e-stop engagements
   uint64_t commands_clamped = 0;     ///< ticks whose command a limit shaped
   uint64_t cartesian_limited = 0;    ///< of those, reshaped by CartesianGuard
@@ -111,6 +112,8 @@ class ServoCore {
   double v_lin_max_ = 0.5, v_ang_max_ = 2.0, a_lin_max_ = 4.0, a_ang_max_ = 15.0;
   double gripper_rate_ = 2.0;
   int64_t expiry_margin_us_ = 0, lookahead_us_ = 0, max_gap_us_ = 20000;
+  int64_t source_timeout_us_ = 300000;
+  int64_t last_chunk_us_ = INT64_MIN;  ///< servo time of the newest accepted chunk
 
   JointTrajectory traj_;
   ChunkBuffer chunks_;
