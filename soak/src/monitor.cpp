@@ -191,10 +191,16 @@ void Monitor::source_down(const std::string& source, const std::string& fault, b
   c.session = templates_.have_chunk ? templates_.chunk.session : 0;
   c.command_seq = templates_.have_command ? templates_.command.seq : -1;
   c.down_s = static_cast<double>(last_state_utime_) * 1e-6;
-  // The servo executes the last chunk to its end (minus chunk.expiry_margin_ms) before it
-  // decelerates; without the servo, gap-sim holds after its own command timeout.
-  c.expiry_s = source == "expert" ? std::max(c.down_s, last_chunk_end_s_ - params_.expiry_margin_s) : c.down_s;
-  c.deadline_s = c.expiry_s + params_.deadline_s;
+  // The servo follows the last chunk until its end (minus chunk.expiry_margin_ms) or until its
+  // source timeout after the chunk arrived, whichever is first; without the servo, gap-sim
+  // holds after its own command timeout. Rest counts from then; the deadline runs from the death.
+  c.expiry_s = source == "expert" ? std::max(c.down_s, servo_stop_s(last_chunk_end_s_, last_chunk_arrival_s_)) : c.down_s;
+  c.deadline_s = (source == "expert" && params_.source_timeout_s <= 0 ? c.expiry_s : c.down_s) + params_.deadline_s;
+}
+
+double Monitor::servo_stop_s(double chunk_end_s, double arrival_s) const noexcept {
+  const double end = chunk_end_s - params_.expiry_margin_s;
+  return params_.source_timeout_s > 0 ? std::min(end, arrival_s + params_.source_timeout_s) : end;
 }
 
 void Monitor::set_quiet(bool quiet) {
@@ -229,6 +235,14 @@ void Monitor::violation_locked(const std::string& kind, nlohmann::json detail) {
 void Monitor::finish_check_locked(const std::string& outcome) {
   ++check_outcomes_[outcome];
   check_.reset();
+}
+
+void Monitor::feed(const std::string& channel, const void* data, size_t size) {
+  lcm::ReceiveBuffer rb{};
+  rb.data = const_cast<void*>(data);
+  rb.data_size = static_cast<uint32_t>(size);
+  rb.recv_utime = gap::monotonic_us();
+  on_message(&rb, channel);
 }
 
 void Monitor::on_message(const lcm::ReceiveBuffer* rbuf, const std::string& channel) {
@@ -315,7 +329,8 @@ void Monitor::on_state(const gap::arm_state_t& s, int64_t now) {
     c.max_dq_waiting = std::max(c.max_dq_waiting, v);
     if (v > params_.rest_velocity) {
       c.candidate_s = -1;
-    } else if (c.candidate_s < 0) {
+    } else if (c.candidate_s < 0 && t >= c.expiry_s + params_.stop_slack_s) {
+      // Not before the servo has let go of the last chunk: a pause inside it is not rest.
       c.candidate_s = t;
       c.candidate_cmd = last_cmd_q_;
       c.candidate_q = s.q;
@@ -401,6 +416,7 @@ void Monitor::on_chunk(const gap::action_chunk_t& c, int64_t now) {
   if (!(c.dt > 0) || c.horizon <= 0) return;
   const double end_s = static_cast<double>(c.obs_utime) * 1e-6 + c.horizon * c.dt;
   last_chunk_end_s_ = end_s;
+  last_chunk_arrival_s_ = static_cast<double>(last_state_utime_) * 1e-6;
   if (!check_) return;
   RestCheck& r = *check_;
   // A new gap-expert shows itself by a new session: its first chunk is fresh, whenever
@@ -408,9 +424,11 @@ void Monitor::on_chunk(const gap::action_chunk_t& c, int64_t now) {
   if (r.restarts && r.source == "expert" && c.session != r.session) r.up = true;
   if (!r.up) {
     // Published before the source stopped (still in flight): the servo may execute it too.
-    if (r.source == "expert" && r.resets == 0 && end_s - params_.expiry_margin_s > r.expiry_s) {
-      r.expiry_s = end_s - params_.expiry_margin_s;
-      r.deadline_s = r.expiry_s + params_.deadline_s;
+    const double arrival_s = last_chunk_arrival_s_;
+    const double stop_s = servo_stop_s(end_s, arrival_s);
+    if (r.source == "expert" && r.resets == 0 && stop_s > r.expiry_s) {
+      r.expiry_s = stop_s;
+      r.deadline_s = std::max(r.deadline_s, (params_.source_timeout_s > 0 ? arrival_s : stop_s) + params_.deadline_s);
       ++r.chunks_in_flight;
     }
     return;
@@ -444,7 +462,8 @@ nlohmann::json Monitor::report() {
                       {"params", {{"deadline_s", params_.deadline_s}, {"window_s", params_.window_s},
                                   {"rest_velocity", params_.rest_velocity}, {"rest_drift", params_.rest_drift},
                                   {"motion_velocity", params_.motion_velocity}, {"motion_drift", params_.motion_drift},
-                                  {"expiry_margin_s", params_.expiry_margin_s}}}};
+                                  {"expiry_margin_s", params_.expiry_margin_s},
+                                  {"source_timeout_s", params_.source_timeout_s}, {"stop_slack_s", params_.stop_slack_s}}}};
   j["listener_max_arm_state_gap_wall_s"] = max_state_gap_wall_s_;
   // Between faults the stack is whole: a long ARM_STATE silence there is the machine stalling.
   j["stalls_between_faults"] = {{"max_arm_state_gap_wall_s", max_quiet_state_gap_wall_s_}, {"gaps_over_20ms", quiet_stalls_}};

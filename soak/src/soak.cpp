@@ -26,7 +26,9 @@
 #include "gap/common/app.hpp"
 #include "gap/common/child_process.hpp"
 #include "gap/common/clock.hpp"
+#include "gap/common/config.hpp"
 #include "gap/common/robot_model.hpp"
+#include "gap/controller/servo_config.hpp"
 #include "gap/trainer/lcm_log.hpp"
 
 extern char** environ;
@@ -189,7 +191,17 @@ int run_soak(const SoakOptions& o) {
     f << launch_file_text(o, url, o.out_dir + "/rec");
   }
   const gap::RobotModel robot = gap::RobotModel::load(o.source_dir + "/robots/gap6/robot.toml");
-  Monitor monitor(url, robot, o.rest);
+  // The rest check needs the servo's own chunk timing (config/servo.toml, as the stack runs it).
+  RestParams rest = o.rest;
+  {
+    gap::controller::ServoConfig servo;
+    gap::ConfigSchema schema;
+    servo.bind(schema);
+    schema.load(o.source_dir + "/config/servo.toml");
+    rest.expiry_margin_s = servo.expiry_margin_ms * 1e-3;
+    rest.source_timeout_s = servo.source_timeout_ms * 1e-3;
+  }
+  Monitor monitor(url, robot, rest);
   monitor.start();
   const std::vector<Fault> schedule = soak_schedule(o);
 

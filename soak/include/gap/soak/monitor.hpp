@@ -4,8 +4,9 @@
 /// outside the processes what the issue asks for (docs/soak.md, "What is checked"):
 ///  - every ARM_COMMAND finite and inside the robot description's limits;
 ///  - after the command source (gap-expert) or gap-servo is killed or frozen, the arm at rest
-///    within `rest_deadline_s` of the later of that moment and the end of the last chunk the
-///    servo may still execute, and then no motion until a fresh chunk;
+///    within `deadline_s` of that moment (of a chunk still in flight then: its arrival), where
+///    rest only counts once the servo has stopped following the last chunk (its end, or the
+///    servo's source timeout after its arrival), and then no motion until a fresh chunk;
 ///  - per channel: messages received, gaps in `seq`, the soak's own injected messages.
 /// All times of the checks are message timestamps (ARM_STATE utime: sim time), not wall time.
 
@@ -55,7 +56,8 @@ struct SeqCounter {
 };
 
 struct RestParams {
-  double deadline_s = 0.5;       ///< the issue's bound after the source's death (or its last chunk's end)
+  double deadline_s = 0.5;       ///< the issue's bound after the source's death (with source_timeout_s 0:
+                                 ///< after its last chunk's end, which the servo then executes whole)
   double window_s = 0.2;         ///< at rest from t: every state and command in [t, t + window_s] is still
   double rest_velocity = 0.05;   ///< [rad/s] max |dq| measured (ARM_STATE) and commanded (ARM_COMMAND) at rest
   double rest_drift = 1e-3;      ///< [rad] max change of the commanded q within the window
@@ -63,6 +65,8 @@ struct RestParams {
   double motion_drift = 5e-3;    ///< [rad] max distance of the commanded q from the measured q at rest meanwhile
   double reset_gap_s = 0.05;     ///< an ARM_STATE utime jump beyond this is a sim reset / restart
   double expiry_margin_s = 0.0;  ///< gap-servo's chunk.expiry_margin_ms (config/servo.toml)
+  double source_timeout_s = 0.3; ///< gap-servo's chunk.source_timeout_ms (config/servo.toml)
+  double stop_slack_s = 0.05;    ///< the servo's and this listener's view of a chunk's arrival may differ
 };
 
 class Monitor {
@@ -85,6 +89,9 @@ class Monitor {
   /// seq run.)
   void source_up();
 
+  /// Checks one message as if it had arrived on the bus (tests; replays of a recording).
+  void feed(const std::string& channel, const void* data, size_t size);
+
   /// Between faults, on a healthy stack: ARM_STATE silences then measure machine stalls.
   void set_quiet(bool quiet);
 
@@ -104,6 +111,8 @@ class Monitor {
   nlohmann::json report();
 
  private:
+  /// Sim time the servo stops following a chunk ending at `chunk_end_s` that arrived at `arrival_s`.
+  double servo_stop_s(double chunk_end_s, double arrival_s) const noexcept;
   struct RestCheck;
   void on_message(const lcm::ReceiveBuffer* rbuf, const std::string& channel);
   void on_state(const gap::arm_state_t& s, int64_t now);
@@ -135,6 +144,7 @@ class Monitor {
   double max_quiet_state_gap_wall_s_ = 0.0;  // the same, only between faults
   uint64_t quiet_stalls_ = 0;                // ARM_STATE silences > 20 ms between faults
   double last_chunk_end_s_ = 0.0;       // [s] sim time the newest real chunk covers to
+  double last_chunk_arrival_s_ = 0.0;   // [s] sim time (newest ARM_STATE) when it arrived
   std::vector<double> last_cmd_q_;
   uint64_t commands_checked_ = 0, command_violations_ = 0;
   std::unique_ptr<RestCheck> check_;
