@@ -15,6 +15,13 @@ if(TARGET gap_sim_bridge)
     LABELS integration auth
     TIMEOUT 180)
   add_dependencies(test_auth_processes gap-launch gap-sim gap-servo)
+  # gap-estop against gap-sim + gap-servo with authentication on (docs/auth.md, "gap-estop").
+  gap_add_test(test_estop_tool
+    SOURCES test_estop_tool.cpp
+    LIBS gap::common gap_test_support
+    LABELS integration auth
+    TIMEOUT 180)
+  add_dependencies(test_estop_tool gap-estop gap-keygen gap-sim gap-servo)
 endif()
 
 # The hardware-shaped stacks as real processes over udpm (bus emulators for the arm, file and

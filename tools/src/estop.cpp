@@ -133,7 +133,7 @@ EstopOutcome send_estop(const EstopOptions& o) {
   const int64_t deadline = monotonic_us() + static_cast<int64_t>(o.wait_s * 1e6);
   const auto resend_us = static_cast<int64_t>(std::max(o.resend_s, 0.01) * 1e6);
   int64_t next = 0;
-  estop_t seen;
+  estop_t seen{};
   while (monotonic_us() < deadline) {
     if (next == 0 || (monotonic_us() >= next && out.interrupted_by.empty())) {
       send();
