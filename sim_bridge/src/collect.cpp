@@ -12,9 +12,11 @@
 #include <filesystem>
 #include <fstream>
 #include <memory>
+#include <optional>
 #include <thread>
 
 #include "gap/common/app.hpp"
+#include "gap/common/atomic_file.hpp"
 #include "gap/common/channels.hpp"
 #include "gap/common/child_process.hpp"
 #include "gap/common/log.hpp"
@@ -69,9 +71,7 @@ void finish_summary(CollectSummary* s, const std::string& out_dir, std::chrono::
   for (const auto& e : s->episodes) ok += e.success ? 1 : 0;
   s->success_rate = s->episodes.empty() ? 0.0 : static_cast<double>(ok) / static_cast<double>(s->episodes.size());
   s->wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  std::ofstream out(std::filesystem::path(out_dir) / "summary.json");
-  out << summary_json(*s) << "\n";
-  if (!out) throw std::runtime_error("cannot write " + out_dir + "/summary.json");
+  gap::write_file_atomic((std::filesystem::path(out_dir) / "summary.json").string(), summary_json(*s) + "\n");
 }
 
 }  // namespace
@@ -220,17 +220,23 @@ CollectSummary run_live_collection(const CollectConfig& cfg, const std::string& 
   CollectSummary s;
   const auto t0 = std::chrono::steady_clock::now();
   for (int64_t i = 0; i < cfg.episodes && !gap::stop_requested(); ++i) {
+    // The log under a temporary name until its episode is complete (declared first: the
+    // logger stops before a failed episode's temporary is removed).
+    std::optional<gap::StagedPath> staged;
     std::unique_ptr<LoggerProcess> log;
     std::string log_file;
     if (!logger.empty() && cfg.write_logs) {
       log_file = episode_log_name(i);
-      log = std::make_unique<LoggerProcess>(logger, lcm_url, (std::filesystem::path(cfg.out_dir) / log_file).string());
+      staged.emplace((std::filesystem::path(cfg.out_dir) / log_file).string());
+      log = std::make_unique<LoggerProcess>(logger, lcm_url, staged->temp());
       std::this_thread::sleep_for(std::chrono::milliseconds(500));  // let it subscribe
     }
     gap::EpisodeResult r = live.run(collection_plan(cfg, i), LiveEpisodes::Options{});
     r.log_file = log_file;
     std::this_thread::sleep_for(std::chrono::milliseconds(200));  // the logger hears the stop
     log.reset();
+    if (gap::stop_requested()) break;  // an interrupted episode is neither logged nor counted
+    if (staged) staged->commit();
     GAP_LOG_INFO("live episode %lld seed %lld: %s in %.2f s", static_cast<long long>(i),
                  static_cast<long long>(r.placement_seed), r.success ? "success" : "FAILED", r.duration_s);
     s.episodes.push_back(r);

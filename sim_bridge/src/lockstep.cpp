@@ -3,7 +3,9 @@
 #include <gap/episode_t.hpp>
 
 #include <filesystem>
+#include <optional>
 
+#include "gap/common/atomic_file.hpp"
 #include "gap/common/channels.hpp"
 #include "gap/common/config.hpp"
 #include "gap/controller/servo_node.hpp"
@@ -73,9 +75,13 @@ gap::EpisodeResult LockstepRunner::run(const gap::EpisodeResult& plan, const Act
   m.node.handle_pending();  // drop anything left from the previous episode
   SimWorld& world = m.sim->world();
   const bool logged = !options.log_path.empty();
+  // The log is written under a temporary name and renamed once the episode is complete: an
+  // episode that throws (or a killed run) leaves no log at the final name.
+  std::optional<gap::StagedPath> staged;
   if (logged) {
     if (!m.log) m.log = std::make_unique<BusLogWriter>(m.node);
-    m.log->open(options.log_path);
+    staged.emplace(options.log_path);
+    m.log->open(staged->temp());
     m.log->set_time(world.time_us());
     r.log_file = std::filesystem::path(options.log_path).filename().string();
   }
@@ -105,7 +111,10 @@ gap::EpisodeResult LockstepRunner::run(const gap::EpisodeResult& plan, const Act
   if (logged) m.log->set_time(world.time_us());
   m.episode_pub.publish(&event);
   m.node.handle_pending();
-  if (logged) m.log->close();
+  if (logged) {
+    m.log->close();
+    staged->commit();
+  }
   actor.reset();
   servo.reset();
   return r;
