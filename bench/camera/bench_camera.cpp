@@ -223,6 +223,9 @@ int main(int argc, char** argv) {
   options.add(app);
   return gap::run_main(app, argc, argv, [&] {
     gap::set_log_level(gap::LogLevel::kWarn);
+    // A file source that is not there is a typo (exit 2), not a camera to wait for.
+    if (options.source.rfind("file:", 0) == 0 && !fs::exists(options.source.substr(5)))
+      throw gap::ConfigError("--source", "source", "no such file or directory: " + options.source.substr(5));
     std::printf("%s\n", run_bench(options).dump(2).c_str());
     return 0;
   });

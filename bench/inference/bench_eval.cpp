@@ -44,6 +44,7 @@ struct Options {
 };
 
 int run_bench(Options o) {
+  if (!o.ckpt.empty()) gap::require_file("--checkpoint", o.ckpt);  // a typo: exit 2 before any work
   if (o.ckpt.empty() && std::filesystem::exists(o.work + "/cpu-small.ckpt")) o.ckpt = o.work + "/cpu-small.ckpt";
   if (o.ckpt.empty()) {
     SyntheticCheckpointOptions so;

@@ -177,6 +177,8 @@ struct Options {
 // Latency does not depend on training: synthetic checkpoints are built once (in --work) and
 // reused; --cpu-small / --paper name real ones instead.
 void find_or_make_checkpoints(Options& o) {
+  if (!o.small.empty()) gap::require_file("--cpu-small", o.small);  // a typo: exit 2 before any work
+  if (!o.paper.empty()) gap::require_file("--paper", o.paper);
   SyntheticCheckpointOptions so;
   so.threads = o.threads;
   if (o.small.empty() && std::filesystem::exists(o.work + "/cpu-small.ckpt")) o.small = o.work + "/cpu-small.ckpt";

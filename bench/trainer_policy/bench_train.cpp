@@ -537,5 +537,8 @@ int main(int argc, char** argv) {
                "gap-bench train"};
   Options o;
   add_options(app, o);
-  return gap::run_main(app, argc, argv, [&] { return run_bench(o); });
+  return gap::run_main(app, argc, argv, [&] {
+    if (!o.skip_python) gap::require_executable("--python", o.python);  // not after minutes of C++ runs
+    return run_bench(o);
+  });
 }

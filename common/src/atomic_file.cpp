@@ -16,7 +16,10 @@ namespace fs = std::filesystem;
 std::string temp_path_beside(const std::string& path) {
   fs::path p(path);
   while (!p.empty() && !p.has_filename()) p = p.parent_path();  // "dir/" names "dir"
-  return (p.parent_path() / ("." + p.filename().string() + ".tmp-" + std::to_string(::getpid()))).string();
+  // The extension stays last: writers that pick the format from it (cv::imwrite) still can.
+  const std::string tag = ".tmp-" + std::to_string(::getpid());
+  const fs::path name = p.filename();
+  return (p.parent_path() / ("." + name.stem().string() + tag + name.extension().string())).string();
 }
 
 void write_file_atomic(const std::string& path, const std::string& content) {

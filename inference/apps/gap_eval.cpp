@@ -1,11 +1,11 @@
 // gap-eval: paper-style evaluation in lockstep (docs/inference.md).
 #include <filesystem>
-#include <fstream>
 #include <sstream>
 
 #include <nlohmann/json.hpp>
 
 #include "gap/common/app.hpp"
+#include "gap/common/atomic_file.hpp"
 #include "gap/common/clock.hpp"
 #include "gap/common/log.hpp"
 #include "gap/common/plot.hpp"
@@ -132,6 +132,7 @@ void add_reliance_command(CLI::App& app, RelianceCommand& r) {
 int run_reliance_command(RelianceCommand& r, const gap::StandardOptions& options) {
   gap::ConfigSchema none;  // no configuration keys; this applies --log-level
   if (!gap::apply_standard_options(options, none)) return 0;
+  gap::require_directory("--data", r.opt.data, "manifest.json");
   for (const auto& p : r.pairs) {
     const size_t colon = p.find(':');
     try {
@@ -190,12 +191,12 @@ int run_probe_command(ProbeCommand& p, const gap::StandardOptions& options) {
   p.opt.proprio = !p.no_proprio;
   gap::ConfigSchema none;  // the probe has no configuration keys; this applies --log-level
   if (!gap::apply_standard_options(options, none)) return 0;
+  gap::require_directory("--data", p.opt.data, "manifest.json");
+  if (!p.opt.eval_data.empty()) gap::require_directory("--eval-data", p.opt.eval_data, "manifest.json");
   const ProbeResult r = run_probe(p.opt, [](const char* line) { GAP_LOG_INFO("%s", line); });
   fs::create_directories(p.out);
   const std::string path = p.out + "/probe.json";
-  std::ofstream f(path);
-  f << probe_json(r) << "\n";
-  if (!f) throw std::runtime_error("cannot write " + path);
+  gap::write_file_atomic(path, probe_json(r) + "\n");
   const bool frozen = r.weights_digest_before == r.weights_digest_after;
   std::printf("%s\n%s probe of %s on %s (%lld train / %lld val samples); weights %s; wrote %s\n", probe_table(r).c_str(),
               p.opt.head.c_str(), p.opt.policy.c_str(), p.opt.data.c_str(), static_cast<long long>(r.train_samples),
@@ -271,10 +272,14 @@ struct Progress {
   double seconds() const { return static_cast<double>(gap::monotonic_us() - t0) * 1e-6; }
 };
 
+// The outputs appear whole or not at all (atomic_file.hpp): results.json, which readers such as
+// gap-study take as the run's result, last.
 void write_table(const EvalCommand& e, const std::vector<RolloutResult>& all, const std::string& table) {
   fs::create_directories(e.out);
-  write_results_json(e.out + "/results.json", all);
-  std::ofstream(e.out + "/results.md") << table;
+  gap::StagedPath json(e.out + "/results.json");
+  write_results_json(json.temp(), all);
+  gap::write_file_atomic(e.out + "/results.md", table);
+  json.commit();
 }
 
 int run_live_eval(EvalCommand& e) {
@@ -327,11 +332,14 @@ int run_intervention(const EvalCommand& e, const InterventionCommand& c, Evaluat
     all.insert(all.end(), r.begin(), r.end());
   }
   fs::create_directories(e.out);
-  write_results_json(e.out + "/results.json", all);
-  std::ofstream(e.out + "/intervention.json") << j.dump(2) << "\n";
-  plot_intervention(e.out + "/intervention.png", starts, rates, base_success,
+  gap::StagedPath results(e.out + "/results.json"), png(e.out + "/intervention.png");
+  write_results_json(results.temp(), all);
+  plot_intervention(png.temp(), starts, rates, base_success,
                     "intervention: " + b.label + " with " + s.label + " for " + std::to_string(c.window) + " steps, " +
                         e.plan.task);
+  gap::write_file_atomic(e.out + "/intervention.json", j.dump(2) + "\n");
+  png.commit();
+  results.commit();
   std::printf("%s\nwrote %s/intervention.json, %s/intervention.png, %s/results.json\n", j.dump(2).c_str(),
               e.out.c_str(), e.out.c_str(), e.out.c_str());
   return 0;
@@ -369,10 +377,14 @@ int run_eval(EvalCommand& e, const InterventionCommand& inter) {
   for (const auto& spec : split(e.policies))
     if (spec != "expert" && !fs::is_regular_file(spec)) throw gap::ConfigError("--policy", "policy", "no checkpoint file: " + spec);
   if (e.live) {
+    gap::require_directory("--config-dir", e.live_opt.config_dir);
     if (*inter.cmd) throw gap::ConfigError("--live", "intervention", "the intervention experiment runs in lockstep only");
     fs::create_directories(e.out);
     return run_live_eval(e);
   }
+  gap::require_file("sim.robot", sim.robot);
+  gap::require_file("servo.robot", servo.robot);
+  gap::require_directory("sim.models_dir", sim.models_dir);
   const auto robot = gap::RobotModel::load(servo.robot);
   Evaluator evaluator(robot, sim, servo,
                       sim.camera.enabled ? gap::sim_bridge::osmesa_context_factory() : gap::sim_bridge::GlContextFactory{});

@@ -47,10 +47,25 @@ struct CollectFlags {
     if (no_cameras) sim->camera.enabled = false;
     if (gap::sim_bridge::find_task(collect->task) == nullptr)
       throw gap::ConfigError("--task", "collect.task", "unknown task '" + collect->task + "'");
-    // A directory it cannot make is a usage error in one line, not a filesystem_error later.
+  }
+
+  /// The named inputs, before --out is created: a path that is not there is a usage error.
+  void check_inputs(const gap::sim_bridge::SimConfig& sim, const gap::controller::ServoConfig& servo) const {
+    if (live) {
+      if (!logger.empty()) gap::require_executable("--logger", logger);
+      return;  // the live processes load their own robot and scenes
+    }
+    gap::require_file("sim.robot", sim.robot);
+    gap::require_file("servo.robot", servo.robot);
+    gap::require_directory("sim.models_dir", sim.models_dir);
+  }
+
+  /// --out, made now so that a directory it cannot make is a usage error in one line (not a
+  /// filesystem_error later).
+  static void make_out(const gap::sim_bridge::CollectConfig& collect) {
     std::error_code ec;
-    if (!collect->out_dir.empty()) std::filesystem::create_directories(collect->out_dir, ec);
-    if (ec) throw gap::ConfigError("--out", "collect.out_dir", "cannot create '" + collect->out_dir + "': " + ec.message());
+    if (!collect.out_dir.empty()) std::filesystem::create_directories(collect.out_dir, ec);
+    if (ec) throw gap::ConfigError("--out", "collect.out_dir", "cannot create '" + collect.out_dir + "': " + ec.message());
   }
 };
 
@@ -81,6 +96,8 @@ int main(int argc, char** argv) {
   return gap::run_main(app, argc, argv, [&]() {
     if (!gap::apply_standard_options(options, schema)) return 0;
     flags.apply(app, &collect, &sim);
+    flags.check_inputs(sim, servo);
+    CollectFlags::make_out(collect);
     gap::rt_log_start();
     if (flags.live) {
       gap::install_stop_signal_handlers();

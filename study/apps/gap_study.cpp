@@ -26,6 +26,10 @@ RunOptions run_options(const Args& a, const Grid& g) {
   RunOptions o;
   o.out_dir = fs::absolute(a.out).lexically_normal().string();
   o.bin_dir = resolve_bin_dir(g, a.bin);
+  // A --bin that is not there is a usage error now, not 19 failed cells later.
+  const std::string opt = a.bin.empty() ? "study.bin_dir" : "--bin";
+  gap::require_directory(opt, o.bin_dir);
+  for (const char* exe : {"gap-collect", "gap-train", "gap-eval"}) gap::require_executable(opt, o.bin_dir + "/" + exe);
   o.jobs = a.jobs;
   o.keep_going = a.keep_going;
   o.quiet = a.quiet;

@@ -27,6 +27,7 @@ int main(int argc, char** argv) {
   app.add_option("--logger", o.logger, "lcm-logger executable (with --external-logger)")->capture_default_str();
   return gap::run_main(app, argc, argv, [&]() -> int {
     o.lcm_url = gap::resolve_lcm_url(url);
+    if (o.external_logger) gap::require_executable("--logger", o.logger);  // exit 2, not the child's 127
     return gap::tools::run_recorder(o);
   });
 }

@@ -89,10 +89,16 @@ int run_dataset(const DatasetArgs& a) {
   BuildReport r;
   try {
     r = build_dataset(files, a.out, o, [&](uint64_t d, uint64_t t, uint64_t e) { progress(d, t, e); });
-  } catch (const NoEpisodeError& e) {  // the report, then one line saying what is missing
+  } catch (const NoEpisodeError& e) {  // a runtime failure: one line (the whole report with --log-level debug)
     progress.done();
-    std::cerr << e.report.to_text();
-    std::fprintf(stderr, "gap-train dataset: %s; nothing written to %s\n", e.what(), a.out.c_str());
+    if (gap::log_level() <= gap::LogLevel::kDebug) std::cerr << e.report.to_text();
+    const BuildReport& rep = e.report;
+    std::string bad_files;
+    if (rep.files_unreadable + rep.files_not_lcm + rep.truncated_files + rep.corrupt_regions > 0)
+      bad_files = " (of " + std::to_string(rep.files) + " files: " + std::to_string(rep.files_unreadable) + " unreadable, " +
+              std::to_string(rep.files_not_lcm) + " not LCM logs, " + std::to_string(rep.truncated_files) +
+              " with a truncated tail, " + std::to_string(rep.corrupt_regions) + " corrupt regions)";
+    std::fprintf(stderr, "gap-train dataset: %s%s; nothing written to %s\n", e.what(), bad_files.c_str(), a.out.c_str());
     return 1;
   }
   progress.done();
@@ -189,6 +195,7 @@ std::string plot_phases(const PhasesArgs& a, const Dataset& ds, const std::vecto
 int run_phases(const PhasesArgs& a) {
   if (a.rho != "lstm" && a.rho != "fixed" && a.rho != "smooth")
     throw gap::ConfigError("--rho", "rho", "expected lstm, fixed or smooth");
+  gap::require_directory("--data", a.data, "manifest.json");  // a typo is a usage error; a corrupt dataset is not
   const Dataset ds = Dataset::open(a.data);
   if (a.plot >= 0 && static_cast<size_t>(a.plot) >= ds.episodes().size())  // before any work
     throw gap::ConfigError("--plot", "plot", "episode index out of range (dataset has " +
@@ -354,6 +361,7 @@ void add_export_command(CLI::App& app, ExportCommand& c) {
 
 int run_export(ExportCommand& c) {
   c.options.videos = !c.no_videos;
+  gap::require_directory("--data", c.data, "manifest.json");
   try {
     std::cout << export_dataset(c.data, c.out, c.options).to_json() << std::endl;
   } catch (const std::invalid_argument& e) {  // an existing --out, odd frame sizes: usage errors

@@ -31,6 +31,9 @@ int main(int argc, char** argv) {
       return 0;
     }
     TrainOptions& o = cfg.policy;
+    // Named inputs that are missing are usage errors (exit 2), before anything is written.
+    gap::require_directory("--data", o.data, "manifest.json");
+    if (!o.phase_model.empty()) gap::require_file("--phase-model", o.phase_model);
     resolve_model(o);  // the preset's network, --image-size
     TrainSummary s;
     try {

@@ -30,6 +30,8 @@ int main(int argc, char** argv) {
       ->check(CLI::Range(int64_t{0}, int64_t{1} << 40))
       ->capture_default_str();
   return gap::run_main(app, argc, argv, [&]() -> int {
+    gap::require_directory("--data", o.data, "manifest.json");  // missing: exit 2; corrupt: exit 1
+    if (!o.logs_dir.empty()) gap::require_directory("--logs-dir", o.logs_dir);
     std::printf("%s\n", run_probe(o).c_str());
     return 0;
   });

@@ -4,14 +4,15 @@
 /// failed run leaves no output behind). A file or directory is written under a temporary
 /// name in the same directory (so the rename stays on one file system) and renamed to its
 /// final name once complete. A run that fails removes the temporary; one killed by a signal
-/// it does not handle leaves only the hidden temporary ".NAME.tmp-PID", never a file at the
-/// final name that looks complete.
+/// it does not handle leaves only the hidden temporary ".STEM.tmp-PID.EXT", never a file at
+/// the final name that looks complete.
 
 #include <string>
 
 namespace gap {
 
-/// The temporary name beside `path`: "DIR/.NAME.tmp-PID" (hidden, and unique per process).
+/// The temporary name beside `path`: "DIR/.STEM.tmp-PID.EXT" (hidden, unique per process,
+/// with the extension of `path` last: "results.json" -> ".results.tmp-42.json").
 std::string temp_path_beside(const std::string& path);
 
 /// Writes `content` to `path` through a temporary beside it, then renames it over `path`.
