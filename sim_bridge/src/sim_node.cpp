@@ -243,6 +243,16 @@ void SimNode::on_command(const gap::arm_command_t& c) noexcept {
       ++counters_.commands_duplicate;
       return;
     }
+  } else {
+    // Like a driver's command expiry: a command answers a state already published (utime at
+    // most now) and one no older than the command timeout. A replayed or delayed command, or
+    // one from before a sim restart (utime ahead of the new clock), does not move the arm.
+    const int64_t now = world_->time_us();
+    const auto max_age = static_cast<int64_t>(config_.command_timeout_ms * 1e3);
+    if (c.utime > now || (max_age > 0 && c.utime < now - max_age)) {
+      ++counters_.commands_stale;
+      return;
+    }
   }
   world_->set_command(c);  // rejected or not, this state has had its answer
   answered_ = true;

@@ -356,3 +356,48 @@ TEST_CASE("auto_reset without episode_events publishes no EPISODE and lockstep n
     CHECK(sim.counters().resets == (auto_reset ? 2u : 1u));
   }
 }
+
+TEST_CASE("realtime: a replayed or future-stamped ARM_COMMAND is dropped and a fresh one moves the arm") {
+  gap::LcmNode node("memq://");
+  const auto robot = gap::sim_bridge::testing::robot();
+  auto cfg = gap::sim_bridge::testing::config();
+  cfg.clock = "realtime";  // driven tick by tick here; only the command rule differs from lockstep
+  gap::sim_bridge::SimNode sim(node, robot, cfg);
+  gap::Publisher<arm_command_t> pub(node, gap::channels::kArmCommand);
+  const std::array<double, 6> target{0.3, -0.2, 0.2, 0.0, 0.3, 0.0};
+  auto send = [&](int64_t utime) {
+    arm_command_t c = gap::sim_bridge::testing::command(arm_command_t::MODE_POSITION, target);
+    c.utime = utime;
+    c.state_seq = sim.state_seq();
+    pub.publish(&c);
+    node.handle_pending();
+  };
+  // 300 ticks: the arm holds where it started.
+  for (int k = 0; k < 300; ++k) {
+    sim.publish();
+    sim.advance();
+  }
+  const std::vector<double> start = sim.last_state().q;
+  const int64_t now = sim.last_state().utime;
+  const uint64_t stale0 = sim.counters().commands_stale;
+  SECTION("older than drive.command_timeout_ms (a replay) or ahead of the sim clock: ignored") {
+    for (int k = 0; k < 200; ++k) {
+      sim.publish();
+      send(k % 2 == 0 ? now - 250000 : sim.last_state().utime + 500000);
+      sim.advance();
+    }
+    sim.publish();
+    CHECK(sim.counters().commands_stale - stale0 == 200);
+    for (size_t i = 0; i < 6; ++i) CHECK(sim.last_state().q[i] == Approx(start[i]).margin(2e-3));
+  }
+  SECTION("answering the state just published: followed") {
+    for (int k = 0; k < 200; ++k) {
+      sim.publish();
+      send(sim.last_state().utime);
+      sim.advance();
+    }
+    sim.publish();
+    CHECK(sim.counters().commands_stale == stale0);
+    CHECK(std::fabs(sim.last_state().q[0] - start[0]) > 0.05);
+  }
+}

@@ -95,7 +95,8 @@ struct SimConfig {
 struct SimNodeCounters {
   uint64_t states_published = 0;
   uint64_t commands_received = 0;
-  uint64_t commands_stale = 0;      ///< lockstep: answered another state (ignored)
+  uint64_t commands_stale = 0;      ///< lockstep: answered another state; realtime: utime ahead of the
+                                    ///< sim or older than drive.command_timeout_ms (ignored)
   uint64_t commands_duplicate = 0;  ///< lockstep: a second answer to the same state (ignored)
   uint64_t commands_missing = 0;    ///< lockstep ticks advanced without an answer
   uint64_t decode_failures = 0;     ///< undecodable ARM_COMMAND payloads (counted as rejected)
