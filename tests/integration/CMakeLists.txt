@@ -43,6 +43,17 @@ if(TARGET gap-emu-can AND TARGET gap-camera AND TARGET gap-infer)
                    gap-camera gap-servo gap-teleop)
 endif()
 
+# Authentication on the arm drivers, checked at the emulated actuators (the bus emulators run
+# in the test process): unsigned and replayed commands and releases change nothing.
+if(TARGET gap-driver-can AND TARGET gap-driver-serial)
+  gap_add_test(test_auth_drivers
+    SOURCES test_auth_drivers.cpp
+    LIBS gap_drivers_emu gap_test_support
+    LABELS integration auth drivers
+    TIMEOUT 240)
+  add_dependencies(test_auth_drivers gap-driver-can gap-driver-serial gap-servo gap-estop gap-keygen)
+endif()
+
 # Live recordings are training data: gap-sim in real time with cameras + gap-servo + scripted
 # gap-teleop (or gap-expert with gap-sim's auto-reset marks) recorded by gap-record ->
 # gap-train dataset, the pairing checked against the log (docs/RECORDING.md).
