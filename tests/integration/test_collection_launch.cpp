@@ -1,12 +1,12 @@
-// The shipped collection launch files, run through gap-launch as a whole stack: the bus
-// emulator + arm driver + gap-camera (two synthetic cameras) + gap-servo + gap-teleop on the
-// scripted gamepad session (config/teleop-dry-run.txt). The stack must come up: ARM_STATE with
-// no fault, both cameras' images and CAMERA_STATUS, SERVO_STATUS, teleop's chunks and its
-// episode marks; and stop cleanly. The file is run as shipped except for what would collide
-// with another test or a running stack: the LCM URL, the emulator's socket / pty, the logs.
+// The shipped collection launch file, run through gap-launch as a whole stack for each arm:
+// the bus emulator + arm driver + gap-camera (two synthetic cameras) + gap-servo + gap-teleop
+// on the scripted gamepad session (config/teleop-dry-run.txt). The stack must come up:
+// ARM_STATE with no fault, both cameras' images and CAMERA_STATUS, SERVO_STATUS, teleop's
+// chunks and its episode marks; and stop cleanly. The file is run as shipped, from the
+// repository root as documented, with its defaults (a dry run) except for what would collide
+// with another test or a running stack, given as launch arguments: the LCM URL, the
+// emulator's socket / pty, the logs.
 #include <catch2/catch.hpp>
-
-#include <regex>
 
 #include "../tools/child_process.hpp"
 #include "hardware_rig.hpp"
@@ -16,45 +16,16 @@ using namespace gap::testing;
 
 namespace {
 
-/// Replaces every `from` in `text` by `to`; REQUIREs at least one (a changed launch file
-/// must fail here loudly, not silently run on the shared default URL).
-std::string replace_all(std::string text, const std::string& from, const std::string& to) {
-  size_t n = 0;
-  for (size_t pos = text.find(from); pos != std::string::npos; pos = text.find(from, pos + to.size())) {
-    text.replace(pos, from.size(), to);
-    ++n;
-  }
-  INFO("expected '" << from << "' in the launch file");
-  REQUIRE(n > 0);
-  return text;
-}
-
-struct Arm {
-  std::string name;         // can | serial
-  std::string emu_path;     // the emulator's socket / pty as shipped
-  std::string driver_conf;  // config/driver-<name>.toml
-};
-
-void run_collection(const Arm& arm, int salt) {
-  const fs::path dir = hw_scratch("collect-" + arm.name);
+void run_collection(const std::string& arm, int salt) {
+  const fs::path dir = hw_scratch("collect-" + arm);
   const std::string url = hw_url(salt);
-  const std::string emu = "/tmp/gap-test-collect-" + arm.name + "-" + std::to_string(::getpid());
-
-  // The driver's config with the emulator path of this test; the rest of config/ by absolute path.
-  const std::string driver_conf = (dir / ("driver-" + arm.name + ".toml")).string();
-  std::ofstream(driver_conf) << replace_all(hw_read(kSrc + arm.driver_conf), arm.emu_path, emu);
-  std::string text = hw_read(kSrc + "launch/collect-" + arm.name + ".toml");
-  text = std::regex_replace(text, std::regex("lcm_url = \"[^\"]*\""), "lcm_url = \"" + url + "\"");
-  REQUIRE(text.find(url) != std::string::npos);
-  text = std::regex_replace(text, std::regex("log_dir = \"[^\"]*\""), "log_dir = \"" + (dir / "logs").string() + "\"");
-  text = replace_all(text, "\"" + arm.emu_path + "\"", "\"" + emu + "\"");
-  text = replace_all(text, "\"" + arm.driver_conf + "\"", "\"" + driver_conf + "\"");
-  text = replace_all(text, "\"config/", "\"" + kSrc + "config/");
-  const std::string file = (dir / "collect.toml").string();
-  std::ofstream(file) << text;
+  const std::string emu = "/tmp/gap-test-collect-" + arm + "-" + std::to_string(::getpid());
 
   StackObserver obs(url);
-  gap::tools::testing::ChildProcess launch({kBin + "gap-launch", file});
+  // `cd` then exec: the launch file names config/... relative to the repository root.
+  gap::tools::testing::ChildProcess launch({"/bin/sh", "-c", "cd \"$0\" && exec \"$@\"", kSrc, kBin + "gap-launch",
+                                            "launch/collect.toml", "arm=" + arm, "lcm_url=" + url,
+                                            "log_dir=" + (dir / "logs").string(), "emulator=" + emu});
   // The script ends about 8 s after teleop's first ARM_STATE; start-up on a loaded VM can
   // take many seconds more, hence the deadline.
   const bool teleop_done = obs.spin_until([&] { return launch.occurrences("teleop (pid") >= 2 || !launch.running(); }, 120);
@@ -67,7 +38,7 @@ void run_collection(const Arm& arm, int salt) {
 
   std::printf("collect-%s: %lld ARM_STATE (%lld without fault), %lld wrist / %lld front frames, %lld SERVO_STATUS, "
               "%zu teleop chunks, %zu EPISODE\n",
-              arm.name.c_str(), static_cast<long long>(obs.n_states), static_cast<long long>(obs.n_states_ok),
+              arm.c_str(), static_cast<long long>(obs.n_states), static_cast<long long>(obs.n_states_ok),
               static_cast<long long>(obs.n_wrist), static_cast<long long>(obs.n_front),
               static_cast<long long>(obs.n_servo), obs.chunks_from("teleop"), obs.episode_list.size());
   // The arm came up: enabled (no fault flag) for >= 0.4 s at 500 Hz. Not more: the file runs
@@ -102,16 +73,14 @@ void run_collection(const Arm& arm, int salt) {
   REQUIRE(status != -1);
   REQUIRE(WIFEXITED(status));
   CHECK(WEXITSTATUS(status) == 0);
-  CHECK_THAT(launch.output(), Catch::Contains("stack 'collect-" + arm.name + "' stopped (exit code 0)"));
+  CHECK_THAT(launch.output(), Catch::Contains("stack 'collect-" + arm + "' stopped (exit code 0)"));
   CHECK(!hw_path_exists(emu));  // the emulator cleaned up its socket / pty link
 }
 
 }  // namespace
 
-TEST_CASE("collect-can.toml comes up as a whole stack under gap-launch", "[launch][processes]") {
-  run_collection({"can", "/tmp/gap-emu-can.sock", "config/driver-can.toml"}, 1);
-}
+TEST_CASE("collect.toml arm=can comes up as a whole stack under gap-launch", "[launch][processes]") { run_collection("can", 1); }
 
-TEST_CASE("collect-serial.toml comes up as a whole stack under gap-launch", "[launch][processes]") {
-  run_collection({"serial", "/tmp/gap-emu-dynamixel", "config/driver-serial.toml"}, 2);
+TEST_CASE("collect.toml arm=serial comes up as a whole stack under gap-launch", "[launch][processes]") {
+  run_collection("serial", 2);
 }

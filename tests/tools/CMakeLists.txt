@@ -3,7 +3,9 @@ target_link_libraries(gap-test-ping PRIVATE gap::lcmtypes)
 set_target_properties(gap-test-ping PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
 
 gap_add_test(test_tools_launch SOURCES test_launch.cpp LIBS gap::tools TIMEOUT 120)
-add_dependencies(test_tools_launch gap-launch gap-test-ping)
+# --check of the shipped robot-PC launch files resolves every command they name.
+add_dependencies(test_tools_launch gap-launch gap-test-ping gap-emu-can gap-emu-dynamixel gap-driver-can gap-driver-serial
+                 gap-camera gap-servo gap-teleop gap-infer)
 gap_add_test(test_tools_launch_args SOURCES test_launch_args.cpp LIBS gap::tools TIMEOUT 120)
 add_dependencies(test_tools_launch_args gap-launch)
 gap_add_test(test_tools_record SOURCES test_record.cpp LIBS gap::tools TIMEOUT 120)

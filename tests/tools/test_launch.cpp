@@ -1,6 +1,8 @@
 // gap-launch: validation, start order with ready channels, restart with backoff and a limit,
 // reverse-order shutdown with escalation, no child left after SIGTERM or SIGKILL, and the
-// [health] lines (a fault and its recovery, episode outcomes, the periodic summary).
+// [health] lines (a fault and its recovery, episode outcomes, the periodic summary); the
+// shipped robot-PC files (collect / deploy / robot.toml) pass --check for both arms, dry run
+// and on the arm, and refuse bad arguments.
 #include <catch2/catch.hpp>
 
 #include <gap/episode_t.hpp>
@@ -9,7 +11,9 @@
 #include <sys/prctl.h>
 
 #include <filesystem>
+#include <algorithm>
 #include <fstream>
+#include <map>
 #include <regex>
 
 #include "child_process.hpp"
@@ -119,6 +123,70 @@ TEST_CASE("gap-launch --check validates without starting anything", "[launch][pr
     if (entry.path().extension() != ".toml") continue;
     INFO(entry.path());
     CHECK_NOTHROW(gap::tools::load_launch_file(entry.path().string()));
+  }
+}
+
+TEST_CASE("the robot-PC launch files pass --check for both arms as dry runs and on the arm", "[launch][process]") {
+  const std::string dir = std::string(GAP_SOURCE_DIR) + "/launch/";
+  // What a lab passes on its robot PC (docs/real-arm.md): the bus and its own configs.
+  const std::map<std::string, std::vector<std::string>> robot_args = {
+      {"can", {"bus=can0", "driver_config=/etc/gap-stack/driver-can.toml"}},
+      {"serial", {"bus=/dev/serial/by-id/usb-FTDI_X-if00-port0", "driver_config=/etc/gap-stack/driver-serial.toml"}}};
+  const std::map<std::string, std::vector<std::string>> stack_args = {
+      {"collect", {"camera_config=/etc/gap-stack/cameras.toml", "teleop_device=/dev/input/by-id/usb-pad-event-joystick"}},
+      {"deploy", {"camera_config=/etc/gap-stack/cameras.toml", "checkpoint=/srv/gap/policy.ckpt"}},
+      {"robot", {}}};
+  auto check = [&](const std::vector<std::string>& words) {
+    std::vector<std::string> argv = {kLaunch, "--check"};
+    argv.insert(argv.end(), words.begin(), words.end());
+    ChildProcess run(argv);
+    const int status = run.wait_exit(60);
+    REQUIRE(WIFEXITED(status));
+    return std::make_pair(WEXITSTATUS(status), run.output());
+  };
+  for (const std::string stack : {"collect", "deploy", "robot"}) {
+    for (const std::string arm : {"can", "serial"}) {
+      const std::string emulator = arm == "can" ? "bin/gap-emu-can" : "bin/gap-emu-dynamixel";  // the command
+      const std::string driver = arm == "can" ? "gap-driver-can" : "gap-driver-serial";
+      {
+        const auto [code, out] = check({dir + stack + ".toml", "arm=" + arm});
+        INFO(out);
+        CHECK(code == 0);
+        CHECK_THAT(out, Catch::Contains("launch '" + stack + "-" + arm + "'") && Catch::Contains(emulator) &&
+                            Catch::Contains(driver) && Catch::Contains("dry_run=true") &&
+                            Catch::Contains("safety.command_expiry_ms=500") && !Catch::Contains("NOT FOUND"));
+        if (stack != "robot") CHECK_THAT(out, Catch::Contains("camera.wrist.source=synthetic:bars"));
+      }
+      std::vector<std::string> words = {dir + stack + ".toml", "arm=" + arm, "dry_run=false", "realtime=true"};
+      words.insert(words.end(), robot_args.at(arm).begin(), robot_args.at(arm).end());
+      words.insert(words.end(), stack_args.at(stack).begin(), stack_args.at(stack).end());
+      const auto [code, out] = check(words);
+      INFO(out);
+      CHECK(code == 0);
+      // On the arm: no emulator, none of the dry run's relaxations, the lab's bus and configs.
+      CHECK_THAT(out, Catch::Contains(driver) && !Catch::Contains(emulator) && !Catch::Contains("command_expiry_ms") &&
+                          !Catch::Contains("synthetic") && Catch::Contains("--realtime") &&
+                          Catch::Contains("driver_config=/etc/gap-stack/driver-" + arm + ".toml"));
+      CHECK_THAT(out, Catch::Contains(arm == "can" ? "bus.transport=can:can0" : "bus.port=/dev/serial/by-id/usb-FTDI_X-if00-port0"));
+      if (stack == "collect") CHECK_THAT(out, Catch::Contains("--device /dev/input/by-id/usb-pad-event-joystick"));
+      if (stack == "deploy") CHECK_THAT(out, Catch::Contains("--checkpoint /srv/gap/policy.ckpt"));
+    }
+  }
+  // A mistake in the arguments: exit 2, one line saying what is wrong and what would be right.
+  const std::vector<std::pair<std::vector<std::string>, std::string>> bad = {
+      {{dir + "collect.toml", "arm=foo"}, "arm=foo: expected one of can, serial"},
+      {{dir + "deploy.toml", "dry_run=no"}, "dry_run=no: expected one of true, false"},
+      {{dir + "collect.toml", "can_if=can0"}, "unknown argument 'can_if'"},
+      {{dir + "collect.toml", "dry_run=false", "bus=can0", "driver_config=d.toml", "camera_config=c.toml"},
+       "argument 'teleop_device' is required when dry_run=false"},
+      {{dir + "deploy.toml", "arm=serial", "dry_run=false"}, "argument 'bus' is required when dry_run=false"},
+      {{dir + "robot.toml", "arm"}, "expected name=value"}};
+  for (const auto& [words, message] : bad) {
+    const auto [code, out] = check(words);
+    INFO(out);
+    CHECK(code == 2);
+    CHECK(std::count(out.begin(), out.end(), '\n') == 1);
+    CHECK_THAT(out, Catch::StartsWith("gap-launch: ") && Catch::Contains(message));
   }
 }
 

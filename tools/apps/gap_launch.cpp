@@ -47,6 +47,12 @@ int main(int argc, char** argv) {
                     resolved.empty() ? p.command.c_str() : resolved.c_str(), resolved.empty() ? " [NOT FOUND]" : "",
                     gap::tools::restart_policy_name(p.restart),
                     p.ready_channel.empty() ? "" : ", ready on ", p.ready_channel.c_str());
+        if (!p.args.empty()) {  // the words as the process gets them, after arguments and conditionals
+          std::string line;
+          for (const auto& a : p.args)
+            line += " " + (a.empty() || a.find_first_of(" \t'\"") != std::string::npos ? "'" + a + "'" : a);
+          std::printf("  %-12s%s\n", "", line.c_str());
+        }
         if (resolved.empty()) ++missing;
       }
       if (missing > 0) {
