@@ -225,7 +225,14 @@ after = ["driver"]
              Catch::Contains("argument 'bus' is required when dry_run=false") && Catch::Contains("pass bus=VALUE") &&
                  Catch::Contains("the arm's CAN interface"));
 
+  // Branches of a default may be conditionals: required only when both say so.
   const std::string one = "[launch]\nname = \"x\"\n[[process]]\nname = \"a\"\ncommand = \"true\"\n";
+  const std::string nested = "[args]\nuse = true\ndry = true\n"
+                             "dev = { default = { if = \"${use}\", then = { if = \"${dry}\", then = \"script\" }, else = \"-\" } }\n" + one;
+  CHECK(parse_launch_text(nested, "t.toml").arguments.at("dev") == "script");
+  CHECK(parse_launch_text(nested, "t.toml", {{"use", "false"}, {"dry", "false"}}).arguments.at("dev") == "-");
+  CHECK_THAT(error_of(nested, {{"dry", "false"}}), Catch::Contains("argument 'dev' is required when dry=false"));
+  CHECK_THAT(error_of("[args]\na = { default = { if = true, then = { if = true } } }\n" + one), Catch::Contains("needs then or else"));
   CHECK_THAT(error_of(one + "args = [{ if = \"maybe\", then = \"x\" }]\n"),
              Catch::Contains("process[1].args[1]") && Catch::Contains("if = \"maybe\": expected true or false"));
   CHECK_THAT(error_of(one + "args = [{ if = true, than = \"x\" }]\n"), Catch::Contains("unknown key 'than'"));

@@ -291,12 +291,6 @@ bool parse_bool_text(const std::string& s, bool& out) {
   return true;
 }
 
-// A default that depends on another argument: { if = "${dry_run}", then = "x", else = "y" }.
-struct CondDefault {
-  std::string cond;
-  bool has_then = false, has_else = false;
-  std::string then_text, else_text;
-};
 
 // "dry_run=false" for if = "${dry_run}", otherwise `if = "..." is false`.
 std::string condition_text(const std::string& cond, const std::string& value) {
@@ -307,11 +301,28 @@ std::string condition_text(const std::string& cond, const std::string& value) {
 
 struct ArgDecl {
   bool has_default = false;
-  bool conditional = false;  // the default is `cond`'s branch (none: required)
   std::string def, help;
-  CondDefault cond;
+  // A default that depends on other arguments, { if = "${dry_run}", then = "x", else = "y" }
+  // (branches may be conditionals too), kept as written under the key "default".
+  toml::table conditional;
   std::vector<std::string> choices;  // empty: any value
 };
+
+// A conditional default: if = a scalar, then / else scalars or conditionals, at least one.
+void check_conditional_default(const toml::table& c, const std::string& source, const std::string& where) {
+  check_keys(c, {"if", "then", "else"}, source, where);
+  std::string text;
+  const toml::node* cn = c.get("if");
+  if (cn == nullptr || !scalar_text(*cn, text))
+    fail(source, where, "a conditional default needs if = \"${argument}\" (true or false)");
+  if (c.get("then") == nullptr && c.get("else") == nullptr) fail(source, where, "a conditional needs then or else");
+  for (const char* key : {"then", "else"}) {
+    const toml::node* b = c.get(key);
+    if (b == nullptr) continue;
+    if (const toml::table* bt = b->as_table()) check_conditional_default(*bt, source, where);
+    else if (!scalar_text(*b, text)) fail(source, where, std::string(key) + " must be a string, number, boolean or a conditional");
+  }
+}
 
 std::string joined(const std::vector<std::string>& items) {
   std::string list;
@@ -340,19 +351,8 @@ std::map<std::string, ArgDecl> parse_args_table(const toml::table& root, const s
       check_keys(*dt, {"default", "help", "choices"}, source, where);
       if (const toml::node* dn = dt->get("default")) {
         if (const toml::table* ct = dn->as_table()) {  // { if = ..., then = ..., else = ... }
-          check_keys(*ct, {"if", "then", "else"}, source, where + " default");
-          const toml::node* cn = ct->get("if");
-          if (cn == nullptr || !scalar_text(*cn, d.cond.cond))
-            fail(source, where + " default", "a conditional default needs if = \"${argument}\" (true or false)");
-          if (const toml::node* tn = ct->get("then")) {
-            if (!scalar_text(*tn, d.cond.then_text)) fail(source, where + " default", "then must be a string, number or boolean");
-            d.cond.has_then = true;
-          }
-          if (const toml::node* en = ct->get("else")) {
-            if (!scalar_text(*en, d.cond.else_text)) fail(source, where + " default", "else must be a string, number or boolean");
-            d.cond.has_else = true;
-          }
-          d.conditional = true;
+          check_conditional_default(*ct, source, where + " default");
+          d.conditional.insert("default", *ct);
         } else if (!scalar_text(*dn, d.def)) {
           fail(source, where, "default must be a string, number, boolean or { if = ..., then = ..., else = ... }");
         }
@@ -443,14 +443,22 @@ std::map<std::string, std::string> resolve_args(const std::map<std::string, ArgD
           source, "[args] " + name);
     };
     std::string text = d.def;
-    if (d.conditional) {
-      const std::string cond = expand_text(d.cond.cond);
+    // A conditional default: follow the branches taken down to a value (checked when parsed).
+    for (const toml::node* n = d.conditional.get("default"); n != nullptr;) {
+      const toml::table* c = n->as_table();
+      if (c == nullptr) {
+        scalar_text(*n, text);
+        break;
+      }
+      std::string raw;
+      scalar_text(*c->get("if"), raw);
+      const std::string cond = expand_text(raw);
       bool on = false;
       if (!parse_bool_text(cond, on))
-        fail(source, "[args] " + name, "default if = \"" + d.cond.cond + "\" is \"" + cond + "\": expected true or false");
-      if (!(on ? d.cond.has_then : d.cond.has_else))
-        fail(source, "[args]", "argument '" + name + "' is required when " + condition_text(d.cond.cond, cond) + ": " + required);
-      text = on ? d.cond.then_text : d.cond.else_text;
+        fail(source, "[args] " + name, "default if = \"" + raw + "\" is \"" + cond + "\": expected true or false");
+      n = c->get(on ? "then" : "else");
+      if (n == nullptr)
+        fail(source, "[args]", "argument '" + name + "' is required when " + condition_text(raw, cond) + ": " + required);
     }
     const std::string v = checked(expand_text(text), "[args] " + name);
     chain.pop_back();
