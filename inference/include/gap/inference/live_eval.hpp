@@ -8,6 +8,9 @@
 /// --live); success is the simulator's success predicate as reported in SIM_TASK (10 Hz);
 /// the stack is stopped (SIGINT to gap-launch, which stops its children in reverse order)
 /// before the next policy. Real time: results are not deterministic.
+/// With $GAP_AUTH set (docs/auth.md), the generated launch file carries the same policy as
+/// an [auth] table: each process signs as its name there (sim, servo, infer, expert) and
+/// gap-eval's SIM_CONTROL as $GAP_AUTH_SENDER.
 
 #include <functional>
 #include <string>
