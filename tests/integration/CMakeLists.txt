@@ -66,6 +66,17 @@ if(TARGET gap_sim_bridge AND TARGET gap-teleop)
   add_dependencies(test_live_sim_recording gap-sim gap-servo gap-teleop gap-expert gap-record gap-train)
 endif()
 
+# gap-collect --live and gap-eval --live under a narrowed [auth] policy, with keyless and
+# disallowed senders on the same bus.
+if(TARGET gap-eval AND TARGET gap-collect)
+  gap_add_test(test_auth_collect_eval
+    SOURCES test_auth_collect_eval.cpp
+    LIBS gap::common gap_test_support nlohmann_json::nlohmann_json
+    LABELS integration auth
+    TIMEOUT 300)
+  add_dependencies(test_auth_collect_eval gap-launch gap-sim gap-servo gap-expert gap-collect gap-eval gap-keygen)
+endif()
+
 # Authenticated traffic through stock tools: lcm-logger, gap-train dataset, the Java types lcm-spy uses.
 if(TARGET gap_trainer_data)
   gap_add_test(test_auth_tools
