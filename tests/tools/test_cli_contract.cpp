@@ -15,12 +15,17 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cstdlib>
 #include <filesystem>
+#include <fstream>
 #include <regex>
 #include <sstream>
 #include <string>
 #include <thread>
 #include <vector>
+
+#include <gap/episode_t.hpp>
+#include <lcm/lcm-cpp.hpp>
 
 #include "gap/common/child_process.hpp"
 #include "run_process.hpp"
@@ -32,6 +37,7 @@ namespace fs = std::filesystem;
 namespace {
 
 const fs::path kBin = fs::path(GAP_BINARY_DIR) / "bin";
+const fs::path kSource = fs::path(GAP_SOURCE_DIR);
 
 // Executables that cannot follow the walk, each with why. Keep it empty where possible.
 const std::vector<std::string> kSkip = {};
@@ -66,6 +72,13 @@ class Sandbox {
   /// `argv` in a new empty directory, which is also its cwd, $HOME and $TMPDIR; stdin from
   /// /dev/null; killed (its whole group) after `limit_s`. `{dir}` in an argument is replaced
   /// by that directory.
+  /// A directory beside the runs' for inputs a test prepares (made if needed).
+  fs::path scratch(const std::string& name) const {
+    const fs::path p = root_ / ("scratch-" + name);
+    fs::create_directories(p);
+    return p;
+  }
+
   Run run(std::vector<std::string> argv, double limit_s = kQuickS) {
     const fs::path dir = root_ / ("run" + std::to_string(++n_));
     const fs::path out = root_ / ("out" + std::to_string(n_)), err = root_ / ("err" + std::to_string(n_));
@@ -347,4 +360,179 @@ TEST_CASE("a driver without --config says that it needs one", "[tools][cli]") {
     const Run r = box.run({(kBin / driver).string()});
     check_usage_error(driver, r, "--config is required");
   }
+}
+
+// Issue 19: every executable that takes a named input says in one line, with exit 2, that it
+// is not there (or not what it must be), and writes nothing: the output paths on the line
+// are inside the run's empty directory, which must stay empty.
+TEST_CASE("a named input that does not exist is exit 2 in one line with no output in every executable that takes one", "[tools][cli]") {
+  Sandbox box;
+  const std::string any_file = (kSource / "README.md").string();  // exists: gets past CLI11's ExistingFile
+  const std::string grid = (kSource / "config" / "study.toml").string();
+  const std::vector<std::vector<std::string>> cases = {
+      {"gap-train", "dataset", "--logs", "{dir}/nope", "--out", "{dir}/ds"},
+      {"gap-train", "phases", "--data", "{dir}/nope", "--plot", "0", "--plot-out", "{dir}/p.png"},
+      {"gap-train", "export", "--format", "npz", "--data", "{dir}/nope", "--out", "{dir}/ex"},
+      {"gap-train", "policy", "--data", "{dir}/nope", "--out", "{dir}/p.ckpt"},
+      {"gap-train-policy", "--data", "{dir}/nope", "--out", "{dir}/p.ckpt"},
+      {"gap-train", "probe", "--policy", any_file, "--data", "{dir}/nope"},
+      {"gap-train-probe", "--policy", any_file, "--data", "{dir}/nope"},
+      {"gap-train", "synthetic", "--config", "{dir}/nope.toml", "--out", "{dir}/s.lcmlog"},
+      {"gap-eval", "--policy", "{dir}/nope.ckpt", "--out", "{dir}/eval"},
+      {"gap-eval", "--policy", "expert", "--set", "sim.robot=\"{dir}/nope.toml\"", "--out", "{dir}/eval"},
+      {"gap-eval", "--live", "--policy", "expert", "--config-dir", "{dir}/nope", "--out", "{dir}/eval"},
+      {"gap-eval", "probe", "--policy", any_file, "--data", "{dir}/nope", "--out", "{dir}/probe"},
+      {"gap-eval", "reliance", "--policy", any_file, "--data", "{dir}/nope", "--out", "{dir}/rel"},
+      {"gap-eval", "intervention", "--base", "{dir}/nope.ckpt", "--switch", any_file, "--out", "{dir}/eval"},
+      {"gap-infer", "--checkpoint", "{dir}/nope.ckpt"},
+      {"gap-infer", "--config", "{dir}/nope.toml"},
+      {"gap-study", "run", "{dir}/nope.toml", "--out", "{dir}/s"},
+      {"gap-study", "run", grid, "--out", "{dir}/s", "--bin", "{dir}/nope"},
+      {"gap-study", "plan", grid, "--out", "{dir}/s", "--bin", "{dir}/nope"},
+      {"gap-study", "gather", "{dir}/nope"},
+      {"gap-collect", "--config", "{dir}/nope.toml", "--out", "{dir}/c"},
+      {"gap-collect", "--episodes", "1", "--out", "{dir}/c", "--set", "sim.robot=\"{dir}/nope.toml\""},
+      {"gap-collect", "--episodes", "1", "--out", "{dir}/c", "--set", "sim.models_dir=\"{dir}/nope\""},
+      {"gap-collect", "--live", "--logger", "{dir}/nope", "--out", "{dir}/c"},
+      {"gap-record", "--dir", "{dir}/rec", "--duration-s", "1", "--external-logger", "--logger", "{dir}/nope"},
+      {"gap-bench", "eval", "--checkpoint", "{dir}/nope.ckpt", "--work", "{dir}/w"},
+      {"gap-bench", "infer", "--cpu-small", "{dir}/nope.ckpt", "--work", "{dir}/w"},
+      {"gap-bench", "train", "--python", "{dir}/nope", "--scratch", "{dir}/w"},
+      {"gap-bench", "camera", "--source", "file:{dir}/nope.mjpg"},
+  };
+  for (const auto& args : cases) {
+    const Run r = box.run(with({(kBin / args[0]).string()}, {args.begin() + 1, args.end()}));
+    check_usage_error(join(args), r, "nope");
+    CHECK(r.out.empty());
+  }
+  // A directory that is not a dataset (no manifest.json) is not what --data must be.
+  const Run empty = box.run({(kBin / "gap-train").string(), "phases", "--data", "{dir}"});
+  check_usage_error("gap-train phases --data EMPTY_DIR", empty, "no manifest.json");
+}
+
+namespace {
+
+/// Exit 1 (a runtime failure), one line naming `names`, no backtrace.
+void check_runtime_failure(const std::string& what, const Run& r, const std::string& names) {
+  INFO(report(what, r));
+  CHECK_FALSE(r.timed_out);
+  CHECK(r.code == 1);
+  CHECK(one_line(r.err));
+  CHECK_THAT(r.err, Catch::Contains(names));
+  CHECK_THAT(r.err, !Catch::Contains("frame #") && !Catch::Contains("Exception raised from"));
+}
+
+/// The files in `dir` (names only), hidden ones too.
+std::vector<std::string> entries(const fs::path& dir) {
+  std::vector<std::string> names;
+  std::error_code ec;
+  for (const auto& e : fs::directory_iterator(dir, ec)) names.push_back(e.path().filename().string());
+  std::sort(names.begin(), names.end());
+  return names;
+}
+
+/// Whether the LCM log at `path` holds an EPISODE stop (a complete episode).
+bool has_episode_stop(const fs::path& path) {
+  lcm::LogFile log(path.string(), "r");
+  if (!log.good()) return false;
+  for (const lcm::LogEvent* ev = log.readNextEvent(); ev != nullptr; ev = log.readNextEvent()) {
+    if (ev->channel != "EPISODE") continue;
+    gap::episode_t m;
+    if (m.decode(ev->data, 0, ev->datalen) == ev->datalen && m.event == gap::episode_t::EVENT_STOP) return true;
+  }
+  return false;
+}
+
+}  // namespace
+
+TEST_CASE("an input that is there but corrupt is exit 1 in one line and writes no output", "[tools][cli]") {
+  Sandbox box;
+  const fs::path in = box.scratch("corrupt");
+  // A truncated log: an episode's start without its stop.
+  const Run made = box.run({(kBin / "gap-train").string(), "synthetic", "--out", (in / "s.lcmlog").string(), "--episodes",
+                            "2", "--min-ticks", "20", "--max-ticks", "30", "--width", "8", "--height", "8"});
+  REQUIRE(made.code == 0);
+  {
+    const std::string whole = gap::testing::read_file((in / "s.lcmlog").string());
+    REQUIRE(whole.size() > 20000);
+    std::ofstream((in / "truncated.lcmlog").string(), std::ios::binary) << whole.substr(0, 5000);
+  }
+  const Run ds = box.run({(kBin / "gap-train").string(), "dataset", "--logs", (in / "truncated.lcmlog").string(), "--out",
+                          "{dir}/ds", "--width", "8", "--height", "8"});
+  check_runtime_failure("gap-train dataset --logs truncated.lcmlog", ds, "truncated");
+  CHECK(ds.left_behind.empty());
+  // A dataset whose manifest is garbage.
+  fs::create_directories(in / "ds");
+  std::ofstream((in / "ds" / "manifest.json").string()) << "{ not json";
+  const Run phases = box.run({(kBin / "gap-train").string(), "phases", "--data", (in / "ds").string(), "--rho", "fixed"});
+  check_runtime_failure("gap-train phases --data corrupt", phases, "manifest");
+  const Run exported = box.run({(kBin / "gap-train").string(), "export", "--format", "npz", "--data", (in / "ds").string(),
+                                "--out", "{dir}/ex"});
+  check_runtime_failure("gap-train export --data corrupt", exported, "manifest");
+  CHECK(exported.left_behind.empty());
+  CHECK(entries(in / "ds") == std::vector<std::string>{"manifest.json"});  // nothing added beside it
+  // A checkpoint file that is not one.
+  std::ofstream((in / "bad.ckpt").string()) << "not a checkpoint";
+  const Run infer = box.run({(kBin / "gap-infer").string(), "--checkpoint", (in / "bad.ckpt").string()});
+  check_runtime_failure("gap-infer --checkpoint bad.ckpt", infer, "bad.ckpt");
+  const Run eval = box.run({(kBin / "gap-eval").string(), "--policy", (in / "bad.ckpt").string(), "--episodes", "1",
+                            "--out", "{dir}/eval"});
+  check_runtime_failure("gap-eval --policy bad.ckpt", eval, "bad.ckpt");
+  CHECK(eval.left_behind.empty());
+}
+
+// No partial outputs (docs/DEVELOPING.md, "Command-line contract"): a run that fails midway
+// leaves no file at a final name that looks complete, and removes its temporaries.
+TEST_CASE("gap-collect and gap-eval failing midway leave no summary or results and no temporaries", "[tools][cli]") {
+  Sandbox box;
+  const fs::path out = box.scratch("collect");
+  // A directory where episode 1's log goes: episode 0 completes, episode 1 cannot be kept.
+  fs::create_directories(out / "episode_00001.lcmlog" / "blocked");
+  // --log-level warn: the progress lines (info) are not the failure's line.
+  const Run collect = box.run({(kBin / "gap-collect").string(), "--log-level", "warn", "--episodes", "3", "--no-cameras",
+                               "--seed", "1", "--out", out.string()},
+                              300.0);
+  check_runtime_failure("gap-collect with episode 1's log blocked", collect, "episode_00001.lcmlog");
+  CHECK(entries(out) == std::vector<std::string>{"episode_00000.lcmlog", "episode_00001.lcmlog"});  // no summary.json, no .tmp
+  CHECK(has_episode_stop(out / "episode_00000.lcmlog"));
+
+  const fs::path rec = box.scratch("record"), eval_out = box.scratch("eval") / "eval";
+  fs::create_directories(rec / "expert_id_s0_e1.lcmlog" / "blocked");
+  const Run eval = box.run({(kBin / "gap-eval").string(), "--log-level", "warn", "--policy", "expert", "--episodes", "2",
+                            "--set", "camera.enabled=false", "--record", rec.string(), "--out", eval_out.string()},
+                           300.0);
+  check_runtime_failure("gap-eval with rollout 1's log blocked", eval, "expert_id_s0_e1.lcmlog");
+  CHECK_FALSE(fs::exists(eval_out / "results.json"));
+  CHECK_FALSE(fs::exists(eval_out / "results.md"));
+  CHECK(entries(rec) == std::vector<std::string>{"expert_id_s0_e0.lcmlog", "expert_id_s0_e1.lcmlog"});
+  CHECK(has_episode_stop(rec / "expert_id_s0_e0.lcmlog"));
+}
+
+TEST_CASE("gap-collect killed by SIGTERM leaves only complete episode logs at their final names", "[tools][cli]") {
+  Sandbox box;
+  const fs::path out = box.scratch("killed");
+  gap::ChildSpec spec;
+  spec.argv = {(kBin / "gap-collect").string(), "--episodes", "1000", "--no-cameras", "--out", out.string()};
+  spec.output = (box.scratch("killed-log") / "output").string();
+  spec.own_group = true;
+  spec.death_signal = SIGKILL;
+  spec.stdin_null = true;
+  setenv("LCM_DEFAULT_URL", "memq://", 1);  // in-process only; ChildSpec's empty env is ours
+  gap::ChildProcess child(spec);
+  // The first episode's log at its final name: the second episode is being written now.
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(240);
+  while (!fs::exists(out / "episode_00000.lcmlog") && child.poll() < 0 && std::chrono::steady_clock::now() < deadline)
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  REQUIRE(fs::exists(out / "episode_00000.lcmlog"));
+  child.stop(SIGTERM, 30.0);
+  INFO("left: " << join(entries(out)) << "\n" << gap::testing::read_file(spec.output));
+  CHECK_FALSE(fs::exists(out / "summary.json"));
+  int complete = 0;
+  for (const auto& name : entries(out)) {
+    if (name[0] == '.') continue;  // a temporary (the killed run could not remove it): no final name
+    INFO(name);
+    CHECK(has_episode_stop(out / name));
+    ++complete;
+  }
+  CHECK(complete >= 1);
 }
