@@ -4,13 +4,14 @@
 // key) stops it; an unsigned `gap-estop --release` and one signed by a sender the policy does
 // not allow are refused (exit 1, the arm stays stopped, AUTH_STATUS counts them); a release
 // signed as "operator" releases it (exit 0) and the chunks move the arm again. Also its
-// usage errors (exit 2).
+// usage errors (exit 2), and that a release is never resent after someone else engaged.
 #include <catch2/catch.hpp>
 
 #include <sys/stat.h>
 
 #include <gap/action_chunk_t.hpp>
 #include <gap/arm_state_t.hpp>
+#include <gap/estop_t.hpp>
 #include <gap/servo_status_t.hpp>
 
 #include <Eigen/Core>
@@ -228,4 +229,46 @@ TEST_CASE("gap-estop: usage errors exit 2 with one line", "[estop]") {
   r = run("--release --wait 0.2");
   CHECK(r.code == 1);
   CHECK_THAT(r.output, Catch::Contains("nothing on the bus confirms it"));
+}
+
+TEST_CASE("gap-estop: a release is not resent once someone else engages", "[estop]") {
+  // No stack on this URL: the release is never confirmed, so gap-estop would resend it every
+  // 0.25 s for --wait; an engage from someone else 0.5 s in must end that at once.
+  const std::string url = hw_url(33);
+  const std::string log = hw_scratch("estop-interrupt").string() + "/release.log";
+  gap::LcmNode node(url, nullptr);
+  gap::QueuedSubscription<gap::estop_t> bus(node, gap::channels::kEstop, 1000);
+  gap::Publisher<gap::estop_t> other(node, gap::channels::kEstop);
+  int64_t engaged_at = 0, releases_after = 0, releases_before = 0;
+  const int64_t t0 = gap::monotonic_us();
+  const ToolRun r = run_pumping({kBin + "gap-estop", "--release", "--wait", "3", "--lcm-url", url}, log, child_env(), [&] {
+    node.handle_for(10);
+    gap::estop_t e{};
+    while (bus.pop_into(&e))
+      if (!e.engage) ++(engaged_at == 0 ? releases_before : releases_after);
+    if (engaged_at == 0 && releases_before > 0 && gap::monotonic_us() - t0 > 500000) {
+      gap::estop_t stop{};
+      stop.engage = true;
+      stop.source = "test-operator";
+      stop.reason = "test";
+      other.publish(&stop);
+      engaged_at = gap::monotonic_us();
+    }
+  });
+  // A release already in flight when the engage was sent may still arrive.
+  const int64_t end = gap::monotonic_us() + 300000;
+  while (gap::monotonic_us() < end) {
+    node.handle_for(10);
+    gap::estop_t e{};
+    while (bus.pop_into(&e))
+      if (!e.engage) ++releases_after;
+  }
+  INFO(r.output);
+  CHECK(r.code == 1);
+  CHECK_THAT(r.output, Catch::Contains("an ESTOP engage from test-operator arrived meanwhile; not releasing"));
+  CHECK(engaged_at > 0);
+  CHECK(releases_before >= 1);
+  CHECK(releases_after <= 1);
+  std::printf("gap-estop: %lld releases before someone else's engage, %lld after\n", static_cast<long long>(releases_before),
+              static_cast<long long>(releases_after));
 }

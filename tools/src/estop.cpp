@@ -135,18 +135,19 @@ EstopOutcome send_estop(const EstopOptions& o) {
   int64_t next = 0;
   estop_t seen{};
   while (monotonic_us() < deadline) {
-    if (next == 0 || (monotonic_us() >= next && out.interrupted_by.empty())) {
+    if (next == 0 || monotonic_us() >= next) {
       send();
       next = monotonic_us() + resend_us;
     }
     pump_until(std::min(deadline, monotonic_us() + 20000));
     while (others.pop_into(&seen))
       if (seen.engage && seen.source != source) out.interrupted_by = seen.source.empty() ? "?" : seen.source;
+    if (!out.interrupted_by.empty()) break;
     observe();
     const bool released = (out.heard_servo || out.heard_arm) && !(out.heard_servo && out.servo_estop) &&
                           !(out.heard_arm && out.arm_estop);
     // A status computed before the release arrived still shows the stop: wait for one after.
-    if (released && std::max(servo_at, arm_at) > first_us + 50000 && out.interrupted_by.empty()) {
+    if (released && std::max(servo_at, arm_at) > first_us + 50000) {
       out.confirmed = true;
       break;
     }
