@@ -143,6 +143,7 @@ TEST_CASE("auth collect: gap-collect --live records as a keyed allowed sender an
               "after %.1f s\n  %s\n  %s\n",
               ep["success"].get<bool>() ? "success" : "FAILED", ep["duration_s"].get<double>(), collect_s, keyless_code,
               teleop_code, refused_s, auth_line(after).c_str(), auth_line(book.of("servo")).c_str());
+  CHECK(book.of("servo").messages_verified >= 30);  // the expert's chunks of the episode
   CHECK(after.rejected_unsigned - before.rejected_unsigned >= 1);
   CHECK(after.rejected_sender - before.rejected_sender >= 1);
   CHECK(after.messages_verified > before.messages_verified);

@@ -288,6 +288,7 @@ void run_arm(EmulatedArm& arm, const std::string& name, int salt) {
       ::usleep(500);
       keyed.handle_pending();
       attacker.handle_pending();
+      if (sent % 8 != 0) continue;  // the emulator's lock is also its serving thread's: look every 4 ms
       dq = std::max(dq, max_abs_diff(arm.q(), q0));
       dt = std::max(dt, max_abs_diff(arm.target(), t0));
     }
@@ -358,6 +359,7 @@ void run_arm(EmulatedArm& arm, const std::string& name, int salt) {
     ::usleep(500);
     keyed.handle_pending();
     attacker.handle_pending();
+    if (replayed % 8 != 0) continue;
     replay_dq = std::max(replay_dq, max_abs_diff(arm.q(), q1));
     replay_dt = std::max(replay_dt, max_abs_diff(arm.target(), t1));
   }
