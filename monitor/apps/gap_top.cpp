@@ -8,7 +8,8 @@
 int main(int argc, char** argv) {
   CLI::App app{"gap-top: listen on the bus and show, per channel, rate, age, drops and decode failures\n"
                "(any gap type, decoded by fingerprint), and per process its state, faults and counters\n"
-               "(SERVO_STATUS, DRIVER_STATUS, INFER_STATUS, SIM_TASK, CAMERA_STATUS, EPISODE, ESTOP);\n"
+               "(SERVO_STATUS, DRIVER_STATUS, INFER_STATUS, SIM_TASK, CAMERA_STATUS, EPISODE, ESTOP; AUTH_STATUS:\n"
+               "signed / verified / rejected messages per process, red while rejections grow);\n"
                "unhealthy rows in red / yellow. Works over SSH. q or Ctrl-C quits. docs/MONITORING.md",
                "gap-top"};
   gap::monitor::TopOptions o;

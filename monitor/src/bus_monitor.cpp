@@ -1,6 +1,7 @@
 #include "gap/monitor/bus_monitor.hpp"
 
 #include <gap/arm_state_t.hpp>
+#include <gap/auth_status_t.hpp>
 #include <gap/camera_status_t.hpp>
 #include <gap/driver_status_t.hpp>
 #include <gap/episode_t.hpp>
@@ -13,6 +14,7 @@
 #include <cmath>
 #include <cstdio>
 #include <ctime>
+#include <deque>
 
 #include "gap/common/channels.hpp"
 #include "gap/monitor/decode.hpp"
@@ -40,6 +42,7 @@ ChannelExpectation expectation_for(const std::string& c) {
       c == ch::kSimTask || c == ch::kExpertPhase || c == ch::kCameraWrist || c == ch::kCameraFront)
     return {10.0, 1.0, false};
   if (c == ch::kCameraStatus) return {0.0, 3.0, false};  // ~1 Hz per camera: the count of cameras varies
+  if (c == ch::kAuthStatus) return {0.0, 5.0, false};    // ~1 Hz per process (auth status_ms), only with auth on
   return {};
 }
 
@@ -132,6 +135,33 @@ const char* camera_state(int8_t s) {
   return s >= 0 && s < 3 ? kNames[s] : "?";
 }
 
+/// One process's AUTH_STATUS messages: the newest, and enough older ones to tell what grew
+/// within the rate window (the counters are totals since that process started).
+struct AuthHistory {
+  std::deque<std::pair<int64_t, gap::auth_status_t>> kept;  // (arrival, message), oldest first
+
+  void add(const gap::auth_status_t& m, int64_t now, double window_s) {
+    // A process that restarted counts from zero again: its old totals are no baseline.
+    if (!kept.empty() && (m.rejected < kept.back().second.rejected || m.messages_signed < kept.back().second.messages_signed))
+      kept.clear();
+    kept.emplace_back(now, m);
+    const auto window_us = static_cast<int64_t>(window_s * 1e6);
+    // Keep one message at or before the window's start (the baseline) and all after it.
+    while (kept.size() >= 2 && kept[1].first <= now - window_us) kept.pop_front();
+    while (kept.size() > 4096) kept.pop_front();  // a long window at a fast status_ms
+  }
+  const gap::auth_status_t& latest() const { return kept.back().second; }
+  /// The newest message at or before `now - window` (else the oldest kept): what the latest
+  /// is compared with. Only the first message heard: itself (nothing grew that we saw).
+  const gap::auth_status_t& baseline(int64_t now, double window_s) const {
+    const auto window_us = static_cast<int64_t>(window_s * 1e6);
+    const gap::auth_status_t* b = &kept.front().second;
+    for (const auto& [at, m] : kept)
+      if (at <= now - window_us) b = &m;
+    return *b;
+  }
+};
+
 }  // namespace
 
 struct BusMonitor::Impl {
@@ -152,6 +182,7 @@ struct BusMonitor::Impl {
   Latest<gap::infer_status_t> infer;
   std::map<std::string, Latest<gap::driver_status_t>> drivers;   // by driver name
   std::map<std::string, Latest<gap::camera_status_t>> cameras;   // by camera name
+  std::map<std::string, AuthHistory> auth;                        // by sender id
   Latest<gap::estop_t> estop;
   struct Episodes {
     int64_t started = 0, stopped = 0, succeeded = 0, discarded = 0;
@@ -214,6 +245,12 @@ struct BusMonitor::Impl {
       const std::string name = m.camera.empty() ? m.channel : m.camera;
       note_state("camera:" + name, camera_state(m.state), 0, m.state == gap::camera_status_t::STATE_STREAMING, now);
       cameras[name] = {m, now, true};
+    } else if (t == "auth_status_t") {
+      gap::auth_status_t m{};
+      if (!decode(data, size, &m)) return;
+      const std::string name = m.sender.empty() ? "?" : m.sender;
+      note_state("auth:" + name, "key " + std::to_string(m.key_id), 0, true, now);  // a rotation is an event
+      auth[name].add(m, now, options.window_s);
     } else if (t == "estop_t") {
       if (decode(data, size, &estop.msg)) estop.at_us = now, estop.have = true;
     } else if (t == "episode_t") {
@@ -381,6 +418,7 @@ struct BusMonitor::Impl {
       if (r.age_s > expectation_for(ch::kCameraStatus).stale_s) set(&r, Health::kBad, "no CAMERA_STATUS for " + (fixed(r.age_s, 1) + " s"));
       rows.push_back(std::move(r));
     }
+    for (const auto& [name, h] : auth) rows.push_back(auth_row(name, h, now));
     if (episodes.started + episodes.stopped > 0) {
       ProcessRow r;
       r.name = "episodes";
@@ -413,6 +451,48 @@ struct BusMonitor::Impl {
       rows.push_back(std::move(r));
     }
     return rows;
+  }
+
+  /// One process's authentication: BAD while its rejections grow (within the rate window),
+  /// WARN while refused key reloads grow or when its AUTH_STATUS went quiet.
+  ProcessRow auth_row(const std::string& name, const AuthHistory& h, int64_t now) const {
+    const auto& m = h.latest();
+    const auto& b = h.baseline(now, options.window_s);
+    ProcessRow r;
+    r.name = "auth:" + name;
+    r.channel = ch::kAuthStatus;
+    r.state = "key " + std::to_string(m.key_id);
+    r.age_s = age(h.kept.back().first, now);
+    r.health = Health::kOk;
+    const int64_t grew = m.rejected - b.rejected;
+    const int64_t reload_failures_grew = m.key_reload_failures - b.key_reload_failures;
+    r.counters = {{"sender", m.sender}, {"key_id", m.key_id}, {"key_reloads", m.key_reloads},
+                  {"key_reload_failures", m.key_reload_failures}, {"messages_signed", m.messages_signed},
+                  {"messages_verified", m.messages_verified}, {"fail_safe_accepted", m.fail_safe_accepted},
+                  {"rejected", m.rejected}, {"rejected_in_window", grew},
+                  {"rejected_by", {{"unsigned", m.rejected_unsigned}, {"bad_mac", m.rejected_bad_mac},
+                                   {"unknown_key", m.rejected_unknown_key}, {"replay", m.rejected_replay},
+                                   {"stale", m.rejected_stale}, {"sender", m.rejected_sender}}}};
+    // The reasons that are not zero, e.g. "bad MAC 3, replay 1".
+    const std::pair<const char*, int64_t> by[] = {{"unsigned", m.rejected_unsigned}, {"bad MAC", m.rejected_bad_mac},
+                                                  {"unknown key", m.rejected_unknown_key}, {"replay", m.rejected_replay},
+                                                  {"stale", m.rejected_stale}, {"sender", m.rejected_sender}};
+    std::vector<std::string> reasons, grown;
+    const int64_t was[] = {b.rejected_unsigned, b.rejected_bad_mac, b.rejected_unknown_key, b.rejected_replay,
+                           b.rejected_stale, b.rejected_sender};
+    for (size_t i = 0; i < 6; ++i) {
+      if (by[i].second > 0) reasons.push_back(std::string(by[i].first) + " " + std::to_string(by[i].second));
+      if (by[i].second > was[i]) grown.push_back(std::string(by[i].first) + " " + std::to_string(by[i].second - was[i]));
+    }
+    r.summary = "signed " + std::to_string(m.messages_signed) + "  verified " + std::to_string(m.messages_verified) +
+                "  fail-safe " + std::to_string(m.fail_safe_accepted) + "  rejected " + std::to_string(m.rejected) +
+                (reasons.empty() ? "" : " (" + join(reasons, ", ") + ")") + "  reloads " + std::to_string(m.key_reloads) +
+                (m.key_reload_failures > 0 ? " (" + std::to_string(m.key_reload_failures) + " refused)" : "");
+    if (grew > 0)
+      set(&r, Health::kBad, std::to_string(grew) + " rejected in " + fixed(options.window_s, 0) + " s (" + join(grown, ", ") + ")");
+    if (reload_failures_grew > 0) set(&r, Health::kWarn, "key reload refused (old key kept)");
+    if (r.age_s > expectation_for(ch::kAuthStatus).stale_s) set(&r, Health::kWarn, "no AUTH_STATUS for " + (fixed(r.age_s, 1) + " s"));
+    return r;
   }
 
   Snapshot snapshot(int64_t now) const {
@@ -608,7 +688,8 @@ std::vector<std::string> render(const Snapshot& s, const RenderOptions& o) {
   lines.emplace_back();
   std::snprintf(row, sizeof row, "%-14s %-24s %-6s %8s  %s", "PROCESS", "STATE", "HEALTH", "AGE ms", "FAULTS / WHY | COUNTERS");
   lines.emplace_back(cut(row, o.width));
-  if (s.processes.empty()) lines.emplace_back("(no status channel heard: SERVO_STATUS, DRIVER_STATUS, INFER_STATUS, SIM_TASK, CAMERA_STATUS, EPISODE)");
+  if (s.processes.empty())
+    lines.emplace_back("(no status channel heard: SERVO_STATUS, DRIVER_STATUS, INFER_STATUS, SIM_TASK, CAMERA_STATUS, AUTH_STATUS, EPISODE)");
   for (const auto& p : s.processes) {
     const std::string why = p.reason.empty() ? p.summary : p.reason + " | " + p.summary;
     std::snprintf(row, sizeof row, "%-14s %-24s %-6s %8.0f  %s", p.name.c_str(), p.state.c_str(), health_name(p.health),

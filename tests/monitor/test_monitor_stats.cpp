@@ -4,6 +4,7 @@
 #include <catch2/catch.hpp>
 
 #include <gap/arm_state_t.hpp>
+#include <gap/auth_status_t.hpp>
 #include <gap/camera_status_t.hpp>
 #include <gap/driver_status_t.hpp>
 #include <gap/estop_t.hpp>
@@ -12,6 +13,7 @@
 #include <gap/image_t.hpp>
 #include <gap/servo_status_t.hpp>
 
+#include <algorithm>
 #include <filesystem>
 #include <fstream>
 #include <regex>
@@ -404,4 +406,105 @@ TEST_CASE("driver camera infer and estop rows judge their own status", "[monitor
   const auto events = m.take_events();
   CHECK(events == std::vector<std::string>{"driver:can: ENABLED -> FAULT (MISSING_REPLY)", "camera:wrist: STREAMING -> BACKOFF"});
   CHECK(s.overall == Health::kBad);
+}
+
+TEST_CASE("auth rows per sender are BAD while rejections grow and ok once they stop", "[monitor]") {
+  MonitorOptions o;
+  o.window_s = 5.0;
+  BusMonitor m(o, 0);
+  auto send = [&](const gap::auth_status_t& msg, int64_t t) {
+    const auto b = encode(msg);
+    m.on_message("AUTH_STATUS", b.data(), static_cast<int>(b.size()), t);
+  };
+  gap::auth_status_t servo{};
+  servo.sender = "gap-servo";
+  servo.key_id = 1;
+  servo.messages_signed = 100;
+  servo.messages_verified = 50;
+  servo.rejected = 7;  // before we listened: no growth seen, so no alarm
+  servo.rejected_replay = 7;
+  gap::auth_status_t sim = servo;
+  sim.sender = "gap-sim";
+  sim.rejected = 0;
+  sim.rejected_replay = 0;
+  const int64_t s1 = 1'000'000;
+  send(servo, 1 * s1);
+  send(sim, 1 * s1);
+  Snapshot s = m.snapshot(1 * s1 + 1000);
+  REQUIRE(row(s, "auth:gap-servo") != nullptr);
+  REQUIRE(row(s, "auth:gap-sim") != nullptr);
+  CHECK(row(s, "auth:gap-servo")->health == Health::kOk);
+  CHECK(row(s, "auth:gap-servo")->state == "key 1");
+  CHECK(row(s, "auth:gap-servo")->channel == "AUTH_STATUS");
+  CHECK_THAT(row(s, "auth:gap-servo")->summary, Catch::Contains("rejected 7 (replay 7)"));
+
+  // Forged messages arrive: 3 with a bad MAC within the window -> BAD, naming the reason.
+  for (int k = 2; k <= 4; ++k) {
+    servo.rejected += 1;
+    servo.rejected_bad_mac += 1;
+    servo.messages_signed += 10;
+    send(servo, k * s1);
+    send(sim, k * s1);
+  }
+  s = m.snapshot(4 * s1 + 1000);
+  const ProcessRow* r = row(s, "auth:gap-servo");
+  CHECK(r->health == Health::kBad);
+  CHECK_THAT(r->reason, Catch::Contains("3 rejected in 5 s") && Catch::Contains("bad MAC 3"));
+  CHECK(r->counters["rejected"] == 10);
+  CHECK(r->counters["rejected_in_window"] == 3);
+  CHECK(r->counters["rejected_by"]["bad_mac"] == 3);
+  CHECK(r->counters["rejected_by"]["replay"] == 7);
+  CHECK(row(s, "auth:gap-sim")->health == Health::kOk);
+  CHECK(s.overall == Health::kBad);
+  // In --once --json.
+  const nlohmann::json j = to_json(s, "memq://");
+  bool found = false;
+  for (const auto& p : j["processes"])
+    if (p["name"] == "auth:gap-servo") {
+      found = true;
+      CHECK(p["health"] == "BAD");
+      CHECK(p["counters"]["rejected_in_window"] == 3);
+    }
+  CHECK(found);
+  // The dashboard shows the row, in red.
+  RenderOptions ro;
+  ro.url = "memq://";
+  bool red = false;
+  for (const auto& line : render(s, ro)) red = red || (line.find("auth:gap-servo") != std::string::npos && line.find("\033[1;31m") == 0);
+  CHECK(red);
+
+  // The rejections stop; a window later the row is ok again (the totals stay in the summary).
+  for (int k = 5; k <= 10; ++k) {
+    send(servo, k * s1);
+    send(sim, k * s1);
+  }
+  s = m.snapshot(10 * s1 + 1000);
+  CHECK(row(s, "auth:gap-servo")->health == Health::kOk);
+  CHECK(row(s, "auth:gap-servo")->counters["rejected_in_window"] == 0);
+  CHECK_THAT(row(s, "auth:gap-servo")->summary, Catch::Contains("rejected 10 (bad MAC 3, replay 7)"));
+
+  // A rotation is a state change; a refused reload is a WARN.
+  servo.key_id = 2;
+  servo.key_reloads = 1;
+  send(servo, 11 * s1);
+  sim.key_reload_failures = 1;
+  send(sim, 11 * s1);
+  s = m.snapshot(11 * s1 + 1000);
+  CHECK(row(s, "auth:gap-servo")->state == "key 2");
+  CHECK(row(s, "auth:gap-sim")->health == Health::kWarn);
+  CHECK_THAT(row(s, "auth:gap-sim")->reason, Catch::Contains("key reload refused"));
+  const auto events = m.take_events();
+  CHECK(std::find(events.begin(), events.end(), "auth:gap-servo: key 1 -> key 2 (after 10.00 s)") != events.end());
+
+  // A restarted process counts from zero: not a growth, not a crash.
+  gap::auth_status_t fresh{};
+  fresh.sender = "gap-servo";
+  fresh.key_id = 2;
+  send(fresh, 12 * s1);
+  s = m.snapshot(12 * s1 + 1000);
+  CHECK(row(s, "auth:gap-servo")->health == Health::kOk);
+  // AUTH_STATUS goes quiet: WARN (authentication may be off now, or the process gone).
+  s = m.snapshot(30 * s1);
+  CHECK(row(s, "auth:gap-servo")->health == Health::kWarn);
+  CHECK_THAT(row(s, "auth:gap-servo")->reason, Catch::Contains("no AUTH_STATUS"));
 }

@@ -3,12 +3,14 @@
 #include <catch2/catch.hpp>
 
 #include <gap/arm_state_t.hpp>
+#include <gap/auth_status_t.hpp>
 #include <gap/servo_status_t.hpp>
 #include <lcm/lcm-cpp.hpp>
 #include <nlohmann/json.hpp>
 
 #include <atomic>
 #include <chrono>
+#include <map>
 #include <sstream>
 #include <thread>
 
@@ -189,6 +191,50 @@ TEST_CASE("gap-top --once --json parses and counts decode failures", "[monitor][
                       gap::tools::testing::unique_udpm_url(34)});
   REQUIRE(exit_code(quiet) == 1);
   CHECK_THAT(quiet.output(), Catch::Contains("ip route add 239.0.0.0/8 dev lo") && Catch::Contains("ttl"));
+}
+
+TEST_CASE("gap-top --once --json has an auth row per process that is BAD while its rejections grow", "[monitor][process]") {
+  const std::string url = gap::tools::testing::unique_udpm_url(35);
+  // Two processes' AUTH_STATUS (as LcmNode publishes it, faster than its 1 Hz default so that
+  // a short listen sees several): one refusing forged messages, one clean.
+  lcm::LCM lcm(url);
+  REQUIRE(lcm.good());
+  std::atomic<bool> stop{false};
+  std::thread publisher([&] {
+    gap::auth_status_t attacked{}, clean{};
+    attacked.sender = "gap-servo";
+    attacked.key_id = 3;
+    clean.sender = "gap-sim";
+    clean.key_id = 3;
+    for (int64_t i = 0; !stop; ++i) {
+      attacked.seq = clean.seq = i;
+      attacked.messages_signed = clean.messages_signed = 10 * i;
+      attacked.rejected = attacked.rejected_bad_mac = i;
+      lcm.publish("AUTH_STATUS", &attacked);
+      lcm.publish("AUTH_STATUS", &clean);
+      std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    }
+  });
+  ChildProcess top({kBin + "gap-top", "--once", "--json", "--duration", "2", "--lcm-url", url});
+  const int code = exit_code(top);
+  stop = true;
+  publisher.join();
+  INFO(top.output());
+  REQUIRE(code == 0);
+  const nlohmann::json j = nlohmann::json::parse(top.output());
+  std::map<std::string, nlohmann::json> rows;
+  for (const auto& p : j["processes"]) rows[p["name"].get<std::string>()] = p;
+  REQUIRE(rows.count("auth:gap-servo") == 1);
+  REQUIRE(rows.count("auth:gap-sim") == 1);
+  CHECK(rows["auth:gap-servo"]["health"] == "BAD");
+  CHECK_THAT(rows["auth:gap-servo"]["reason"].get<std::string>(), Catch::Contains("bad MAC"));
+  CHECK(rows["auth:gap-servo"]["counters"]["rejected_in_window"].get<int64_t>() > 0);
+  CHECK(rows["auth:gap-servo"]["counters"]["rejected_by"]["bad_mac"].get<int64_t>() > 0);
+  CHECK(rows["auth:gap-servo"]["state"] == "key 3");
+  CHECK(rows["auth:gap-sim"]["health"] == "ok");
+  CHECK(rows["auth:gap-sim"]["counters"]["rejected"] == 0);
+  CHECK(j["overall"] == "BAD");
+  CHECK(j["healthy"] == false);
 }
 
 TEST_CASE("the monitor tools follow the command-line rules", "[monitor][process]") {

@@ -3,8 +3,8 @@
 /// What gap-top shows and gap-launch's health lines report: every channel heard on the bus
 /// (rate, age, drops, decode failures, judged against the channel's expected rate) and every
 /// process that reports its health on a status channel (SERVO_STATUS, DRIVER_STATUS,
-/// INFER_STATUS, SIM_TASK, CAMERA_STATUS, EPISODE outcomes, ESTOP, the arm's ARM_STATE
-/// fault flags). Fed raw messages with their arrival time, so it runs behind any LCM loop
+/// INFER_STATUS, SIM_TASK, CAMERA_STATUS, AUTH_STATUS per sender, EPISODE outcomes, ESTOP,
+/// the arm's ARM_STATE fault flags). Fed raw messages with their arrival time, so it runs behind any LCM loop
 /// and in tests without one. Not for the real-time path: it allocates.
 
 #include <nlohmann/json.hpp>
@@ -59,7 +59,7 @@ struct ChannelRow {
 };
 
 struct ProcessRow {
-  std::string name;            ///< "servo", "arm", "sim", "infer", "driver:can", "camera:wrist", "episodes", "estop"
+  std::string name;            ///< "servo", "arm", "sim", "infer", "driver:can", "camera:wrist", "auth:gap-servo", "episodes", "estop"
   std::string channel;         ///< the status channel it is read from
   std::string state;           ///< "TRACKING", "ENABLED", "pick_place seed 3", ...
   int32_t fault_flags = 0;
@@ -78,7 +78,9 @@ struct Snapshot {
   double listened_s = 0;       ///< since listening started
   int64_t total_messages = 0;
   std::vector<ChannelRow> channels;    ///< sorted by name
-  std::vector<ProcessRow> processes;   ///< in a fixed order: servo, arm, sim, driver:*, infer, camera:*, episodes, estop
+  /// In a fixed order: servo, arm, sim, driver:*, infer, camera:*, auth:* (one per AUTH_STATUS
+  /// sender: BAD while its rejections grow within the window), episodes, estop.
+  std::vector<ProcessRow> processes;
   Health overall = Health::kUnknown;   ///< the worst row; kUnknown when nothing was heard
   std::vector<std::pair<int64_t, std::string>> events;  ///< the newest state changes (time, text)
 };
