@@ -241,6 +241,11 @@ CollectSummary run_live_collection(const CollectConfig& cfg, const std::string& 
                  static_cast<long long>(r.placement_seed), r.success ? "success" : "FAILED", r.duration_s);
     s.episodes.push_back(r);
   }
+  // Interrupted (SIGINT / SIGTERM): the finished episodes' logs stay, but no summary.json
+  // that would look like the whole collection.
+  if (gap::stop_requested())
+    throw std::runtime_error("interrupted after " + std::to_string(s.episodes.size()) + " of " +
+                             std::to_string(cfg.episodes) + " episodes; no summary.json written to " + cfg.out_dir);
   finish_summary(&s, cfg.out_dir, t0);
   return s;
 }
