@@ -302,10 +302,16 @@ int run_live_eval(EvalCommand& e) {
                  stack.launch_file.c_str(), stack.launch_exit, stack.log_file.c_str());
   }
   const std::string table = markdown_table(all, e.table_title(", live"));
+  if (gap::stop_requested()) {  // an interrupted run writes no results that look complete; the table is shown
+    std::printf("%s\n", table.c_str());
+    std::fprintf(stderr, "gap-eval: interrupted after %zu of %d rollouts; no results written to %s\n", all.size(),
+                 progress.total, e.out.c_str());
+    return 1;
+  }
   write_table(e, all, table);
   std::printf("%s\nwrote %s/results.json and %s/results.md (%.1f s, live: real time, not deterministic)\n",
               table.c_str(), e.out.c_str(), e.out.c_str(), progress.seconds());
-  return gap::stop_requested() ? 1 : 0;
+  return 0;
 }
 
 int run_intervention(const EvalCommand& e, const InterventionCommand& c, Evaluator& evaluator, const InferConfig& infer) {
