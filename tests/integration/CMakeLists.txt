@@ -71,10 +71,10 @@ endif()
 if(TARGET gap-eval AND TARGET gap-collect)
   gap_add_test(test_auth_collect_eval
     SOURCES test_auth_collect_eval.cpp
-    LIBS gap::common gap_test_support nlohmann_json::nlohmann_json
+    LIBS gap::inference_eval gap::inference_torch gap_test_support nlohmann_json::nlohmann_json
     LABELS integration auth
     TIMEOUT 300)
-  add_dependencies(test_auth_collect_eval gap-launch gap-sim gap-servo gap-expert gap-collect gap-eval gap-keygen)
+  add_dependencies(test_auth_collect_eval gap-launch gap-sim gap-servo gap-expert gap-infer gap-collect gap-eval gap-keygen)
 endif()
 
 # Authenticated traffic through stock tools: lcm-logger, gap-train dataset, the Java types lcm-spy uses.

@@ -9,7 +9,9 @@
 //   - gap-eval --live as "eval" (its generated launch file carries the policy as [auth], so
 //     each process signs as its own name) evaluates the expert to success while this test,
 //     without the key, floods the stack with chunks and SIM_CONTROL resets, and with the key
-//     as "teleop" sends chunks: the rollout is undisturbed, the servo and the sim count them.
+//     as "teleop" sends chunks: the rollout is undisturbed, the servo and the sim count them;
+//   - gap-eval --live with a (synthetic) checkpoint: gap-infer signs as "infer", the servo
+//     verifies its chunks and refuses none.
 #include <catch2/catch.hpp>
 
 #include <gap/action_chunk_t.hpp>
@@ -25,6 +27,7 @@
 
 #include "auth_rig.hpp"
 #include "gap/auth/auth.hpp"
+#include "gap/inference/synthetic_checkpoint.hpp"
 
 using namespace gap::testing;
 namespace fs = std::filesystem;
@@ -210,4 +213,35 @@ TEST_CASE("auth eval: gap-eval --live under a narrowed policy evaluates the expe
   CHECK(servo.messages_verified >= 10);  // the expert's
   CHECK(sim.rejected_unsigned >= 10);    // keyless resets
   CHECK(sim.messages_verified > 1000);   // the servo's commands
+}
+
+TEST_CASE("auth eval: gap-eval --live under a narrowed policy lets gap-infer's chunks through as infer", "[auth][processes][eval]") {
+  AuthKeyDir keys("auth-infer");
+  const std::string url = hw_url(45);
+  gap::inference::SyntheticCheckpointOptions so;
+  so.image_size = 32;
+  const std::string ckpt = gap::inference::make_synthetic_checkpoint(keys.file("ckpt"), so);
+  gap::LcmNode node(url, nullptr);
+  AuthStatusBook book(node);
+  const fs::path out = keys.dir / "eval";
+  ::setenv("OMP_WAIT_POLICY", "PASSIVE", 1);  // for gap-infer: no spinning on 2 cores
+  const ToolRun eval = run_pumping({kBin + "gap-eval", "--live", "--policy", ckpt, "--episodes", "1", "--time-limit", "4",
+                                    "--out", out.string(), "--config-dir", kSrc + "config", "--lcm-url", url,
+                                    "--ready-timeout", "120", "--set", "infer.threads=1"},
+                                   keys.file("eval.log"), auth_env(policy_for(keys.key), "eval"), [&] { node.handle_for(10); },
+                                   200);
+  const std::string launch_log = hw_read((out / "live" / "cpu-small.launch.log").string());
+  INFO("gap-eval:\n" << eval.output << "\ngap-launch:\n" << launch_log);
+  REQUIRE(eval.code == 0);
+  CHECK_THAT(launch_log, Catch::Contains("auth: on as 'infer'"));
+  const auto j = nlohmann::json::parse(hw_read((out / "results.json").string()));
+  REQUIRE(j["rollouts"].size() == 1);
+  CHECK(j["rollouts"][0]["steps"].get<int64_t>() > 0);
+  const auto servo = book.of("servo"), infer = book.of("infer");
+  std::printf("auth eval (gap-infer): %lld steps in %.1f s\n  %s\n  %s\n",
+              static_cast<long long>(j["rollouts"][0]["steps"].get<int64_t>()),
+              j["rollouts"][0]["duration_s"].get<double>(), auth_line(infer).c_str(), auth_line(servo).c_str());
+  CHECK(infer.messages_signed >= 5);     // its chunks ...
+  CHECK(servo.messages_verified >= 5);   // ... verified by the servo
+  CHECK(servo.rejected == 0);            // and none refused: "infer" may send POLICY_ACTION
 }
