@@ -216,6 +216,7 @@ TEST_CASE("auth eval: gap-eval --live under a narrowed policy evaluates the expe
 }
 
 TEST_CASE("auth eval: gap-eval --live under a narrowed policy lets gap-infer's chunks through as infer", "[auth][processes][eval]") {
+  ::setenv("OMP_WAIT_POLICY", "PASSIVE", 1);  // torch here and in gap-infer: no spinning on 2 cores
   AuthKeyDir keys("auth-infer");
   const std::string url = hw_url(45);
   gap::inference::SyntheticCheckpointOptions so;
@@ -224,7 +225,6 @@ TEST_CASE("auth eval: gap-eval --live under a narrowed policy lets gap-infer's c
   gap::LcmNode node(url, nullptr);
   AuthStatusBook book(node);
   const fs::path out = keys.dir / "eval";
-  ::setenv("OMP_WAIT_POLICY", "PASSIVE", 1);  // for gap-infer: no spinning on 2 cores
   const ToolRun eval = run_pumping({kBin + "gap-eval", "--live", "--policy", ckpt, "--episodes", "1", "--time-limit", "4",
                                     "--out", out.string(), "--config-dir", kSrc + "config", "--lcm-url", url,
                                     "--ready-timeout", "120", "--set", "infer.threads=1"},
