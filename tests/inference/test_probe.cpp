@@ -191,7 +191,7 @@ TEST_CASE("gap-eval probe: bad checkpoints and datasets are clear errors, not cr
   SECTION("missing dataset") {
     const auto e = gap_eval("probe --policy " + f.ckpt + " --data " + (f.dir / "nodata").string() + " --out " + out.string());
     CHECK_FALSE(e.signaled);
-    CHECK(e.code == 1);
+    CHECK(e.code == 2);  // a named input that is not there: a usage error (docs/DEVELOPING.md)
   }
   SECTION("missing options") {
     const auto e = gap_eval("probe --data " + f.data);

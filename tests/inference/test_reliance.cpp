@@ -234,7 +234,7 @@ TEST_CASE("gap-eval reliance: bad inputs are one-line errors with the right exit
     const auto e = gap_eval("reliance --policy " + checkpoint(tp::Method::kConcat) + " --data " + (scratch() / "nodata").string() +
                             " --out " + out.string());
     CHECK_FALSE(e.signaled);
-    CHECK(e.code == 1);
+    CHECK(e.code == 2);  // a named input that is not there: a usage error (docs/DEVELOPING.md)
     CHECK(e.err.find("nodata") != std::string::npos);
     CHECK(std::count(e.err.begin(), e.err.end(), '\n') == 1);
   }
