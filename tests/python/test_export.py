@@ -148,9 +148,10 @@ class ExportTest(unittest.TestCase):
 
     def test_failures_leave_nothing(self):
         out = self.scratch.path("x")
+        # A --data that is not there is a usage error (exit 2); one that is there but broken, a failure (exit 1).
         p = support.run("gap-train", "export", "--format", "npz", "--data", self.scratch.path("nope"), "--out", out, check=False)
-        self.assertEqual(p.returncode, 1)
-        self.assertIn("no manifest.json", p.stderr)
+        self.assertEqual(p.returncode, 2)
+        self.assertIn("no such directory", p.stderr)
         self.assertFalse(os.path.exists(out))
         # A dataset whose camera file is short: an error, no OUT, no temporary directory.
         broken = self.scratch.path("broken-ds")
