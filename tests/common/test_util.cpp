@@ -1,9 +1,15 @@
-// Statistics, rate limiting, real-time logging and clocks.
+// Statistics, rate limiting, real-time logging, clocks, atomic outputs and named inputs.
 #include <catch2/catch.hpp>
+#include <unistd.h>
 
+#include <algorithm>
+#include <filesystem>
+#include <fstream>
 #include <thread>
 #include <vector>
 
+#include "gap/common/app.hpp"
+#include "gap/common/atomic_file.hpp"
 #include "gap/common/clock.hpp"
 #include "gap/common/log.hpp"
 #include "gap/common/realtime.hpp"
@@ -89,4 +95,74 @@ TEST_CASE("apply_realtime reports what it was granted", "[realtime]") {
   // Either granted or refused with a reason; never silent.
   if (!result.scheduler_ok) CHECK_THAT(result.message, Catch::Contains("refused"));
   else CHECK_THAT(result.message, Catch::Contains("granted"));
+}
+
+namespace {
+
+std::string slurp(const std::filesystem::path& p) {
+  std::ifstream in(p);
+  return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
+}
+
+std::vector<std::string> names_in(const std::filesystem::path& dir) {
+  std::vector<std::string> n;
+  for (const auto& e : std::filesystem::directory_iterator(dir)) n.push_back(e.path().filename().string());
+  std::sort(n.begin(), n.end());
+  return n;
+}
+
+}  // namespace
+
+TEST_CASE("atomic outputs appear whole at the final name or not at all", "[atomic]") {
+  namespace fs = std::filesystem;
+  const fs::path dir = fs::temp_directory_path() / ("gap_atomic_" + std::to_string(getpid()));
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  // The temporary is hidden, beside the final name, with its extension last (cv::imwrite).
+  CHECK(gap::temp_path_beside((dir / "results.json").string()) ==
+        (dir / (".results.tmp-" + std::to_string(getpid()) + ".json")).string());
+  gap::write_file_atomic((dir / "a.json").string(), "{}\n");
+  gap::write_file_atomic((dir / "a.json").string(), "{\"v\": 2}\n");  // replaces
+  CHECK(slurp(dir / "a.json") == "{\"v\": 2}\n");
+  {
+    gap::StagedPath staged((dir / "b.lcmlog").string());
+    std::ofstream(staged.temp()) << "half";
+    CHECK_FALSE(fs::exists(dir / "b.lcmlog"));  // not at the final name while being written
+    // No commit (an exception on the way): the temporary goes too.
+  }
+  CHECK(names_in(dir) == std::vector<std::string>{"a.json"});
+  {
+    gap::StagedPath staged((dir / "ds").string());  // a directory
+    fs::create_directories(fs::path(staged.temp()) / "sub");
+    std::ofstream(fs::path(staged.temp()) / "sub" / "f") << "x";
+    staged.commit();
+    CHECK(staged.committed());
+  }
+  CHECK(slurp(dir / "ds" / "sub" / "f") == "x");
+  // A rename that fails: an error naming both paths, and no temporary left.
+  fs::create_directories(dir / "blocked" / "inside");
+  CHECK_THROWS_WITH(gap::write_file_atomic((dir / "blocked").string(), "x"), Catch::Contains("blocked"));
+  CHECK(names_in(dir) == std::vector<std::string>{"a.json", "blocked", "ds"});
+  CHECK_THROWS_WITH(gap::write_file_atomic((dir / "no" / "such" / "dir.json").string(), "x"),
+                    Catch::Contains("cannot write"));
+  fs::remove_all(dir);
+}
+
+TEST_CASE("named inputs that are missing or of the wrong kind are configuration errors naming the option", "[app]") {
+  CHECK_NOTHROW(gap::require_file("--x", "/etc/hostname"));
+  CHECK_THROWS_AS(gap::require_file("--x", "/nope-19"), gap::ConfigError);
+  CHECK_THROWS_WITH(gap::require_file("--policy", "/nope-19"), Catch::Contains("--policy") && Catch::Contains("/nope-19"));
+  CHECK_THROWS_WITH(gap::require_file("--policy", "/tmp"), Catch::Contains("not a file"));
+  CHECK_THROWS_WITH(gap::require_file("--policy", ""), Catch::Contains("no file given"));
+  CHECK_NOTHROW(gap::require_directory("--data", "/tmp"));
+  CHECK_THROWS_WITH(gap::require_directory("--data", "/etc/hostname"), Catch::Contains("not a directory"));
+  CHECK_THROWS_WITH(gap::require_directory("--data", "/tmp", "no-manifest-19.json"), Catch::Contains("no no-manifest-19.json in /tmp"));
+  CHECK_NOTHROW(gap::require_executable("--logger", "sh"));  // in $PATH
+  CHECK_NOTHROW(gap::require_executable("--logger", "/bin/sh"));
+  CHECK_THROWS_WITH(gap::require_executable("--logger", "no-such-program-19"), Catch::Contains("not in $PATH"));
+  const std::filesystem::path plain = std::filesystem::temp_directory_path() / ("gap_plain_" + std::to_string(getpid()));
+  std::ofstream(plain) << "not a program";
+  std::filesystem::permissions(plain, std::filesystem::perms::owner_read | std::filesystem::perms::owner_write);
+  CHECK_THROWS_WITH(gap::require_executable("--logger", plain.string()), Catch::Contains("no executable file"));
+  std::filesystem::remove(plain);
 }
