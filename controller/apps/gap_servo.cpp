@@ -32,6 +32,7 @@ int main(int argc, char** argv) {
     gap::rt_log_start();
     gap::controller::ServoNode servo(node, robot, config);
     servo.guard_stalls(true);  // a stalled servo skips the ARM_STATEs queued meanwhile
+    servo.source_timeout_on_wall_clock(true);  // live: a source is gone when silent on both clocks
     if (realtime || config.realtime) {
       gap::RealtimeOptions rt;
       rt.enable = true;

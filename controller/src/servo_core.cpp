@@ -185,7 +185,7 @@ void ServoCore::on_state_timeout() noexcept {
   resync_ = true;
 }
 
-ChunkResult ServoCore::on_chunk(const gap::action_chunk_t& chunk) noexcept {
+ChunkResult ServoCore::on_chunk(const gap::action_chunk_t& chunk, int64_t wall_us) noexcept {
   if (estop_) {
     // Validate for the counters, but an engaged e-stop never takes a chunk.
     const ChunkResult r = chunks_.offer(chunk, now_us_ == INT64_MIN ? 0 : now_us_);
@@ -193,7 +193,10 @@ ChunkResult ServoCore::on_chunk(const gap::action_chunk_t& chunk) noexcept {
     return r;
   }
   const ChunkResult r = chunks_.offer(chunk, now_us_ == INT64_MIN ? 0 : now_us_);
-  if (r == ChunkResult::kAccepted) last_chunk_us_ = now_us_;
+  if (r == ChunkResult::kAccepted) {
+    last_chunk_us_ = now_us_;
+    last_chunk_wall_us_ = wall_us;
+  }
   return r;
 }
 
@@ -347,7 +350,7 @@ void ServoCore::write_command(gap::arm_command_t* cmd, const gap::arm_state_t* s
   cmd->gripper = clampd(gripper_cmd_, 0.0, 1.0);
 }
 
-void ServoCore::tick(const gap::arm_state_t& state, gap::arm_command_t* cmd) noexcept {
+void ServoCore::tick(const gap::arm_state_t& state, gap::arm_command_t* cmd, int64_t wall_us) noexcept {
   ++counters_.ticks;
   cmd->utime = state.utime;
   cmd->state_seq = state.seq;
@@ -406,8 +409,12 @@ void ServoCore::tick(const gap::arm_state_t& state, gap::arm_command_t* cmd) noe
     }
     // A chunk runs up to a second ahead; a dead policy must not keep the arm on it that long.
     const bool tracking = state_ == gap::servo_status_t::STATE_TRACKING;
+    // Silent on ARM_STATE time and, when the servo runs live, on the wall clock too: a sim
+    // faster than real time must not stop the arm for a source that is on time in wall time.
+    const bool wall_silent = wall_us == kNoWallClock || last_chunk_wall_us_ == kNoWallClock ||
+                             wall_us - last_chunk_wall_us_ > source_timeout_us_;
     const bool source_gone = tracking && source_timeout_us_ > 0 && last_chunk_us_ != INT64_MIN &&
-                             now_us_ - last_chunk_us_ > source_timeout_us_;
+                             now_us_ - last_chunk_us_ > source_timeout_us_ && wall_silent;
     if (tracking && (source_gone || !chunks_.covers(now_us_ + expiry_margin_us_))) {
       if (source_gone) ++counters_.source_timeouts;
       chunks_.clear();

@@ -94,7 +94,7 @@ void ServoNode::tick(const gap::arm_state_t& msg, int64_t t0_ns) noexcept {
   timed_out_ = false;
   last_state_utime_ = msg.utime;
 
-  core_->tick(msg, &cmd_);
+  core_->tick(msg, &cmd_, wall_clock_ ? arrival_us : ServoCore::kNoWallClock);
   cmd_pub_.publish(&cmd_);
 
   const double compute_us = static_cast<double>(mono_ns() - t0_ns) * 1e-3;
@@ -106,7 +106,7 @@ void ServoNode::tick(const gap::arm_state_t& msg, int64_t t0_ns) noexcept {
 }
 
 void ServoNode::on_chunk(const gap::action_chunk_t& msg) noexcept {
-  const ChunkResult r = core_->on_chunk(msg);
+  const ChunkResult r = core_->on_chunk(msg, wall_clock_ ? monotonic_us() : ServoCore::kNoWallClock);
   if (r != ChunkResult::kAccepted) {
     // Rejections are normal at start-up (start guard); say so at debug level only.
     rt_log(LogLevel::kDebug, "servo: chunk seq %lld rejected: %s", static_cast<long long>(msg.seq),

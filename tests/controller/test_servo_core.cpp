@@ -176,6 +176,41 @@ TEST_CASE("a chunk source at 10 Hz never trips the source timeout and 0 disables
   }
 }
 
+TEST_CASE("with a wall clock the source is gone only when silent on both clocks", "[servo][watchdog]") {
+  // A lockstep sim at 5x real time: 300 ms of ARM_STATE time is 60 ms of wall time, and a
+  // teleop or policy process 60 ms late is not gone. A dead one is silent on both.
+  const Eigen::Vector3d far(0.45, 0.2, 0.25);
+  auto run_with_wall = [](Rig& r, int ticks, int64_t* wall_us, int64_t wall_per_tick_us) {
+    for (int i = 0; i < ticks; ++i) {
+      r.arm.next(r.cmd);
+      *wall_us += wall_per_tick_us;
+      r.core.tick(r.arm.state, &r.cmd, *wall_us);
+      if (r.cmd.mode == kModePosition) r.check.add(r.cmd, 1e-3);
+    }
+  };
+  SECTION("sim 2.5x faster than the wall clock: silent 400 ms of sim time is 160 ms of wall time") {
+    Rig r;
+    int64_t wall = 5'000'000;
+    REQUIRE(r.core.on_chunk(gap::controller::testing::ee_chunk(r.arm.state.utime, 1, far, kDown), wall) == ChunkResult::kAccepted);
+    run_with_wall(r, 400, &wall, 400);
+    CHECK(r.core.state() == kTracking);
+    CHECK(r.core.counters().source_timeouts == 0);
+    run_with_wall(r, 400, &wall, 400);  // 320 ms of wall time, 800 ms of the chunk's 900: gone
+    CHECK(r.core.state() != kTracking);
+    CHECK(r.core.counters().source_timeouts == 1);
+  }
+  SECTION("real time: the timeout fires after 300 ms as without a wall clock") {
+    Rig r;
+    int64_t wall = 5'000'000;
+    REQUIRE(r.core.on_chunk(gap::controller::testing::ee_chunk(r.arm.state.utime, 1, far, kDown), wall) == ChunkResult::kAccepted);
+    run_with_wall(r, 295, &wall, 1000);
+    CHECK(r.core.state() == kTracking);
+    run_with_wall(r, 10, &wall, 1000);
+    CHECK(r.core.state() == kDecelerating);
+    CHECK(r.core.counters().source_timeouts == 1);
+  }
+}
+
 TEST_CASE("start guard: chunks computed before the servo started are ignored", "[servo][watchdog]") {
   Rig r;
   auto old = gap::controller::testing::ee_chunk(r.arm.state.utime - 1000, 1, Eigen::Vector3d(0.35, 0.0, 0.30), kDown);

@@ -57,9 +57,13 @@ class ServoCore {
   void prepare(gap::arm_command_t* cmd) const;
   /// The tick: compute the command that answers `state` into `cmd` (prepared). Always writes
   /// a complete command, also for invalid states (then: the last command, or damping).
-  void tick(const gap::arm_state_t& state, gap::arm_command_t* cmd) noexcept;
+  /// `wall_us`: the monotonic clock now, for a servo that runs live beside its chunk source;
+  /// kNoWallClock (in-process lockstep) keeps the tick a function of the messages alone.
+  void tick(const gap::arm_state_t& state, gap::arm_command_t* cmd, int64_t wall_us = kNoWallClock) noexcept;
   /// A POLICY_ACTION chunk arrived (validated against the newest ARM_STATE time).
-  ChunkResult on_chunk(const gap::action_chunk_t& chunk) noexcept;
+  ChunkResult on_chunk(const gap::action_chunk_t& chunk, int64_t wall_us = kNoWallClock) noexcept;
+  /// No monotonic clock: the source timeout is judged on ARM_STATE time only.
+  static constexpr int64_t kNoWallClock = INT64_MIN;
   /// An ESTOP message arrived: engage holds until an explicit release.
   void on_estop(const gap::estop_t& msg) noexcept;
   /// The watchdog saw no ARM_STATE for too long: FAULT until the next valid state, which
@@ -113,7 +117,8 @@ class ServoCore {
   double gripper_rate_ = 2.0;
   int64_t expiry_margin_us_ = 0, lookahead_us_ = 0, max_gap_us_ = 20000;
   int64_t source_timeout_us_ = 300000;
-  int64_t last_chunk_us_ = INT64_MIN;  ///< servo time of the newest accepted chunk
+  int64_t last_chunk_us_ = INT64_MIN;       ///< servo time of the newest accepted chunk
+  int64_t last_chunk_wall_us_ = INT64_MIN;  ///< monotonic time of it (kNoWallClock: not given)
 
   JointTrajectory traj_;
   ChunkBuffer chunks_;

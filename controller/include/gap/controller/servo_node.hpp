@@ -50,6 +50,11 @@ class ServoNode {
   /// where the arm is, until a chunk computed after it arrives.
   /// Off by default: in lockstep a gap in wall time is only the machine being slow.
   void guard_stalls(bool on) noexcept { guard_stalls_ = on; }
+  /// A live servo (gap-servo) judges `chunk.source_timeout_ms` on the monotonic clock as well
+  /// as on ARM_STATE time: the source is gone only when silent on both, so a sim running
+  /// faster than real time does not stop the arm for a source that is on time in wall time.
+  /// Off by default: in-process lockstep stays a function of the messages (deterministic).
+  void source_timeout_on_wall_clock(bool on) noexcept { wall_clock_ = on; }
   /// Stalls the guard caught (each also counts as a state timeout).
   int64_t stalls() const noexcept { return stalls_; }
   /// The latest status contents (also what was last published on SERVO_STATUS).
@@ -88,6 +93,7 @@ class ServoNode {
   bool have_state_ = false;
   bool timed_out_ = false;
   bool guard_stalls_ = false;
+  bool wall_clock_ = false;
   static constexpr int kLivePairs = 3;
   static constexpr int64_t kMaxDrainUs = 1000000;
   bool draining_ = false;  // after a stall: states are not answered until they arrive live
