@@ -125,8 +125,11 @@ int AuthGate::check(const uint8_t* data, size_t* size) noexcept {
   return 0;
 }
 
-void AuthGate::count_fail_safe() noexcept {
-  context_->stats().fail_safe_accepted.fetch_add(1, std::memory_order_relaxed);
+void AuthGate::count_fail_safe(int verdict) noexcept {
+  // verify() counted the verdict; an engage that goes through is not a rejection.
+  auth::Stats& s = context_->stats();
+  s.verdicts[static_cast<size_t>(verdict)].fetch_sub(1, std::memory_order_relaxed);
+  s.fail_safe_accepted.fetch_add(1, std::memory_order_relaxed);
 }
 
 void AuthGate::report(const std::string& channel, int verdict, RateLimiter& limiter) noexcept {

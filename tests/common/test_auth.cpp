@@ -340,6 +340,7 @@ TEST_CASE("over memq: protected channels are signed and verified and rejections 
   CHECK(chunks.counters().decode_failures == 0);
 
   // ESTOP: engage from anyone, release only signed.
+  const uint64_t rejected_before = ctx->stats().rejected();
   gap::estop_t e{};
   e.source = "panel";
   e.reason = "test";
@@ -361,6 +362,8 @@ TEST_CASE("over memq: protected channels are signed and verified and rejections 
   REQUIRE(estops.size() == 1);
   CHECK_FALSE(estops.front().engage);
   CHECK(ctx->stats().fail_safe_accepted.load() == 1);
+  // The engage went through: a fail-safe acceptance, not a rejection; the unsigned release is one.
+  CHECK(ctx->stats().rejected() - rejected_before == 1);
 }
 
 TEST_CASE("AUTH_STATUS carries the process's counts and a rotation is taken without a restart", "[auth]") {

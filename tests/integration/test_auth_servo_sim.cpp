@@ -203,9 +203,9 @@ TEST_CASE("auth on: an attacker's unsigned or replayed chunks and commands and E
   INFO("attacks " << attacked.attacks << ", rejections " << attacked.rejected);
   REQUIRE(attacked.attacks > 500);
   // Without the attacker the only message without a MAC is the unkeyed engage (heard by the
-  // servo and the sim), let through as fail-safe.
+  // servo and the sim), let through as fail-safe and not counted as a rejection.
   CHECK(clean.fail_safe == 2);
-  CHECK(clean.rejected == clean.fail_safe);
+  CHECK(clean.rejected == 0);
   CHECK(attacked.fail_safe == 2);
   CHECK(attacked.rejected >= attacked.attacks);
   // The arm received exactly the same commands, tick by tick.

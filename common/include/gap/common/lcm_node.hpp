@@ -114,7 +114,8 @@ class AuthGate {
   /// rejection (an auth::Verdict).
   int check(const uint8_t* data, size_t* size) noexcept;
   /// An unauthenticated message let through because it is fail-safe (ESTOP engage).
-  void count_fail_safe() noexcept;
+  /// An unsigned ESTOP engage let through: counted as fail-safe, no longer as rejected by `verdict`.
+  void count_fail_safe(int verdict) noexcept;
   /// Logs a rejection at most once per second per subscription.
   void report(const std::string& channel, int verdict, RateLimiter& limiter) noexcept;
 
@@ -170,7 +171,7 @@ bool decode_counted(const lcm::ReceiveBuffer* rbuf, const std::string& channel, 
       // A fail-safe message decodes as it came (a trailer, if any, is ignored by decode()).
       if constexpr (std::is_same_v<T, gap::estop_t>) {
         if (out->decode(data, 0, static_cast<int>(size)) >= 0 && auth_fail_safe(*out)) {
-          gate->count_fail_safe();
+          gate->count_fail_safe(verdict);
           ++counters->decoded;
           return true;
         }
