@@ -27,6 +27,7 @@ int main(int argc, char** argv) {
   return gap::run_main(app, argc, argv, [&]() -> int {
     if (!gap::apply_standard_options(options, schema)) return 0;
     config.robot = gap::resolve_path(schema.base_dir(), config.robot);
+    gap::require_file("servo.robot", config.robot);  // a missing robot file is a configuration error (exit 2)
     const gap::RobotModel robot = gap::RobotModel::load(config.robot);
     gap::LcmNode node(options.lcm_url);
     gap::rt_log_start();

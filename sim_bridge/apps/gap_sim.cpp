@@ -24,6 +24,7 @@ int main(int argc, char** argv) {
     if (!gap::apply_standard_options(options, schema)) return 0;
     gap::install_stop_signal_handlers();
     gap::rt_log_start();
+    gap::require_file("sim.robot", config.robot);  // a missing robot file is a configuration error (exit 2)
     const gap::RobotModel robot = gap::RobotModel::load(config.robot);
     gap::LcmNode node(options.lcm_url);
 #ifdef GAP_SIM_GL_EGL

@@ -386,6 +386,8 @@ TEST_CASE("a named input that does not exist is exit 2 in one line with no outpu
       {"gap-eval", "intervention", "--base", "{dir}/nope.ckpt", "--switch", any_file, "--out", "{dir}/eval"},
       {"gap-infer", "--checkpoint", "{dir}/nope.ckpt"},
       {"gap-infer", "--config", "{dir}/nope.toml"},
+      {"gap-sim", "--set", "sim.robot=\"{dir}/nope.toml\""},
+      {"gap-servo", "--set", "servo.robot=\"{dir}/nope.toml\""},
       {"gap-study", "run", "{dir}/nope.toml", "--out", "{dir}/s"},
       {"gap-study", "run", grid, "--out", "{dir}/s", "--bin", "{dir}/nope"},
       {"gap-study", "plan", grid, "--out", "{dir}/s", "--bin", "{dir}/nope"},
