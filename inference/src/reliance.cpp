@@ -2,8 +2,6 @@
 // offline on a dataset. Uses only the torch-free Policy API; part of gap::inference_torch.
 #include "gap/inference/reliance.hpp"
 
-#include <unistd.h>
-
 #include <algorithm>
 #include <array>
 #include <chrono>
@@ -17,6 +15,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "gap/common/atomic_file.hpp"
 #include "gap/trainer/dataset.hpp"
 #include "gap/trainer/proprio.hpp"
 #include "gap/trainer_policy/loader.hpp"
@@ -500,27 +499,6 @@ ojson group_json(const RelianceGroup& g) {
   return {{"kind", g.kind}, {"key", g.key}, {"name", g.name}, {"samples", g.samples}, {"metrics", m}};
 }
 
-/// Writes `text` to `path` through a temporary file in the same directory and a rename.
-void write_atomically(const std::filesystem::path& path, const std::string& text) {
-  const std::filesystem::path tmp = path.string() + ".tmp." + std::to_string(::getpid());
-  {
-    std::ofstream f(tmp, std::ios::binary | std::ios::trunc);
-    f << text;
-    f.flush();
-    if (!f) {
-      std::error_code ec;
-      std::filesystem::remove(tmp, ec);
-      throw std::runtime_error("reliance: cannot write " + tmp.string());
-    }
-  }
-  std::error_code ec;
-  std::filesystem::rename(tmp, path, ec);
-  if (ec) {
-    std::filesystem::remove(tmp, ec);
-    throw std::runtime_error("reliance: cannot rename to " + path.string());
-  }
-}
-
 }  // namespace
 
 std::string reliance_json(const RelianceResult& r) {
@@ -610,8 +588,8 @@ void write_reliance(const RelianceResult& r, const std::string& dir) {
   std::error_code ec;
   std::filesystem::create_directories(dir, ec);
   if (ec) throw std::runtime_error("reliance: cannot create " + dir + ": " + ec.message());
-  write_atomically(std::filesystem::path(dir) / "reliance.json", reliance_json(r) + "\n");
-  write_atomically(std::filesystem::path(dir) / "reliance.md", reliance_table(r));
+  gap::write_file_atomic((std::filesystem::path(dir) / "reliance.json").string(), reliance_json(r) + "\n");
+  gap::write_file_atomic((std::filesystem::path(dir) / "reliance.md").string(), reliance_table(r));
 }
 
 }  // namespace gap::inference

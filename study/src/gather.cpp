@@ -14,6 +14,7 @@
 #include <sstream>
 #include <tuple>
 
+#include "gap/common/atomic_file.hpp"
 #include "gap/common/plot.hpp"
 #include "gap/study/grid.hpp"
 #include "gap/study/plan.hpp"
@@ -56,16 +57,6 @@ std::string fixed(double v, int digits) {
   char buf[64];
   std::snprintf(buf, sizeof buf, "%.*f", digits, v);
   return buf;
-}
-
-void write_text(const std::string& path, const std::string& text) {
-  const std::string tmp = path + ".tmp";
-  {
-    std::ofstream out(tmp);
-    out << text;
-    if (!out) throw std::runtime_error("cannot write " + tmp);
-  }
-  fs::rename(tmp, path);
 }
 
 /// Results of one method in one (task, setting): per training seed.
@@ -502,9 +493,9 @@ GatherSummary gather(const std::string& out_dir_in) {
   const json study = {{"name", g.name}, {"grid", out_dir + "/grid.toml"}, {"cells_total", sum.cells},
                       {"cells_done", sum.cells_done}, {"cells", jcells}, {"table", jtable}, {"comparisons", jcmp},
                       {"training", jtrain}, {"mechanism", jmech}, {"compute", jcost}};
-  write_text(sum.study_json, study.dump(2) + "\n");
+  gap::write_file_atomic(sum.study_json, study.dump(2) + "\n");
   sum.markdown = md.str();
-  write_text(sum.table_md, sum.markdown);
+  gap::write_file_atomic(sum.table_md, sum.markdown);
   draw_plot(g, table, sum.plot_png);
   return sum;
 }
