@@ -347,12 +347,44 @@ GatherSummary gather(const std::string& out_dir_in) {
           "test at alpha 0.05 with power 0.8.\n\n"
        << "The second interval pools the training seeds (rollouts resampled only): the difference between the two "
           "shows how much of the uncertainty is the training seed's.\n\n"
+       << "With several tasks, a row \"all N tasks\" pools them: every pair of every task, each task kept as a "
+          "stratum (its training seeds redrawn within it, the tasks never), so the interval is for the mean effect "
+          "over these tasks.\n\n"
        << "| task | setting | a - b | difference | 95% CI | 95% CI, rollouts only | pairs (seeds) | a | b | rollouts needed |\n"
        << "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n";
   }
+  // One row: a - b over `pairs` (stratum = task when tasks are pooled).
+  auto compare = [&](const std::string& task, const std::string& setting, const std::string& a, const std::string& b,
+                     const std::vector<PairedOutcome>& pairs, int64_t sa, int64_t sb, int64_t unpaired_a, int64_t unpaired_b) {
+    const PairedDifference d = paired_bootstrap(pairs, g.stats.bootstrap_samples, static_cast<uint64_t>(g.stats.bootstrap_seed));
+    // The same with the training seeds pooled (tasks kept): the interval if only the rollouts varied.
+    std::vector<PairedOutcome> pooled = pairs;
+    for (auto& p : pooled) p.group = 0;
+    const PairedDifference dr = paired_bootstrap(pooled, g.stats.bootstrap_samples, static_cast<uint64_t>(g.stats.bootstrap_seed));
+    const double n = static_cast<double>(pairs.size());
+    const double pa = static_cast<double>(sa) / n, pb = static_cast<double>(sb) / n;
+    const int64_t needed = rollouts_to_detect(pa, pb);
+    json row = {{"task", task}, {"setting", setting}, {"a", a}, {"b", b}, {"pairs", d.pairs}, {"train_seeds", d.groups},
+                {"a_percent", 100 * pa}, {"b_percent", 100 * pb}, {"difference_points", 100 * d.difference},
+                {"ci95_points", {100 * d.ci.low, 100 * d.ci.high}},
+                {"ci95_points_rollouts_only", {100 * dr.ci.low, 100 * dr.ci.high}},
+                {"rollouts_needed_per_method", needed < 0 ? json(nullptr) : json(needed)},
+                {"unpaired_a", unpaired_a}, {"unpaired_b", unpaired_b}};
+    if (d.strata > 1) row["tasks_pooled"] = d.strata;
+    jcmp.push_back(row);
+    md << "| " << task << " | " << setting << " | " << a << " - " << b << " | " << (d.difference >= 0 ? "+" : "")
+       << fixed(100 * d.difference, 1) << " | [" << fixed(100 * d.ci.low, 1) << ", " << fixed(100 * d.ci.high, 1)
+       << "] | [" << fixed(100 * dr.ci.low, 1) << ", " << fixed(100 * dr.ci.high, 1) << "] | " << d.pairs << " ("
+       << d.groups << ") | " << fixed(100 * pa, 1) << " | " << fixed(100 * pb, 1) << " | "
+       << (needed < 0 ? std::string("- (no difference)") : std::to_string(needed)) << " |\n";
+  };
   for (const auto& [a, b] : g.stats.comparisons)
-    for (const auto& t : g.tasks)
-      for (const auto& s : g.settings) {
+    for (const auto& s : g.settings) {
+      std::vector<PairedOutcome> all_tasks;
+      int64_t all_sa = 0, all_sb = 0, all_ua = 0, all_ub = 0;
+      size_t tasks_with_pairs = 0;
+      for (size_t ti = 0; ti < g.tasks.size(); ++ti) {
+        const std::string& t = g.tasks[ti];
         auto ia = table.find(Key{t, s.name, a}), ib = table.find(Key{t, s.name, b});
         if (ia == table.end() || ib == table.end()) continue;
         std::map<std::tuple<int64_t, int64_t, int64_t, int64_t>, bool> of_b;
@@ -364,31 +396,24 @@ GatherSummary gather(const std::string& out_dir_in) {
           for (const auto& r : v) {
             auto it = of_b.find({seed, r.seed, r.episode, r.placement_seed});
             if (it == of_b.end()) continue;
-            pairs.push_back({seed, r.success, it->second});
+            pairs.push_back({seed, r.success, it->second, static_cast<int64_t>(ti)});
             sa += r.success;
             sb += it->second;
           }
         if (pairs.empty()) continue;
-        const PairedDifference d = paired_bootstrap(pairs, g.stats.bootstrap_samples, static_cast<uint64_t>(g.stats.bootstrap_seed));
-        // The same with the training seeds pooled: the interval if only the rollouts varied.
-        std::vector<PairedOutcome> pooled = pairs;
-        for (auto& p : pooled) p.group = 0;
-        const PairedDifference dr = paired_bootstrap(pooled, g.stats.bootstrap_samples, static_cast<uint64_t>(g.stats.bootstrap_seed));
-        const double n = static_cast<double>(pairs.size());
-        const double pa = static_cast<double>(sa) / n, pb = static_cast<double>(sb) / n;
-        const int64_t needed = rollouts_to_detect(pa, pb);
-        jcmp.push_back({{"task", t}, {"setting", s.name}, {"a", a}, {"b", b}, {"pairs", d.pairs}, {"train_seeds", d.groups},
-                        {"a_percent", 100 * pa}, {"b_percent", 100 * pb}, {"difference_points", 100 * d.difference},
-                        {"ci95_points", {100 * d.ci.low, 100 * d.ci.high}},
-                        {"ci95_points_rollouts_only", {100 * dr.ci.low, 100 * dr.ci.high}},
-                        {"rollouts_needed_per_method", needed < 0 ? json(nullptr) : json(needed)},
-                        {"unpaired_a", ia->second.rollouts() - d.pairs}, {"unpaired_b", ib->second.rollouts() - d.pairs}});
-        md << "| " << t << " | " << s.name << " | " << a << " - " << b << " | " << (d.difference >= 0 ? "+" : "")
-           << fixed(100 * d.difference, 1) << " | [" << fixed(100 * d.ci.low, 1) << ", " << fixed(100 * d.ci.high, 1)
-           << "] | [" << fixed(100 * dr.ci.low, 1) << ", " << fixed(100 * dr.ci.high, 1) << "] | " << d.pairs << " ("
-           << d.groups << ") | " << fixed(100 * pa, 1) << " | " << fixed(100 * pb, 1) << " | "
-           << (needed < 0 ? std::string("- (no difference)") : std::to_string(needed)) << " |\n";
+        const int64_t n = static_cast<int64_t>(pairs.size());
+        compare(t, s.name, a, b, pairs, sa, sb, ia->second.rollouts() - n, ib->second.rollouts() - n);
+        all_tasks.insert(all_tasks.end(), pairs.begin(), pairs.end());
+        all_sa += sa;
+        all_sb += sb;
+        all_ua += ia->second.rollouts() - n;
+        all_ub += ib->second.rollouts() - n;
+        ++tasks_with_pairs;
       }
+      // The tasks pooled, each kept as a stratum (docs/study.md, "Statistics").
+      if (tasks_with_pairs > 1)
+        compare("all " + std::to_string(tasks_with_pairs) + " tasks", s.name, a, b, all_tasks, all_sa, all_sb, all_ua, all_ub);
+    }
 
   json jtrain = json::array();
   if (!training.empty()) {

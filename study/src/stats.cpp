@@ -6,6 +6,7 @@
 #include <map>
 #include <random>
 #include <stdexcept>
+#include <utility>
 
 namespace gap::study {
 
@@ -82,21 +83,30 @@ PairedDifference paired_bootstrap(const std::vector<PairedOutcome>& pairs, int64
   PairedDifference out;
   out.pairs = static_cast<int64_t>(pairs.size());
   if (pairs.empty()) return out;
-  // Per group, the differences d = a - b in {-1, 0, 1}, in first-appearance order of groups.
-  std::vector<std::vector<double>> groups;
-  std::map<int64_t, size_t> where;
+  // Per (stratum, group), the differences d = a - b in {-1, 0, 1}; strata and their groups in
+  // first-appearance order.
+  std::vector<std::vector<std::vector<double>>> strata;
+  std::map<int64_t, size_t> stratum_at;
+  std::map<std::pair<int64_t, int64_t>, std::pair<size_t, size_t>> where;
   double total = 0;
   for (const auto& p : pairs) {
-    auto it = where.find(p.group);
+    auto st = stratum_at.find(p.stratum);
+    if (st == stratum_at.end()) {
+      st = stratum_at.emplace(p.stratum, strata.size()).first;
+      strata.emplace_back();
+    }
+    auto it = where.find({p.stratum, p.group});
     if (it == where.end()) {
-      it = where.emplace(p.group, groups.size()).first;
+      auto& groups = strata[st->second];
+      it = where.emplace(std::make_pair(p.stratum, p.group), std::make_pair(st->second, groups.size())).first;
       groups.emplace_back();
+      ++out.groups;
     }
     const double d = (p.a ? 1.0 : 0.0) - (p.b ? 1.0 : 0.0);
-    groups[it->second].push_back(d);
+    strata[it->second.first][it->second.second].push_back(d);
     total += d;
   }
-  out.groups = static_cast<int64_t>(groups.size());
+  out.strata = static_cast<int64_t>(strata.size());
   out.difference = total / static_cast<double>(pairs.size());
   std::mt19937_64 rng(seed);  // its output sequence is fixed by the standard: the same everywhere
   auto draw = [&rng](size_t n) { return static_cast<size_t>(rng() % n); };
@@ -104,11 +114,12 @@ PairedDifference paired_bootstrap(const std::vector<PairedOutcome>& pairs, int64
   for (double& s : stats) {
     double sum = 0;
     size_t count = 0;
-    for (size_t g = 0; g < groups.size(); ++g) {
-      const auto& grp = groups[draw(groups.size())];
-      for (size_t k = 0; k < grp.size(); ++k) sum += grp[draw(grp.size())];
-      count += grp.size();
-    }
+    for (const auto& groups : strata)
+      for (size_t g = 0; g < groups.size(); ++g) {
+        const auto& grp = groups[draw(groups.size())];
+        for (size_t k = 0; k < grp.size(); ++k) sum += grp[draw(grp.size())];
+        count += grp.size();
+      }
     s = sum / static_cast<double>(count);
   }
   std::sort(stats.begin(), stats.end());

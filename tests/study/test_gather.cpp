@@ -34,11 +34,11 @@ bootstrap_samples = 2000
 )";
 
 /// results.json as gap-eval writes it: `successes` of 10 rollouts (episodes 0..9) succeed.
-void write_results(const fs::path& dir, const std::vector<int>& successes) {
+void write_results(const fs::path& dir, const std::vector<int>& successes, const std::string& task = "pick_place") {
   json j;
   j["rollouts"] = json::array();
   for (int e = 0; e < 10; ++e)
-    j["rollouts"].push_back({{"policy", "policy"}, {"task", "pick_place"}, {"placement", "ood"}, {"perturbation", ""},
+    j["rollouts"].push_back({{"policy", "policy"}, {"task", task}, {"placement", "ood"}, {"perturbation", ""},
                              {"seed", 0}, {"episode", e}, {"placement_seed", 100000 + e},
                              {"success", std::find(successes.begin(), successes.end(), e) != successes.end()},
                              {"steps", 10}, {"duration_s", 1.0}});
@@ -121,5 +121,48 @@ TEST_CASE("gather: known successes give the table, the pairs, the intervals and 
   // The same directory gives the same files (bootstrap seed fixed).
   std::ifstream in2(gather(out.string()).study_json);
   CHECK(json::parse(in2) == j);
+  fs::remove_all(out);
+}
+
+TEST_CASE("gather: several tasks give each task's difference and the tasks pooled, each kept as a stratum") {
+  const fs::path out = fs::temp_directory_path() / ("gap-test-gather-tasks-" + std::to_string(getpid()));
+  fs::remove_all(out);
+  fs::create_directories(out);
+  std::string grid = kGrid;
+  const std::string one_task = "tasks = [\"pick_place\"]";
+  grid.replace(grid.find(one_task), one_task.size(), "tasks = [\"pick_place\", \"assembly\"]");
+  std::ofstream(out / "grid.toml") << grid;
+  const Grid g = load_grid((out / "grid.toml").string());
+  REQUIRE(g.tasks.size() == 2);
+  for (const auto& c : plan_cells(g)) {
+    const fs::path dir = cell_dir(out.string(), c);
+    write_done(dir, 10.0, 0.01);
+    if (c.stage != Stage::kEval) continue;
+    // pick_place: gap succeeds on 0-7, concat on 0-3 (+4 of 10 per seed); assembly: both on 0-4.
+    const int n = c.task == "assembly" ? 5 : (c.method == "gap" ? 8 : 4);
+    std::vector<int> s;
+    for (int e = 0; e < n; ++e) s.push_back(e);
+    write_results(dir, s, c.task);
+  }
+  const GatherSummary sum = gather(out.string());
+  std::ifstream in(sum.study_json);
+  const json j = json::parse(in);
+  REQUIRE(j["comparisons"].size() == 3);  // each task, then both pooled
+  CHECK(j["comparisons"][0]["task"] == "pick_place");
+  CHECK(j["comparisons"][0]["difference_points"].get<double>() == Approx(40.0));
+  CHECK(j["comparisons"][1]["task"] == "assembly");
+  CHECK(j["comparisons"][1]["difference_points"].get<double>() == Approx(0.0));
+  const json& all = j["comparisons"][2];
+  CHECK(all["task"] == "all 2 tasks");
+  CHECK(all["tasks_pooled"] == 2);
+  CHECK(all["pairs"] == 40);
+  CHECK(all["train_seeds"] == 4);
+  CHECK(all["difference_points"].get<double>() == Approx(20.0));
+  CHECK(all["a_percent"].get<double>() == Approx(65.0));  // (16 + 10) / 40
+  // Within each task the seeds agree and assembly's pairs are all ties: the interval holds 20 and not 0.
+  CHECK(all["ci95_points"][0].get<double>() < 20.0);
+  CHECK(all["ci95_points"][1].get<double>() > 20.0);
+  CHECK(all["ci95_points"][0].get<double>() > 0.0);
+  CHECK(sum.markdown.find("| all 2 tasks | ood | gap - concat | +20.0 |") != std::string::npos);
   fs::remove_all(out);
 }

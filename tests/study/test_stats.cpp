@@ -88,3 +88,34 @@ TEST_CASE("stats: paired bootstrap: limits, determinism, and agreement with the 
   CHECK(d.ci.low == Approx(0.0));
   CHECK(d.ci.high == Approx(1.0));
 }
+
+TEST_CASE("stats: paired bootstrap with tasks as strata: each task's seeds redrawn within that task only") {
+  // Task 0: two training seeds, every pair +1. Task 1: two seeds, every pair a tie. Kept as
+  // strata, every replicate has 100 pairs at +1 and 100 at 0: the interval is the point 0.5.
+  std::vector<PairedOutcome> pairs;
+  for (int g = 0; g < 2; ++g)
+    for (int i = 0; i < 50; ++i) pairs.push_back({g, true, false, 0});
+  for (int g = 0; g < 2; ++g)
+    for (int i = 0; i < 50; ++i) pairs.push_back({g, true, true, 1});
+  const PairedDifference d = paired_bootstrap(pairs, 4000, 5);
+  CHECK(d.strata == 2);
+  CHECK(d.groups == 4);  // (task, seed), seed 0 of task 0 is not seed 0 of task 1
+  CHECK(d.pairs == 200);
+  CHECK(d.difference == Approx(0.5));
+  CHECK(d.ci.low == Approx(0.5));
+  CHECK(d.ci.high == Approx(0.5));
+  // The same four groups as one task: tasks are then resampled too, and the interval opens.
+  std::vector<PairedOutcome> one_task = pairs;
+  for (size_t i = 0; i < one_task.size(); ++i) one_task[i] = {static_cast<int64_t>(i / 50), one_task[i].a, one_task[i].b, 0};
+  const PairedDifference u = paired_bootstrap(one_task, 4000, 5);
+  CHECK(u.strata == 1);
+  CHECK(u.groups == 4);
+  CHECK(u.ci.low < 0.3);
+  CHECK(u.ci.high > 0.7);
+  // One stratum, whatever its label, gives bit for bit what no stratum gives.
+  std::vector<PairedOutcome> labelled = one_task;
+  for (auto& p : labelled) p.stratum = 7;
+  const PairedDifference l = paired_bootstrap(labelled, 4000, 5);
+  CHECK(l.ci.low == u.ci.low);
+  CHECK(l.ci.high == u.ci.high);
+}

@@ -23,24 +23,30 @@ double mean(const std::vector<double>& v);
 double sample_std(const std::vector<double>& v);
 
 /// One pair of rollouts: methods a and b on the same placement (eval seed, episode,
-/// placement seed) with the same training seed (`group`).
+/// placement seed) with the same training seed (`group`), in one task (`stratum`).
 struct PairedOutcome {
   int64_t group = 0;
   bool a = false, b = false;
+  int64_t stratum = 0;  ///< a fixed block (the task): never resampled, its groups only within it
 };
 
 struct PairedDifference {
   double difference = 0.0;  ///< mean(a) - mean(b) over the pairs, in [-1, 1]
   Interval ci;              ///< bootstrap percentile interval of `difference`
   int64_t pairs = 0;
-  int64_t groups = 0;
+  int64_t groups = 0;  ///< distinct (stratum, group)
+  int64_t strata = 0;
 };
 
 /// The paired difference a - b with a two-level bootstrap: each replicate draws the groups
 /// (training seeds) with replacement, then within each drawn group its pairs with
 /// replacement, so both the training-seed and the placement variance are in the interval.
-/// With one group it is the plain paired bootstrap. Deterministic: mt19937_64(`seed`) and
-/// the pairs in the order given. No pairs: difference 0, ci [0, 0], pairs 0.
+/// With one group it is the plain paired bootstrap. Several strata (tasks pooled): the
+/// strata are kept as they are and each replicate redraws every stratum's own groups from
+/// that stratum only, so the interval is for the mean effect over exactly these tasks, and a
+/// task with more pairs weighs more. One stratum gives the same numbers as before strata
+/// existed. Deterministic: mt19937_64(`seed`) and the pairs in the order given. No pairs:
+/// difference 0, ci [0, 0], pairs 0.
 PairedDifference paired_bootstrap(const std::vector<PairedOutcome>& pairs, int64_t samples, uint64_t seed,
                                   double confidence = 0.95);
 
