@@ -338,6 +338,8 @@ GatherSummary gather(const std::string& out_dir_in) {
   }
 
   json jcmp = json::array();
+  // Bonferroni over the grid's comparisons: each at 1 - 0.05 / k keeps the family's error at 5%.
+  const double family_level = 1.0 - 0.05 / static_cast<double>(std::max<size_t>(1, g.stats.comparisons.size()));
   if (!g.stats.comparisons.empty()) {
     md << "\n## Paired differences [points]\n\n"
        << "a - b over the rollouts both have (same training seed, eval seed, episode, placement seed); 95% interval "
@@ -350,8 +352,12 @@ GatherSummary gather(const std::string& out_dir_in) {
        << "With several tasks, a row \"all N tasks\" pools them: every pair of every task, each task kept as a "
           "stratum (its training seeds redrawn within it, the tasks never), so the interval is for the mean effect "
           "over these tasks.\n\n"
-       << "| task | setting | a - b | difference | 95% CI | 95% CI, rollouts only | pairs (seeds) | a | b | rollouts needed |\n"
-       << "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n";
+       << "With k comparisons, the last interval is at level 1 - 0.05 / k (Bonferroni, k = " << g.stats.comparisons.size()
+       << " here): read a difference as shown for the whole family of comparisons in a task and setting only when "
+          "that interval excludes 0.\n\n"
+       << "| task | setting | a - b | difference | 95% CI | 95% CI, rollouts only | pairs (seeds) | a | b | rollouts needed | "
+       << fixed(100 * family_level, 2) << "% CI (family) |\n"
+       << "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n";
   }
   // One row: a - b over `pairs` (stratum = task when tasks are pooled).
   auto compare = [&](const std::string& task, const std::string& setting, const std::string& a, const std::string& b,
@@ -361,6 +367,8 @@ GatherSummary gather(const std::string& out_dir_in) {
     std::vector<PairedOutcome> pooled = pairs;
     for (auto& p : pooled) p.group = 0;
     const PairedDifference dr = paired_bootstrap(pooled, g.stats.bootstrap_samples, static_cast<uint64_t>(g.stats.bootstrap_seed));
+    const PairedDifference df =
+        paired_bootstrap(pairs, g.stats.bootstrap_samples, static_cast<uint64_t>(g.stats.bootstrap_seed), family_level);
     const double n = static_cast<double>(pairs.size());
     const double pa = static_cast<double>(sa) / n, pb = static_cast<double>(sb) / n;
     const int64_t needed = rollouts_to_detect(pa, pb);
@@ -369,6 +377,7 @@ GatherSummary gather(const std::string& out_dir_in) {
                 {"ci95_points", {100 * d.ci.low, 100 * d.ci.high}},
                 {"ci95_points_rollouts_only", {100 * dr.ci.low, 100 * dr.ci.high}},
                 {"rollouts_needed_per_method", needed < 0 ? json(nullptr) : json(needed)},
+                {"ci_family_points", {100 * df.ci.low, 100 * df.ci.high}}, {"ci_family_level", family_level},
                 {"unpaired_a", unpaired_a}, {"unpaired_b", unpaired_b}};
     if (d.strata > 1) row["tasks_pooled"] = d.strata;
     jcmp.push_back(row);
@@ -376,7 +385,8 @@ GatherSummary gather(const std::string& out_dir_in) {
        << fixed(100 * d.difference, 1) << " | [" << fixed(100 * d.ci.low, 1) << ", " << fixed(100 * d.ci.high, 1)
        << "] | [" << fixed(100 * dr.ci.low, 1) << ", " << fixed(100 * dr.ci.high, 1) << "] | " << d.pairs << " ("
        << d.groups << ") | " << fixed(100 * pa, 1) << " | " << fixed(100 * pb, 1) << " | "
-       << (needed < 0 ? std::string("- (no difference)") : std::to_string(needed)) << " |\n";
+       << (needed < 0 ? std::string("- (no difference)") : std::to_string(needed)) << " | [" << fixed(100 * df.ci.low, 1)
+       << ", " << fixed(100 * df.ci.high, 1) << "] |\n";
   };
   for (const auto& [a, b] : g.stats.comparisons)
     for (const auto& s : g.settings) {

@@ -105,6 +105,9 @@ TEST_CASE("gather: known successes give the table, the pairs, the intervals and 
   CHECK(cmp["ci95_points"][1].get<double>() >= 30.0);
   CHECK(cmp["ci95_points"][0].get<double>() > 0.0);  // every pair has gap >= concat
   CHECK(cmp["rollouts_needed_per_method"] == rollouts_to_detect(0.85, 0.55));
+  // One comparison: the family's interval is the 95% one.
+  CHECK(cmp["ci_family_level"].get<double>() == Approx(0.95));
+  CHECK(cmp["ci_family_points"] == cmp["ci95_points"]);
   REQUIRE(j["training"].size() == 2);
   const json& tr = j["training"][1];
   CHECK(tr["method"] == "gap");
@@ -164,5 +167,40 @@ TEST_CASE("gather: several tasks give each task's difference and the tasks poole
   CHECK(all["ci95_points"][1].get<double>() > 20.0);
   CHECK(all["ci95_points"][0].get<double>() > 0.0);
   CHECK(sum.markdown.find("| all 2 tasks | ood | gap - concat | +20.0 |") != std::string::npos);
+  CHECK(sum.markdown.find("95.00% CI (family)") != std::string::npos);
+  fs::remove_all(out);
+}
+
+TEST_CASE("gather: several comparisons give a Bonferroni interval at 1 - 0.05 / k, wider than the 95% one") {
+  const fs::path out = fs::temp_directory_path() / ("gap-test-gather-family-" + std::to_string(getpid()));
+  fs::remove_all(out);
+  fs::create_directories(out);
+  std::string grid = kGrid;
+  const std::string methods = "methods = [\"concat\", \"gap\"]";
+  grid.replace(grid.find(methods), methods.size(), "methods = [\"concat\", \"gap\", {name = \"gap-b\", method = \"gap\"}]");
+  grid += "comparisons = [[\"gap\", \"concat\"], [\"gap-b\", \"concat\"], [\"gap-b\", \"gap\"], [\"concat\", \"gap\"]]\n";
+  std::ofstream(out / "grid.toml") << grid;
+  const Grid g = load_grid((out / "grid.toml").string());
+  for (const auto& c : plan_cells(g)) {
+    const fs::path dir = cell_dir(out.string(), c);
+    write_done(dir, 10.0, 0.01);
+    if (c.stage != Stage::kEval) continue;
+    // concat succeeds on episodes 0-4 and 9, gap and gap-b on 0-7: a difference with ties and one loss.
+    std::vector<int> s = {0, 1, 2, 3, 4};
+    if (c.method == "concat") s.push_back(9);
+    else s.insert(s.end(), {5, 6, 7});
+    write_results(dir, s);
+  }
+  const GatherSummary sum = gather(out.string());
+  std::ifstream in(sum.study_json);
+  const json j = json::parse(in);
+  REQUIRE(j["comparisons"].size() == 4);
+  const json& c = j["comparisons"][0];
+  CHECK(c["ci_family_level"].get<double>() == Approx(1 - 0.05 / 4));
+  CHECK(c["ci_family_points"][0].get<double>() <= c["ci95_points"][0].get<double>());
+  CHECK(c["ci_family_points"][1].get<double>() >= c["ci95_points"][1].get<double>());
+  CHECK(c["ci_family_points"][1].get<double>() - c["ci_family_points"][0].get<double>() >
+        c["ci95_points"][1].get<double>() - c["ci95_points"][0].get<double>());
+  CHECK(sum.markdown.find("98.75% CI (family)") != std::string::npos);
   fs::remove_all(out);
 }
