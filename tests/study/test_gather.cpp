@@ -50,14 +50,26 @@ void write_done(const fs::path& dir, double wall, double overhead) {
   fs::create_directories(dir);
   std::ofstream(dir / "done.json") << json({{"wall_s", wall}, {"runner_overhead_s", overhead}, {"children_cpu_s", wall}}).dump();
 }
+
+/// kGrid with `from` replaced by `to` (empty: as it is), plus `extra` at the end (in [stats]).
+std::string grid_with(const std::string& from, const std::string& to, const std::string& extra = "") {
+  std::string grid = kGrid;
+  if (!from.empty()) grid.replace(grid.find(from), from.size(), to);
+  return grid + extra;
+}
+
+/// A fresh study directory holding `grid` as its grid.toml; returns it and the loaded grid.
+std::pair<fs::path, Grid> fresh_study(const std::string& name, const std::string& grid) {
+  const fs::path out = fs::temp_directory_path() / ("gap-test-" + name + "-" + std::to_string(getpid()));
+  fs::remove_all(out);
+  fs::create_directories(out);
+  std::ofstream(out / "grid.toml") << grid;
+  return {out, load_grid((out / "grid.toml").string())};
+}
 }  // namespace
 
 TEST_CASE("gather: known successes give the table, the pairs, the intervals and the cost") {
-  const fs::path out = fs::temp_directory_path() / ("gap-test-gather-" + std::to_string(getpid()));
-  fs::remove_all(out);
-  fs::create_directories(out);
-  std::ofstream(out / "grid.toml") << kGrid;
-  const Grid g = load_grid((out / "grid.toml").string());
+  const auto [out, g] = fresh_study("gather", kGrid);
   for (const auto& c : plan_cells(g)) {
     const fs::path dir = cell_dir(out.string(), c);
     write_done(dir, 10.0, 0.01);
@@ -128,14 +140,8 @@ TEST_CASE("gather: known successes give the table, the pairs, the intervals and 
 }
 
 TEST_CASE("gather: several tasks give each task's difference and the tasks pooled, each kept as a stratum") {
-  const fs::path out = fs::temp_directory_path() / ("gap-test-gather-tasks-" + std::to_string(getpid()));
-  fs::remove_all(out);
-  fs::create_directories(out);
-  std::string grid = kGrid;
-  const std::string one_task = "tasks = [\"pick_place\"]";
-  grid.replace(grid.find(one_task), one_task.size(), "tasks = [\"pick_place\", \"assembly\"]");
-  std::ofstream(out / "grid.toml") << grid;
-  const Grid g = load_grid((out / "grid.toml").string());
+  const auto [out, g] =
+      fresh_study("gather-tasks", grid_with("tasks = [\"pick_place\"]", "tasks = [\"pick_place\", \"assembly\"]"));
   REQUIRE(g.tasks.size() == 2);
   for (const auto& c : plan_cells(g)) {
     const fs::path dir = cell_dir(out.string(), c);
@@ -172,15 +178,10 @@ TEST_CASE("gather: several tasks give each task's difference and the tasks poole
 }
 
 TEST_CASE("gather: several comparisons give a Bonferroni interval at 1 - 0.05 / k, wider than the 95% one") {
-  const fs::path out = fs::temp_directory_path() / ("gap-test-gather-family-" + std::to_string(getpid()));
-  fs::remove_all(out);
-  fs::create_directories(out);
-  std::string grid = kGrid;
-  const std::string methods = "methods = [\"concat\", \"gap\"]";
-  grid.replace(grid.find(methods), methods.size(), "methods = [\"concat\", \"gap\", {name = \"gap-b\", method = \"gap\"}]");
-  grid += "comparisons = [[\"gap\", \"concat\"], [\"gap-b\", \"concat\"], [\"gap-b\", \"gap\"], [\"concat\", \"gap\"]]\n";
-  std::ofstream(out / "grid.toml") << grid;
-  const Grid g = load_grid((out / "grid.toml").string());
+  const auto [out, g] = fresh_study(
+      "gather-family",
+      grid_with("methods = [\"concat\", \"gap\"]", "methods = [\"concat\", \"gap\", {name = \"gap-b\", method = \"gap\"}]",
+                "comparisons = [[\"gap\", \"concat\"], [\"gap-b\", \"concat\"], [\"gap-b\", \"gap\"], [\"concat\", \"gap\"]]\n"));
   for (const auto& c : plan_cells(g)) {
     const fs::path dir = cell_dir(out.string(), c);
     write_done(dir, 10.0, 0.01);
