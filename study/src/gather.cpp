@@ -181,8 +181,10 @@ void draw_plot(const Grid& g, const std::map<Key, MethodCell>& table, const std:
     for (const auto& s : g.settings) columns.emplace_back(t, s.name);
   const int width = std::max(720, 260 + 130 * static_cast<int>(columns.size())), height = 520;
   plot::Figure fig(width, height);
-  const std::vector<plot::Color> palette = {{31, 119, 180}, {255, 127, 14}, {44, 160, 44}, {214, 39, 40},
-                                            {148, 103, 189}, {140, 86, 75}, {227, 119, 194}, {127, 127, 127}};
+  // tab10, then black and two light tones: 12 methods (an ablation grid) without a repeat.
+  const std::vector<plot::Color> palette = {{31, 119, 180}, {255, 127, 14}, {44, 160, 44},   {214, 39, 40},
+                                            {148, 103, 189}, {140, 86, 75}, {227, 119, 194}, {127, 127, 127},
+                                            {188, 189, 34}, {23, 190, 207}, {0, 0, 0},     {255, 187, 120}};
   plot::Panel p;
   p.title = g.name + ": success %, mean +- std over seeds";  // fits the 720 px figure
   p.x_min = -0.5;
