@@ -16,7 +16,7 @@ namespace fs = std::filesystem;
 using namespace gap::study;
 
 struct Args {
-  std::string grid, out, bin, stage, id, partition, time, account;
+  std::string grid, out, bin, stage, id, partition, time, account, order = "plan";
   std::vector<std::string> sbatch_extra;
   int jobs = 1, index = -1, cpus = 2, max_parallel = 0;
   bool keep_going = false, quiet = false, indices = false, pending = false, submit = false;
@@ -33,6 +33,7 @@ RunOptions run_options(const Args& a, const Grid& g) {
   o.jobs = a.jobs;
   o.keep_going = a.keep_going;
   o.quiet = a.quiet;
+  o.order = parse_run_order(a.order);
   return o;
 }
 
@@ -115,6 +116,10 @@ int main(int argc, char** argv) {
   run->add_option("-j,--jobs", a.jobs, "Cells at once")->check(CLI::Range(1, 256));
   run->add_flag("--keep-going", a.keep_going, "After a failure, still run the cells that do not depend on it");
   run->add_flag("--quiet", a.quiet, "Print only failures");
+  run->add_option("--order", a.order,
+                  "plan: every training before the first evaluation | seed: training seed by training seed, so a study "
+                  "cut short has whole seeds of every method")
+      ->check(CLI::IsMember({"plan", "seed"}));
   CLI::App* pl = app.add_subcommand("plan", "Print the cells (index, done/todo, id, dependencies); write DIR/plan.json and DIR/grid.toml");
   grid_and_out(pl, a);
   pl->add_option("--stage", a.stage, "Only this stage: data | train | eval");

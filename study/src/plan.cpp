@@ -1,8 +1,11 @@
 // Cells and their command lines (plan.hpp). The commands are tools/demo.sh's, one cell each.
 #include "gap/study/plan.hpp"
 
+#include <algorithm>
 #include <map>
 #include <stdexcept>
+
+#include "gap/common/config.hpp"
 
 namespace gap::study {
 
@@ -90,6 +93,20 @@ std::string cell_product(const Cell& cell) {
     case Stage::kAnalysis: return cell.analysis + ".json";
   }
   return "";
+}
+
+RunOrder parse_run_order(const std::string& name) {
+  if (name == "plan") return RunOrder::kPlan;
+  if (name == "seed") return RunOrder::kSeed;
+  throw gap::ConfigError("--order", "", "\"" + name + "\" not one of plan | seed");
+}
+
+std::vector<size_t> run_order(const std::vector<Cell>& cells, RunOrder order) {
+  std::vector<size_t> idx(cells.size());
+  for (size_t i = 0; i < idx.size(); ++i) idx[i] = i;
+  if (order == RunOrder::kSeed)
+    std::stable_sort(idx.begin(), idx.end(), [&](size_t a, size_t b) { return cells[a].train_seed < cells[b].train_seed; });
+  return idx;
 }
 
 long find_cell(const std::vector<Cell>& cells, const std::string& id) {

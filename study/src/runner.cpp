@@ -360,6 +360,7 @@ int run_study(const Grid& grid, const RunOptions& o) {
   write_plan(grid, cells, o);
   enum class State { kPending, kRunning, kDone, kFailed, kBlocked };
   std::vector<State> state(cells.size(), State::kPending);
+  const std::vector<size_t> order = run_order(cells, o.order);
   size_t already = 0;
   for (const auto& c : cells)
     if (cell_done(o.out_dir, c)) {
@@ -386,7 +387,8 @@ int run_study(const Grid& grid, const RunOptions& o) {
         for (size_t d : c.deps)
           if (state[d] == State::kFailed || state[d] == State::kBlocked) state[c.index] = State::kBlocked;
     const bool may_start = !stop_requested() && (!failed || o.keep_going);
-    for (const auto& c : cells) {
+    for (size_t i : order) {
+      const Cell& c = cells[i];
       if (!may_start || running >= static_cast<size_t>(std::max(1, o.jobs))) break;
       if (state[c.index] != State::kPending) continue;
       bool ready = true;

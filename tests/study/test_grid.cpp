@@ -179,3 +179,30 @@ TEST_CASE("grid: a bad grid names the file, the key and what is wrong") {
   CHECK_THAT(error_of(base + "[eval]\nseeds = 2\nrollouts = 1001"), Contains("eval.rollouts"));
   CHECK_THROWS_AS(load_grid("/nonexistent/grid.toml"), gap::ConfigError);
 }
+
+TEST_CASE("grid: run order by training seed: data first, then each seed's cells of every method and stage") {
+  const std::string base = "[study]\nname = \"o\"\ntasks = [\"pick_place\"]\nmethods = [\"concat\", \"gap\"]\ntrain_seeds = [0, 1, 2]\n";
+  const Grid g = parse_grid(base + "[analysis]\nreliance = true\n", "grid.toml");
+  const auto cells = plan_cells(g);
+  const auto plan = run_order(cells, RunOrder::kPlan);
+  for (size_t i = 0; i < plan.size(); ++i) CHECK(plan[i] == i);
+  const auto seed = run_order(cells, RunOrder::kSeed);
+  REQUIRE(seed.size() == cells.size());
+  CHECK(cells[seed[0]].stage == Stage::kData);
+  std::vector<bool> seen(cells.size(), false);
+  int64_t last_seed = -1;
+  for (size_t i : seed) {
+    const Cell& c = cells[i];
+    CHECK(c.train_seed >= last_seed);  // never back to an earlier seed
+    last_seed = c.train_seed;
+    for (size_t d : c.deps) CHECK(seen[d]);  // dependencies still come first
+    seen[i] = true;
+  }
+  CHECK(std::find(seen.begin(), seen.end(), false) == seen.end());
+  // Seed 0: 2 trainings, 4 evaluations (the default settings id and ood), 2 reliance cells, before seed 1's first.
+  size_t first_seed1 = 0;
+  while (cells[seed[first_seed1]].train_seed < 1) ++first_seed1;
+  CHECK(first_seed1 == 1 + 2 + 4 + 2);
+  CHECK(parse_run_order("seed") == RunOrder::kSeed);
+  CHECK_THROWS_AS(parse_run_order("random"), gap::ConfigError);
+}

@@ -54,6 +54,19 @@ std::string cell_dir(const std::string& out_dir, const Cell& cell);
 /// reliance.json | probe.json (relative to cell_dir).
 std::string cell_product(const Cell& cell);
 
+/// In which order a runner starts the cells that are ready.
+enum class RunOrder {
+  kPlan,  ///< plan order: every training before the first evaluation (each stage as soon as it can)
+  kSeed,  ///< training seed by training seed: every method's seed 0 trained, evaluated and analysed
+          ///< before any seed 1 starts, so a study cut short has whole seeds of every method
+};
+/// RunOrder from "plan" | "seed"; @throws gap::ConfigError otherwise.
+RunOrder parse_run_order(const std::string& name);
+
+/// The cell indices in the order a runner considers them: `cells` in plan order, or stably
+/// sorted by training seed (data cells, which have none, first).
+std::vector<size_t> run_order(const std::vector<Cell>& cells, RunOrder order);
+
 /// The first cell with this id; -1 if none.
 long find_cell(const std::vector<Cell>& cells, const std::string& id);
 

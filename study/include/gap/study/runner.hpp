@@ -19,6 +19,7 @@ struct RunOptions {
   int jobs = 1;          ///< cells at once (run_study)
   bool keep_going = false;  ///< run_study: after a failure, still run the cells that do not depend on it
   bool quiet = false;    ///< no progress lines on stdout
+  RunOrder order = RunOrder::kPlan;  ///< run_study: which ready cell starts first
 };
 
 enum class CellResult { kRan, kAlreadyDone, kFailed };
